@@ -1,0 +1,20 @@
+"""maisac: movable-antenna ISAC in low-altitude multi-UAV networks, a reference implementation.
+
+Implements the system model of "Movable Antenna-Enabled Integrated Sensing and Communication in
+Low-Altitude UAV Networks" (Li, Rao, Zhang, Wang), as fixed by ``SPEC.md``.
+
+Letters used in every shape, fixed once here and never reused:
+
+- ``N``: UAVs
+- ``K``: ground entities (communication users ``K_c`` or sensing targets ``K_s``)
+- ``M``: antennas per UAV
+- ``...``: any leading batch axes (environments, samples)
+
+Units inside the code are SI: metres, seconds, watts, bit/s. dBm and dB appear only in config
+field names that say so (``p_max_dbm``, ``gamma_thr_db``) and in reports.
+"""
+
+from maisac.config import ScenarioConfig
+
+__version__ = "0.1.0"
+__all__ = ["ScenarioConfig", "__version__"]

@@ -1,0 +1,174 @@
+"""Antenna model, paper Section II-B and SPEC §3: attitude, compensation, steering, MA positions.
+
+Every function is PyTorch, broadcasts over leading batch axes ``...``, follows the dtype and device
+of its inputs and is differentiable where the maths is. Letters: ``N`` UAVs, ``K`` ground
+entities, ``M`` antennas (see the package docstring).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "rotation_matrix",
+    "compensation_angle",
+    "array_axis",
+    "cos_steering",
+    "steering_vector",
+    "fa_positions",
+    "ma_positions",
+]
+
+
+def rotation_matrix(roll: Tensor, pitch: Tensor, yaw: Tensor) -> Tensor:
+    """Attitude rotation of the array, eq. (4).
+
+    R = R_z(yaw) R_y(pitch) R_x(roll)  (roll phi about x, pitch psi about y, yaw varsigma about z)
+
+    Inputs
+        roll, pitch, yaw : [...], real, radians (broadcast together)
+    Returns
+        R : [..., 3, 3], same dtype
+    """
+    roll, pitch, yaw = torch.broadcast_tensors(roll, pitch, yaw)
+    cf, sf = torch.cos(roll), torch.sin(roll)
+    cp, sp = torch.cos(pitch), torch.sin(pitch)
+    cy, sy = torch.cos(yaw), torch.sin(yaw)
+    rows = [
+        [cp * cy, cy * sp * sf - sy * cf, cy * sp * cf + sy * sf],
+        [cp * sy, sy * sp * sf + cy * cf, sy * sp * cf - cy * sf],
+        [-sp, sf * cp, cf * cp],
+    ]
+    return torch.stack([torch.stack(r, dim=-1) for r in rows], dim=-2)
+
+
+def _hover_axis(iota: Tensor | float, like: Tensor) -> Tensor:
+    """v = (cos iota, sin iota, 0), [..., 3], on `like`'s dtype and device."""
+    iota = torch.as_tensor(iota, dtype=like.dtype, device=like.device)
+    return torch.stack([torch.cos(iota), torch.sin(iota), torch.zeros_like(iota)], dim=-1)
+
+
+def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
+    """Active rotation mu that brings the array back to a horizontal plane, eq. (5).
+
+    P = -(R v)_z,  Q = ((R l) x (R v))_z,  mu = f(P, Q) = atan2(P, Q)
+    with v = (cos iota, sin iota, 0) the hovering array direction and l = e_z its rotation axis.
+    The five cases of (5) are exactly atan2 (SPEC §3); P = Q = 0 (zero attitude) gives mu = 0.
+
+    Inputs
+        R : [..., 3, 3], real, attitude rotation from `rotation_matrix`
+        iota : [...] or float, radians, hovering array azimuth
+    Returns
+        mu : [...], radians in (-pi, pi]
+    """
+    v = _hover_axis(iota, R)
+    u = (R @ v.unsqueeze(-1)).squeeze(-1)  # R v
+    a = R[..., :, 2]  # R l with l = e_z
+    P = -u[..., 2]
+    Q = torch.linalg.cross(a, u, dim=-1)[..., 2]
+    return torch.atan2(P, Q)
+
+
+def array_axis(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
+    """Compensated array direction u' after the rotation mu of eq. (5) (SPEC §3, Reading).
+
+    u = R v,  a = R l,  u' = u cos mu + (a x u) sin mu   (Rodrigues, u perpendicular to a)
+
+    u' is a unit vector with u'_z = 0 for any attitude: the array lies in a plane parallel to the
+    ground, which is what (5) is for. Note that rotating about the body normal a can only reach
+    the horizontal direction(s) of the tilted body plane, so under small random attitude the
+    azimuth of u' is that of the tilt (about atan2(pitch, roll) for iota = 0), not iota.
+
+    Inputs
+        R : [..., 3, 3], real
+        iota : [...] or float, radians
+    Returns
+        axis : [..., 3], unit, horizontal
+    """
+    v = _hover_axis(iota, R)
+    u = (R @ v.unsqueeze(-1)).squeeze(-1)
+    a = R[..., :, 2]
+    mu = compensation_angle(R, iota).unsqueeze(-1)
+    return u * torch.cos(mu) + torch.linalg.cross(a, u, dim=-1) * torch.sin(mu)
+
+
+def cos_steering(axis: Tensor, uav_pos: Tensor, point_pos: Tensor) -> Tensor:
+    """cos of the steering angle between each UAV's array axis and each ground point (SPEC §3).
+
+    cos theta_{n,k} = u'_n . (L_k - L_n) / |L_k - L_n|
+
+    Inputs
+        axis : [..., N, 3], unit array directions (from `array_axis`)
+        uav_pos : [..., N, 3], metres
+        point_pos : [..., K, 3], metres
+    Returns
+        cos_theta : [..., N, K], in [-1, 1]
+    """
+    diff = point_pos.unsqueeze(-3) - uav_pos.unsqueeze(-2)  # [..., N, K, 3]
+    dist = torch.linalg.vector_norm(diff, dim=-1)
+    return (diff * axis.unsqueeze(-2)).sum(-1) / dist
+
+
+def steering_vector(r: Tensor, cos_theta: Tensor, wavelength: float) -> Tensor:
+    """Far-field steering vector of a linear (movable) array, eq. (6).
+
+    a_m = exp(j 2 pi / lambda * r_m * cos theta)
+
+    Inputs
+        r : [..., N, M], metres, antenna offsets along the array axis
+        cos_theta : [..., N, K], from `cos_steering`
+        wavelength : float, metres
+    Returns
+        a : [..., N, K, M], complex (complex64 for float32 inputs, complex128 for float64)
+    """
+    phase = (2.0 * math.pi / wavelength) * cos_theta.unsqueeze(-1) * r.unsqueeze(-2)
+    return torch.complex(torch.cos(phase), torch.sin(phase))
+
+
+def fa_positions(
+    M: int, spacing: float, *, dtype: torch.dtype | None = None, device=None
+) -> Tensor:
+    """Fixed uniform linear array centred on 0 (schemes 2 and 4; SPEC §3).
+
+    r_m = (m - (M - 1) / 2) * spacing,  m = 0 .. M-1
+
+    Inputs
+        M : int, antennas
+        spacing : float, metres (lambda / 2 = D_min in the paper)
+    Returns
+        r : [M], metres
+    """
+    if M < 1:
+        raise ValueError(f"M: must be >= 1, got {M}")
+    m = torch.arange(M, dtype=dtype or torch.get_default_dtype(), device=device)
+    return (m - (M - 1) / 2.0) * spacing
+
+
+def ma_positions(action: Tensor, d_off: float, d_min: float) -> Tensor:
+    """Map an action in [-1, 1]^M to movable-antenna positions that meet (17c) and (17d).
+
+    y = sort(-D_off + (a + 1) / 2 * (2 D_off - (M - 1) D_min)),  r_m = y_m + (m - 1) D_min
+
+    so that -D_off <= r_1 < ... < r_M <= D_off and r_{m+1} - r_m >= D_min (SPEC §3). The action
+    is clamped to [-1, 1] first, so any finite input gives feasible positions.
+
+    Inputs
+        action : [..., M], real
+        d_off : float, metres, largest offset from the array centre
+        d_min : float, metres, smallest neighbour spacing
+    Returns
+        r : [..., M], metres, sorted
+    """
+    M = action.shape[-1]
+    span = 2.0 * d_off - (M - 1) * d_min
+    if span < 0:
+        raise ValueError(
+            f"d_min: (M - 1) * d_min = {(M - 1) * d_min} exceeds 2 * d_off = {2 * d_off}"
+        )
+    a = action.clamp(-1.0, 1.0)
+    y = torch.sort(-d_off + (a + 1.0) / 2.0 * span, dim=-1).values
+    steps = torch.arange(M, dtype=action.dtype, device=action.device) * d_min
+    return y + steps

@@ -1,0 +1,396 @@
+"""Scenario configuration: the defaults of SPEC §1 (paper Table I plus the Readings), validated.
+
+`ScenarioConfig` is an immutable, typed dataclass. Every field is in SI units unless its name says
+otherwise (``_dbm``, ``_db``, ``_deg``). Values that follow from the fields (wavelength, beta_0,
+kappa^2, watts, noise power, the load cap xi, the HDBSCAN epsilon in metres) are properties, so
+they can never disagree with the fields.
+
+A config that cannot be met is refused at construction with a ``ValueError`` that names the field
+and the rule it broke (SPEC §1, last paragraph).
+
+Unit conversions live here and nowhere else: `db_to_lin`, `lin_to_db`, `dbm_to_watt`,
+`watt_to_dbm`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+SPEED_OF_LIGHT = 3.0e8
+"""Speed of light, m/s, rounded as Table I rounds it (lambda = c / 2.4 GHz = 0.125 m exactly)."""
+
+SCHEMES = ("proposed", "scheme1", "scheme2", "scheme3", "scheme4")
+"""The five schemes of SPEC §8 (paper Section IV)."""
+
+USER_LAYOUTS = ("hotspots", "uniform")
+
+
+def db_to_lin(x_db):
+    """Decibels to a linear power ratio, 10^(x/10). Works on floats, numpy arrays and tensors."""
+    return 10.0 ** (x_db / 10.0)
+
+
+def lin_to_db(x):
+    """Linear power ratio to decibels, 10 log10(x). Works on floats and numpy arrays."""
+    if isinstance(x, (int, float)):
+        return 10.0 * math.log10(x) if x > 0 else -math.inf
+    import numpy as np
+
+    with np.errstate(divide="ignore"):
+        return 10.0 * np.log10(x)
+
+
+def dbm_to_watt(x_dbm):
+    """dBm to watts: 10^((x - 30)/10)."""
+    return 10.0 ** ((x_dbm - 30.0) / 10.0)
+
+
+def watt_to_dbm(x_w):
+    """Watts to dBm: 10 log10(x) + 30."""
+    return lin_to_db(x_w) + 30.0
+
+
+# Fields whose value must be an int (bool is refused explicitly: it is an int subclass).
+_INT_FIELDS = {
+    "n_uav",
+    "k_users",
+    "k_targets",
+    "n_antennas",
+    "user_resample_slots",
+    "n_hotspots",
+    "episode_slots",
+    "recluster_slots",
+    "hdbscan_min_cluster_size",
+    "hdbscan_min_samples",
+}
+_OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
+_OPTIONAL_INT_FIELDS = {"max_load"}
+_STR_FIELDS = {"scheme", "user_layout"}
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """The scenario of SPEC §1: geometry, radio, mobility, association and reward settings.
+
+    Build with keyword arguments (``ScenarioConfig(n_antennas=8)``), change one field with
+    ``cfg.replace(k_users=12)``, and save/load with ``to_dict``/``from_dict`` or
+    ``to_json``/``from_json``. Invalid values raise ``ValueError`` naming the field.
+    """
+
+    # --- geometry and flight (Table I; Readings: slot = 1 s, D_0) ---
+    area_m: float = 500.0
+    """Side of the square service area; x, y in [0, area_m] (Table I)."""
+    n_uav: int = 3
+    """N, number of UAVs (Table I). At least 2: bistatic sensing needs a receiver UAV."""
+    z_min_m: float = 80.0
+    """Lowest UAV altitude z_min (Table I)."""
+    z_max_m: float = 120.0
+    """Highest UAV altitude z_max (Table I)."""
+    v_max_m: float = 4.0
+    """V, largest UAV displacement in one slot (4 m/s with 1 s slots; Table I, eq. 1, 17i)."""
+    d0_m: float = 20.0
+    """D_0, minimum UAV separation (17h) (Reading)."""
+    scheme: str = "proposed"
+    """One of SCHEMES (SPEC §8): array type, association and trajectory."""
+    circle_radius_m: float = 150.0
+    """Radius of the fixed circular trajectory of schemes 3 and 4, about the area centre."""
+    circle_height_m: float = 100.0
+    """Altitude of the fixed circular trajectory of schemes 3 and 4."""
+    guidance_gain: float = 0.5
+    """g, weight of the clustering guidance F_n in the flight map (SPEC §7)."""
+
+    # --- radio (Table I; Readings: noise total, beta_0, kappa^2) ---
+    p_max_dbm: float = 30.0
+    """P_max, each UAV's transmit power budget (Table I)."""
+    n_antennas: int = 4
+    """M, antennas per UAV array (Table I)."""
+    d_off_m: float = 0.625
+    """D_off, largest antenna offset from the array centre (Table I, 17c)."""
+    d_min_m: float = 0.0625
+    """D_min, smallest spacing between neighbouring antennas (Table I, 17d)."""
+    carrier_hz: float = 2.4e9
+    """f_c, carrier frequency (Table I); wavelength = c / f_c."""
+    bandwidth_hz: float = 20e6
+    """B, bandwidth (Table I, eq. 13)."""
+    noise_dbm: float = -110.0
+    """sigma^2 = sigma_c^2 = sigma_s^2, total noise power (Reading: Table I's '/Hz' is a typo)."""
+    noise_psd_dbm_hz: float | None = None
+    """If set, noise power = this PSD times B instead of `noise_dbm` (Table I read literally)."""
+    beta0_db: float | None = None
+    """beta_0, channel gain at 1 m (eq. 7). None: free space, (lambda / 4 pi)^2 (Reading)."""
+    kappa2_db: float | None = None
+    """kappa^2, bistatic reference gain (eq. 14). None: lambda^2 / (4 pi)^3 (Reading)."""
+    target_rcs_m2: float = 10.0
+    """epsilon_ks, radar cross-section of every sensing target (Reading)."""
+    clutter_rcs_mean_m2: float = 1.0
+    """Mean of the exponential (Swerling I) RCS of each clutter user, drawn each slot (Reading)."""
+    gamma_thr_db: float = 10.0
+    """Gamma_thr, sensing SINR threshold (17b) (Reading; Fig. 7 sweeps 0-20 dB)."""
+    attitude_std_deg: float = 3.0
+    """Standard deviation of roll, pitch and yaw, each drawn N(0, std^2) every slot (Reading)."""
+    iota_rad: float = 0.0
+    """iota_n, array azimuth when hovering (eq. 5) (Reading)."""
+
+    # --- ground entities and mobility (Table I; Readings) ---
+    k_users: int = 9
+    """K_c, communication users (Table I). 0 is a valid scenario."""
+    k_targets: int = 3
+    """K_s, sensing targets (Table I). 0 is a valid scenario."""
+    user_speed_max: float = 0.8
+    """Users' and targets' speeds are uniform in [0, user_speed_max] m/s (Table I)."""
+    user_resample_slots: int = 10
+    """Speed and heading are redrawn every this many slots (Reading)."""
+    user_layout: str = "hotspots"
+    """Initial layout: 'hotspots' (Gaussian clusters) or 'uniform' (Reading)."""
+    n_hotspots: int = 3
+    """Number of Gaussian hotspots for the 'hotspots' layout (Reading)."""
+    hotspot_sigma_m: float = 40.0
+    """Standard deviation of each hotspot (Reading)."""
+
+    # --- episode and association (Readings; Section IV) ---
+    episode_slots: int = 200
+    """T, slots per episode (the paper's 'epoch') (Reading)."""
+    recluster_slots: int = 10
+    """T_c, re-clustering interval of Algorithm 1 (Reading)."""
+    max_load: int | None = None
+    """xi, most entities (users + targets) one UAV serves. None: ceil((K_c+K_s)/N) + 2 (Reading)."""
+    hdbscan_min_cluster_size: int = 2
+    """HDBSCAN min_cluster_size (Section IV)."""
+    hdbscan_min_samples: int = 2
+    """HDBSCAN min_samples (Section IV)."""
+    hdbscan_epsilon_frac: float = 0.1
+    """HDBSCAN cluster_selection_epsilon as a fraction of the area side (Section IV: ~10 %)."""
+    repulsion_range_factor: float = 4.0
+    """D_rep = factor * D_0, range of the guidance repulsion between UAVs (SPEC §6)."""
+
+    # --- reward (eq. 20; Readings) ---
+    f1: float = 1.0
+    """f_1, weight of the sensing penalty (eq. 20)."""
+    f_col: float = 5.0
+    """Penalty per UAV pair closer than D_0 (eq. 20)."""
+    f2: float = 1.0
+    """f_2, penalty per speed violation (eq. 20)."""
+    sensing_ratio_cap: float = 10.0
+    """Cap on Gamma_thr / Gamma_ks in the sensing penalty (Reading)."""
+
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+    """Unused by the physics; free-form notes saved with the config (e.g. an experiment label)."""
+
+    # ------------------------------------------------------------------ validation
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            name = f.name
+            value = getattr(self, name)
+            if name == "extra":
+                if not isinstance(value, dict):
+                    raise ValueError(f"extra: must be a dict, got {type(value).__name__}")
+                continue
+            if name in _STR_FIELDS:
+                if not isinstance(value, str):
+                    raise ValueError(f"{name}: must be a str, got {type(value).__name__}")
+                continue
+            if value is None and (name in _OPTIONAL_FLOAT_FIELDS or name in _OPTIONAL_INT_FIELDS):
+                continue
+            if isinstance(value, bool):
+                raise ValueError(f"{name}: must be a number, got bool {value!r}")
+            if name in _INT_FIELDS or name in _OPTIONAL_INT_FIELDS:
+                if isinstance(value, float) and value.is_integer():
+                    object.__setattr__(self, name, int(value))  # 9.0 from JSON is 9
+                    value = int(value)
+                if not isinstance(value, int):
+                    raise ValueError(
+                        f"{name}: must be an int, got {type(value).__name__} {value!r}"
+                    )
+            else:
+                if not isinstance(value, (int, float)):
+                    raise ValueError(
+                        f"{name}: must be a number, got {type(value).__name__} {value!r}"
+                    )
+                object.__setattr__(self, name, float(value))
+                value = float(value)
+                if not math.isfinite(value):
+                    raise ValueError(f"{name}: must be finite, got {value!r}")
+        self._check_rules()
+
+    def _check_rules(self) -> None:
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
+
+        need(self.scheme in SCHEMES, "scheme", f"must be one of {SCHEMES}")
+        need(self.user_layout in USER_LAYOUTS, "user_layout", f"must be one of {USER_LAYOUTS}")
+        need(self.area_m > 0, "area_m", "must be > 0")
+        need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")
+        need(self.z_min_m > 0, "z_min_m", "must be > 0 (UAVs fly above the ground)")
+        need(self.z_max_m >= self.z_min_m, "z_max_m", f"must be >= z_min_m = {self.z_min_m}")
+        need(self.v_max_m > 0, "v_max_m", "must be > 0")
+        need(self.d0_m >= 0, "d0_m", "must be >= 0")
+        need(self.circle_radius_m >= 0, "circle_radius_m", "must be >= 0")
+        need(
+            2 * self.circle_radius_m <= self.area_m,
+            "circle_radius_m",
+            f"the circle must fit in the area: 2 * radius <= area_m = {self.area_m}",
+        )
+        need(
+            self.z_min_m <= self.circle_height_m <= self.z_max_m,
+            "circle_height_m",
+            f"must lie in [z_min_m, z_max_m] = [{self.z_min_m}, {self.z_max_m}]",
+        )
+        need(self.guidance_gain >= 0, "guidance_gain", "must be >= 0")
+        need(self.n_antennas >= 1, "n_antennas", "must be >= 1")
+        need(self.d_off_m > 0, "d_off_m", "must be > 0")
+        need(self.d_min_m > 0, "d_min_m", "must be > 0")
+        need(
+            (self.n_antennas - 1) * self.d_min_m <= 2 * self.d_off_m,
+            "d_min_m",
+            f"(M - 1) * d_min_m must be <= 2 * d_off_m = {2 * self.d_off_m} with M = "
+            f"{self.n_antennas} (17c/17d cannot both hold)",
+        )
+        need(self.carrier_hz > 0, "carrier_hz", "must be > 0")
+        need(self.bandwidth_hz > 0, "bandwidth_hz", "must be > 0")
+        need(self.target_rcs_m2 > 0, "target_rcs_m2", "must be > 0")
+        need(self.clutter_rcs_mean_m2 >= 0, "clutter_rcs_mean_m2", "must be >= 0")
+        need(0 <= self.attitude_std_deg <= 20, "attitude_std_deg", "must be in [0, 20] degrees")
+        need(self.k_users >= 0, "k_users", "must be >= 0")
+        need(self.k_targets >= 0, "k_targets", "must be >= 0")
+        need(self.user_speed_max >= 0, "user_speed_max", "must be >= 0")
+        need(self.user_resample_slots >= 1, "user_resample_slots", "must be >= 1")
+        need(self.n_hotspots >= 1, "n_hotspots", "must be >= 1")
+        need(self.hotspot_sigma_m >= 0, "hotspot_sigma_m", "must be >= 0")
+        need(self.episode_slots >= 1, "episode_slots", "must be >= 1")
+        need(self.recluster_slots >= 1, "recluster_slots", "must be >= 1")
+        if self.max_load is not None:
+            need(self.max_load >= 1, "max_load", "must be >= 1")
+        need(
+            self.xi * self.n_uav >= self.k_users + self.k_targets,
+            "max_load",
+            f"xi * n_uav = {self.xi} * {self.n_uav} must be >= k_users + k_targets = "
+            f"{self.k_users + self.k_targets} (not everyone could be served, 17j)",
+        )
+        need(self.hdbscan_min_cluster_size >= 2, "hdbscan_min_cluster_size", "must be >= 2")
+        need(self.hdbscan_min_samples >= 1, "hdbscan_min_samples", "must be >= 1")
+        need(self.hdbscan_epsilon_frac >= 0, "hdbscan_epsilon_frac", "must be >= 0")
+        need(self.repulsion_range_factor >= 0, "repulsion_range_factor", "must be >= 0")
+        for name in ("f1", "f_col", "f2"):
+            need(getattr(self, name) >= 0, name, "must be >= 0")
+        need(self.sensing_ratio_cap > 0, "sensing_ratio_cap", "must be > 0")
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def wavelength_m(self) -> float:
+        """lambda = c / f_c (0.125 m at 2.4 GHz)."""
+        return SPEED_OF_LIGHT / self.carrier_hz
+
+    @property
+    def beta0(self) -> float:
+        """beta_0, linear channel gain at 1 m (eq. 7); free space (lambda / 4 pi)^2 by default."""
+        if self.beta0_db is not None:
+            return float(db_to_lin(self.beta0_db))
+        return (self.wavelength_m / (4.0 * math.pi)) ** 2
+
+    @property
+    def kappa2(self) -> float:
+        """kappa^2, bistatic reference gain (eq. 14); lambda^2 / (4 pi)^3 by default."""
+        if self.kappa2_db is not None:
+            return float(db_to_lin(self.kappa2_db))
+        return self.wavelength_m**2 / (4.0 * math.pi) ** 3
+
+    @property
+    def p_max_w(self) -> float:
+        """P_max in watts."""
+        return float(dbm_to_watt(self.p_max_dbm))
+
+    @property
+    def noise_w(self) -> float:
+        """sigma^2 in watts: `noise_dbm`, or `noise_psd_dbm_hz` + 10 log10 B when that is set."""
+        if self.noise_psd_dbm_hz is not None:
+            return float(dbm_to_watt(self.noise_psd_dbm_hz)) * self.bandwidth_hz
+        return float(dbm_to_watt(self.noise_dbm))
+
+    @property
+    def gamma_thr(self) -> float:
+        """Gamma_thr as a linear ratio."""
+        return float(db_to_lin(self.gamma_thr_db))
+
+    @property
+    def xi(self) -> int:
+        """The load cap xi: `max_load`, or ceil((K_c + K_s) / N) + 2 (Reading)."""
+        if self.max_load is not None:
+            return self.max_load
+        return math.ceil((self.k_users + self.k_targets) / self.n_uav) + 2
+
+    @property
+    def hdbscan_epsilon_m(self) -> float:
+        """HDBSCAN cluster_selection_epsilon in metres (10 % of the side: 50 m)."""
+        return self.hdbscan_epsilon_frac * self.area_m
+
+    @property
+    def repulsion_range_m(self) -> float:
+        """D_rep = repulsion_range_factor * D_0 (SPEC §6)."""
+        return self.repulsion_range_factor * self.d0_m
+
+    @property
+    def uses_ma(self) -> bool:
+        """True when the scheme has movable antennas (proposed, schemes 1 and 3)."""
+        return self.scheme in ("proposed", "scheme1", "scheme3")
+
+    @property
+    def uses_clustering(self) -> bool:
+        """True when association is HDBSCAN-based (proposed, schemes 3 and 4)."""
+        return self.scheme in ("proposed", "scheme3", "scheme4")
+
+    @property
+    def fixed_trajectory(self) -> bool:
+        """True when the UAVs fly the fixed circle (schemes 3 and 4)."""
+        return self.scheme in ("scheme3", "scheme4")
+
+    @property
+    def guided(self) -> bool:
+        """True when clustering guidance steers the flight (proposed only: learned + clustering)."""
+        return self.uses_clustering and not self.fixed_trajectory
+
+    # ------------------------------------------------------------------ round trips
+    def replace(self, **changes: Any) -> ScenarioConfig:
+        """A copy with some fields changed (validated like any new config)."""
+        unknown = set(changes) - {f.name for f in fields(self)}
+        if unknown:
+            raise ValueError(f"unknown config field(s): {sorted(unknown)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A plain dict of the fields (JSON-serialisable)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ScenarioConfig:
+        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config: expected a dict, got {type(data).__name__}")
+        names = {f.name for f in fields(cls)}
+        unknown = set(data) - names
+        if unknown:
+            raise ValueError(f"unknown config field(s): {sorted(unknown)}")
+        return cls(**data)
+
+    def to_json(self, path: str | os.PathLike | None = None) -> str:
+        """Serialise to JSON text, also written to `path` when given."""
+        text = json.dumps(self.to_dict(), indent=2, sort_keys=True)
+        if path is not None:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+        return text
+
+    @classmethod
+    def from_json(cls, source: str | os.PathLike) -> ScenarioConfig:
+        """Load from a JSON file path, or from JSON text (a string starting with '{')."""
+        if isinstance(source, str) and source.lstrip().startswith("{"):
+            data = json.loads(source)
+        else:
+            with open(source, encoding="utf-8") as fh:
+                data = json.load(fh)
+        return cls.from_dict(data)

@@ -1,0 +1,230 @@
+"""Bistatic sensing model, paper Section II-D and SPEC §5: gain, channel, clutter, SINR, receiver.
+
+One UAV n (the target's associated UAV) transmits a sensing beam, another UAV j receives the echo
+with u = a_{j,ks} / |a_{j,ks}|; users inside the bistatic ellipsoid through the target scatter
+clutter. PyTorch, batched over leading axes ``...``, dtype/device generic, differentiable in the
+beams, power and antenna positions. Letters: ``N`` UAVs, ``K`` ground entities, ``M`` antennas;
+``K_s`` targets and ``K_c`` users where both appear.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from maisac.channel import distance
+
+__all__ = [
+    "bistatic_gain",
+    "sensing_channel",
+    "receive_beam",
+    "clutter_mask",
+    "sensing_sinr",
+    "target_sensing_sinr",
+    "select_receiver",
+]
+
+
+def bistatic_gain(d_tx: Tensor, d_rx: Tensor, rcs: Tensor | float, kappa2: float) -> Tensor:
+    """Bistatic path amplitude of a scatterer, eq. (14).
+
+    varrho = sqrt(kappa^2 epsilon / (d_tx^2 d_rx^2))
+
+    Inputs
+        d_tx, d_rx : [...], metres, transmitter-scatterer and scatterer-receiver distances
+        rcs : [...] or float, m^2, radar cross-section epsilon
+        kappa2 : float, reference gain kappa^2
+    Returns
+        varrho : [...], real amplitude
+    """
+    return torch.sqrt(kappa2 * torch.as_tensor(rcs, dtype=d_tx.dtype, device=d_tx.device)) / (
+        d_tx * d_rx
+    )
+
+
+def sensing_channel(gain: Tensor, a_rx: Tensor, a_tx: Tensor) -> Tensor:
+    """Bistatic channel matrix through one scatterer, eq. (14), SPEC §5 Reading.
+
+    H = varrho a_{j,k} a_{n,k}^H   (receiver j's steering times transmitter n's, conj.-transposed)
+
+    The paper prints a_n a_j^H, which has the same shape but maps the transmit beam through the
+    receiver's array; the receive-then-transmit order is the physical one.
+
+    Inputs
+        gain : [...], real varrho (from `bistatic_gain`)
+        a_rx : [..., M], complex, receiver's steering vector toward the scatterer
+        a_tx : [..., M], complex, transmitter's steering vector toward the scatterer
+    Returns
+        H : [..., M, M], complex
+    """
+    return gain[..., None, None] * a_rx.unsqueeze(-1) * a_tx.conj().unsqueeze(-2)
+
+
+def receive_beam(a_rx: Tensor) -> Tensor:
+    """Matched receive beam of eq. (16): u = a_{j,ks} / |a_{j,ks}|_2.
+
+    Inputs
+        a_rx : [..., M], complex
+    Returns
+        u : [..., M], complex, unit norm
+    """
+    return a_rx / torch.linalg.vector_norm(a_rx, dim=-1, keepdim=True)
+
+
+def clutter_mask(tx_pos: Tensor, rx_pos: Tensor, target_pos: Tensor, user_pos: Tensor) -> Tensor:
+    """Users inside the bistatic ellipsoid through the target (SPEC §5).
+
+    c is clutter  <=>  |L_tx - L_c| + |L_c - L_rx| <= |L_tx - L_t| + |L_t - L_rx|
+
+    Its trace on the ground is the paper's ellipse with the two UAVs as foci through the target.
+
+    Inputs
+        tx_pos, rx_pos, target_pos : [..., 3], metres
+        user_pos : [..., K, 3], metres
+    Returns
+        mask : [..., K], bool
+    """
+    d_u = torch.linalg.vector_norm(
+        user_pos - tx_pos.unsqueeze(-2), dim=-1
+    ) + torch.linalg.vector_norm(user_pos - rx_pos.unsqueeze(-2), dim=-1)
+    d_t = torch.linalg.vector_norm(target_pos - tx_pos, dim=-1) + torch.linalg.vector_norm(
+        target_pos - rx_pos, dim=-1
+    )
+    return d_u <= d_t.unsqueeze(-1)
+
+
+def sensing_sinr(
+    H_t: Tensor,
+    H_c: Tensor,
+    mask: Tensor,
+    u: Tensor,
+    w: Tensor,
+    power: Tensor,
+    noise: float,
+) -> Tensor:
+    """Sensing SINR of one target, eq. (16), SPEC §5.
+
+    Gamma = p |u^H H w|^2 / (sum_{c in clutter} p |u^H H_c w|^2 + sigma_s^2)
+
+    Inputs
+        H_t : [..., M, M], complex, target channel (`sensing_channel`)
+        H_c : [..., C, M, M], complex, channel through each candidate clutter user
+        mask : [..., C], bool, which candidates are inside the ellipsoid (`clutter_mask`)
+        u : [..., M], complex, unit receive beam (`receive_beam`)
+        w : [..., M], complex, unit transmit beam
+        power : [...], watts
+        noise : float, watts, sigma_s^2
+    Returns
+        Gamma : [...], linear SINR
+    """
+    uH = u.conj()
+    sig = torch.einsum("...i,...ij,...j->...", uH, H_t, w).abs().square()
+    clut = torch.einsum("...i,...cij,...j->...c", uH, H_c, w).abs().square()
+    clut = (clut * mask.to(clut.dtype)).sum(-1)
+    return power * sig / (power * clut + noise)
+
+
+def _gather_uav(x: Tensor, idx: Tensor, tail: int) -> Tensor:
+    """Pick one UAV per item: x [..., S, N, *tail], idx [..., S] long -> [..., S, *tail]."""
+    lead = torch.broadcast_shapes(x.shape[: x.dim() - 2 - tail], idx.shape[:-1])
+    x = x.expand(*lead, *x.shape[x.dim() - 2 - tail :])
+    idx = idx.expand(*lead, idx.shape[-1])
+    index = idx.reshape(*idx.shape, 1, *([1] * tail)).expand(
+        *idx.shape, 1, *x.shape[x.dim() - tail :]
+    )
+    return torch.gather(x, x.dim() - 1 - tail, index).squeeze(x.dim() - 1 - tail)
+
+
+def target_sensing_sinr(
+    a_t: Tensor,
+    a_u: Tensor,
+    uav_pos: Tensor,
+    target_pos: Tensor,
+    user_pos: Tensor,
+    tx: Tensor,
+    rx: Tensor,
+    w: Tensor,
+    power: Tensor,
+    target_rcs: Tensor | float,
+    clutter_rcs: Tensor,
+    kappa2: float,
+    noise: float,
+) -> tuple[Tensor, Tensor]:
+    """Sensing SINR of every target from the scene, eqs. (14)-(16), SPEC §5.
+
+    For target s with transmitter n = tx_s and receiver j = rx_s: H_s = varrho_s a_{j,s} a_{n,s}^H,
+    u_s = a_{j,s} / |a_{j,s}|, clutter H_c = varrho_c a_{j,c} a_{n,c}^H for the users c inside the
+    ellipsoid of (n, j, s), and Gamma_s from `sensing_sinr`. Clutter phases do not enter: (16)
+    adds clutter powers, so only the RCS (a power) matters.
+
+    Inputs
+        a_t : [..., N, K_s, M], complex, every UAV's steering vector toward every target
+        a_u : [..., N, K_c, M], complex, every UAV's steering vector toward every user
+        uav_pos : [..., N, 3]; target_pos : [..., K_s, 3]; user_pos : [..., K_c, 3], metres
+        tx, rx : [..., K_s], long, transmitter and receiver UAV of each target (tx != rx)
+        w : [..., K_s, M], complex, unit transmit beam of tx_s toward target s
+        power : [..., K_s], watts on that beam
+        target_rcs : [..., K_s] or float, m^2
+        clutter_rcs : [..., K_c], m^2, each user's RCS this slot
+        kappa2 : float; noise : float, watts
+    Returns
+        Gamma : [..., K_s], linear SINR
+        mask : [..., K_s, K_c], bool, clutter users of each target
+    """
+    K_s = target_pos.shape[-2]
+    d_t = distance(uav_pos, target_pos).transpose(-1, -2)  # [..., K_s, N]
+    d_u = distance(uav_pos, user_pos)  # [..., N, K_c]
+    a_t_s = a_t.transpose(-2, -3)  # [..., K_s, N, M]
+    a_u_s = a_u.unsqueeze(-4).expand(*a_u.shape[:-3], K_s, *a_u.shape[-3:])  # [..., K_s, N, K_c, M]
+    d_u_s = d_u.unsqueeze(-3).expand(*d_u.shape[:-2], K_s, *d_u.shape[-2:])  # [..., K_s, N, K_c]
+    pos_s = uav_pos.unsqueeze(-3).expand(*uav_pos.shape[:-2], K_s, *uav_pos.shape[-2:])
+    a_tx_t, a_rx_t = _gather_uav(a_t_s, tx, 1), _gather_uav(a_t_s, rx, 1)  # [..., K_s, M]
+    d_tx_t, d_rx_t = _gather_uav(d_t, tx, 0), _gather_uav(d_t, rx, 0)  # [..., K_s]
+    a_tx_c, a_rx_c = _gather_uav(a_u_s, tx, 2), _gather_uav(a_u_s, rx, 2)  # [..., K_s, K_c, M]
+    d_tx_c, d_rx_c = _gather_uav(d_u_s, tx, 1), _gather_uav(d_u_s, rx, 1)  # [..., K_s, K_c]
+    tx_pos, rx_pos = _gather_uav(pos_s, tx, 1), _gather_uav(pos_s, rx, 1)  # [..., K_s, 3]
+
+    H_t = sensing_channel(bistatic_gain(d_tx_t, d_rx_t, target_rcs, kappa2), a_rx_t, a_tx_t)
+    H_c = sensing_channel(
+        bistatic_gain(d_tx_c, d_rx_c, clutter_rcs.unsqueeze(-2), kappa2), a_rx_c, a_tx_c
+    )
+    mask = clutter_mask(tx_pos, rx_pos, target_pos, user_pos.unsqueeze(-3))
+    gamma = sensing_sinr(H_t, H_c, mask, receive_beam(a_rx_t), w, power, noise)
+    return gamma, mask
+
+
+def select_receiver(
+    tx: Tensor,
+    uav_pos: Tensor,
+    target_pos: Tensor,
+    cluster_load: Tensor,
+    shared: Tensor,
+) -> Tensor:
+    """Receiver UAV j != n of each target's bistatic pair (Section II-D, SPEC §5).
+
+    If some UAVs other than n share a cluster with another UAV, j is the one of them closest to
+    the target; otherwise j is the UAV other than n whose assigned cluster has the fewest users,
+    ties to the one closest to the target. Without clustering (all loads 0, none shared) this is
+    the UAV other than n closest to the target.
+
+    Inputs
+        tx : [..., K_s], long, transmitter (the target's associated UAV)
+        uav_pos : [..., N, 3]; target_pos : [..., K_s, 3], metres
+        cluster_load : [..., N], users in each UAV's assigned cluster (0 if none)
+        shared : [..., N], bool, the UAV's cluster is also assigned to another UAV
+    Returns
+        rx : [..., K_s], long
+    """
+    N = uav_pos.shape[-2]
+    if N < 2:
+        raise ValueError("uav_pos: bistatic sensing needs at least 2 UAVs")
+    d = distance(uav_pos, target_pos).transpose(-1, -2)  # [..., K_s, N]
+    not_tx = torch.arange(N, device=tx.device) != tx.unsqueeze(-1)  # [..., K_s, N]
+    pref = shared.unsqueeze(-2) & not_tx
+    use_shared = pref.any(-1, keepdim=True)
+    load = cluster_load.to(d.dtype).unsqueeze(-2)
+    scale = d.amax(dim=-1, keepdim=True) + 1.0  # distance never outweighs one user of load
+    cost = torch.where(use_shared, d, load * scale + d)
+    allowed = torch.where(use_shared, pref, not_tx)
+    cost = cost.masked_fill(~allowed, torch.inf)
+    return cost.argmin(dim=-1)

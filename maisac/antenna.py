@@ -69,7 +69,8 @@ def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
     a = R[..., :, 2]  # R l with l = e_z
     P = -u[..., 2]
     Q = torch.linalg.cross(a, u, dim=-1)[..., 2]
-    return torch.atan2(P, Q)
+    level = (P == 0) & (Q == 0)  # no tilt to undo; atan2(-0., -0.) would give -pi
+    return torch.where(level, torch.zeros_like(P), torch.atan2(P, Q))
 
 
 def array_axis(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import numbers
 import os
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -198,6 +199,12 @@ class ScenarioConfig:
                 continue
             if isinstance(value, bool):
                 raise ValueError(f"{name}: must be a number, got bool {value!r}")
+            if isinstance(value, numbers.Integral):
+                value = int(value)  # numpy integers from sweeps are fine
+                object.__setattr__(self, name, value)
+            elif isinstance(value, numbers.Real):
+                value = float(value)
+                object.__setattr__(self, name, value)
             if name in _INT_FIELDS or name in _OPTIONAL_INT_FIELDS:
                 if isinstance(value, float) and value.is_integer():
                     object.__setattr__(self, name, int(value))  # 9.0 from JSON is 9

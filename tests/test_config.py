@@ -1,0 +1,347 @@
+"""ScenarioConfig: SPEC §1 defaults, derived values, refusals, round trips.
+
+Expected numbers are written out from SPEC §1 (and paper Table I), not read back from the code.
+"""
+
+import dataclasses
+import json
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from maisac.config import (
+    ScenarioConfig,
+    db_to_lin,
+    dbm_to_watt,
+    lin_to_db,
+    watt_to_dbm,
+)
+
+# ---------------------------------------------------------------------------- defaults (SPEC §1)
+
+SPEC_DEFAULTS = {
+    "area_m": 500.0,
+    "n_uav": 3,
+    "z_min_m": 80.0,
+    "z_max_m": 120.0,
+    "v_max_m": 4.0,
+    "d0_m": 20.0,
+    "p_max_dbm": 30.0,
+    "k_users": 9,
+    "k_targets": 3,
+    "user_speed_max": 0.8,
+    "user_resample_slots": 10,
+    "user_layout": "hotspots",
+    "n_hotspots": 3,
+    "hotspot_sigma_m": 40.0,
+    "n_antennas": 4,
+    "d_off_m": 0.625,
+    "d_min_m": 0.0625,
+    "carrier_hz": 2.4e9,
+    "bandwidth_hz": 20e6,
+    "noise_dbm": -110.0,
+    "noise_psd_dbm_hz": None,
+    "target_rcs_m2": 10.0,
+    "clutter_rcs_mean_m2": 1.0,
+    "gamma_thr_db": 10.0,
+    "attitude_std_deg": 3.0,
+    "iota_rad": 0.0,
+    "episode_slots": 200,
+    "recluster_slots": 10,
+    "hdbscan_min_cluster_size": 2,
+    "hdbscan_min_samples": 2,
+    "f1": 1.0,
+    "f_col": 5.0,
+    "f2": 1.0,
+    "sensing_ratio_cap": 10.0,
+    "scheme": "proposed",
+    "circle_radius_m": 150.0,
+    "circle_height_m": 100.0,
+}
+
+
+@pytest.mark.parametrize("name, expected", sorted(SPEC_DEFAULTS.items()))
+def test_default_field_matches_spec(name, expected):
+    value = getattr(ScenarioConfig(), name)
+    assert value == expected
+    assert type(value) is type(expected)
+
+
+def test_derived_defaults_match_spec():
+    cfg = ScenarioConfig()
+    assert cfg.wavelength_m == pytest.approx(0.125, rel=1e-12)
+    # beta_0 = (lambda / 4 pi)^2 = -40.05 dB (SPEC §1).
+    assert cfg.beta0 == pytest.approx((0.125 / (4 * math.pi)) ** 2, rel=1e-12)
+    assert 10 * math.log10(cfg.beta0) == pytest.approx(-40.05, abs=0.005)
+    # kappa^2 = lambda^2 / (4 pi)^3, the bistatic radar equation's constant.
+    assert cfg.kappa2 == pytest.approx(0.125**2 / (4 * math.pi) ** 3, rel=1e-12)
+    assert cfg.p_max_w == pytest.approx(1.0, rel=1e-12)  # 30 dBm
+    assert cfg.noise_w == pytest.approx(1e-14, rel=1e-12)  # -110 dBm total
+    assert cfg.xi == 6  # ceil(12 / 3) + 2
+    assert isinstance(cfg.xi, int)
+    assert cfg.hdbscan_epsilon_m == pytest.approx(50.0)
+    assert cfg.gamma_thr == pytest.approx(10.0)
+    assert cfg.repulsion_range_m == pytest.approx(80.0)  # 4 D_0
+
+
+def test_xi_rounds_up():
+    # ceil((10 + 3) / 3) + 2 = 5 + 2 = 7
+    assert ScenarioConfig(k_users=10).xi == 7
+    assert ScenarioConfig(max_load=9).xi == 9
+
+
+def test_noise_psd_alternative_is_psd_times_bandwidth():
+    # Table I read literally: -110 dBm/Hz over 20 MHz = -110 + 73.01 = -36.99 dBm = 2e-7 W.
+    cfg = ScenarioConfig(noise_psd_dbm_hz=-110.0)
+    assert cfg.noise_w == pytest.approx(1e-14 * 20e6, rel=1e-12)
+    assert watt_to_dbm(cfg.noise_w) == pytest.approx(-37.0, abs=0.02)
+
+
+def test_beta0_and_kappa2_overrides():
+    cfg = ScenarioConfig(beta0_db=-30.0, kappa2_db=-50.0)
+    assert cfg.beta0 == pytest.approx(1e-3)
+    assert cfg.kappa2 == pytest.approx(1e-5)
+
+
+def test_wavelength_follows_carrier():
+    assert ScenarioConfig(carrier_hz=3e9).wavelength_m == pytest.approx(0.1)
+
+
+def test_unit_conversions():
+    assert db_to_lin(10.0) == pytest.approx(10.0)
+    assert db_to_lin(-30.0) == pytest.approx(1e-3)
+    assert lin_to_db(100.0) == pytest.approx(20.0)
+    assert lin_to_db(0.0) == -math.inf
+    assert dbm_to_watt(30.0) == pytest.approx(1.0)
+    assert dbm_to_watt(-110.0) == pytest.approx(1e-14)
+    assert watt_to_dbm(1e-3) == pytest.approx(0.0, abs=1e-12)
+    assert watt_to_dbm(dbm_to_watt(-37.5)) == pytest.approx(-37.5)
+
+
+# ---------------------------------------------------------------------------- valid edge cases
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"k_users": 0},
+        {"k_targets": 0},
+        {"k_users": 0, "k_targets": 0},
+        {"n_uav": 2},
+        {"n_antennas": 1},
+        # (M - 1) D_min = 2 D_off exactly: the antennas fill the rail, still feasible.
+        {"n_antennas": 21},
+        {"z_min_m": 100.0, "z_max_m": 100.0},
+        {"max_load": 4},  # 4 * 3 = 12 = K_c + K_s exactly
+    ],
+)
+def test_valid_edge_configs_are_accepted(changes):
+    cfg = ScenarioConfig(**changes)
+    for name, value in changes.items():
+        assert getattr(cfg, name) == value
+
+
+def test_integral_float_for_int_field_becomes_int():
+    cfg = ScenarioConfig(n_uav=4.0, k_users=12.0)
+    assert cfg.n_uav == 4 and type(cfg.n_uav) is int
+    assert cfg.k_users == 12 and type(cfg.k_users) is int
+
+
+def test_int_for_float_field_becomes_float():
+    cfg = ScenarioConfig(area_m=400, p_max_dbm=20)
+    assert cfg.area_m == 400.0 and type(cfg.area_m) is float
+    assert type(cfg.p_max_dbm) is float
+
+
+def test_config_is_frozen():
+    cfg = ScenarioConfig()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.n_uav = 5
+
+
+# ---------------------------------------------------------------------------- refusals (SPEC §1)
+
+NAN, INF = float("nan"), float("inf")
+
+REFUSALS = [
+    # the rules SPEC §1 lists
+    ({"n_antennas": 22}, "d_min_m"),  # 21 * 0.0625 = 1.3125 > 2 * 0.625
+    ({"d_off_m": 0.09}, "d_min_m"),  # 3 * 0.0625 = 0.1875 > 0.18
+    ({"z_min_m": 100.0, "z_max_m": 90.0}, "z_max_m"),
+    ({"n_uav": 1}, "n_uav"),
+    ({"n_uav": 0}, "n_uav"),
+    ({"n_antennas": 0}, "n_antennas"),
+    ({"k_users": -1}, "k_users"),
+    ({"k_targets": -2}, "k_targets"),
+    ({"max_load": 3}, "max_load"),  # 3 * 3 = 9 < 12
+    ({"max_load": 0}, "max_load"),
+    # NaN and infinities
+    ({"area_m": NAN}, "area_m"),
+    ({"p_max_dbm": NAN}, "p_max_dbm"),
+    ({"noise_dbm": INF}, "noise_dbm"),
+    ({"carrier_hz": -INF}, "carrier_hz"),
+    ({"noise_psd_dbm_hz": NAN}, "noise_psd_dbm_hz"),
+    ({"beta0_db": INF}, "beta0_db"),
+    ({"n_uav": NAN}, "n_uav"),
+    ({"k_users": INF}, "k_users"),
+    # wrong types
+    ({"area_m": "500"}, "area_m"),
+    ({"area_m": None}, "area_m"),
+    ({"n_uav": "3"}, "n_uav"),
+    ({"p_max_dbm": True}, "p_max_dbm"),
+    ({"n_antennas": True}, "n_antennas"),
+    ({"n_antennas": 9.5}, "n_antennas"),
+    ({"k_users": 9.5}, "k_users"),
+    ({"max_load": 2.5}, "max_load"),
+    ({"noise_psd_dbm_hz": "x"}, "noise_psd_dbm_hz"),
+    ({"scheme": 3}, "scheme"),
+    ({"user_layout": None}, "user_layout"),
+    ({"extra": []}, "extra"),
+    # nonsensical values
+    ({"scheme": "scheme9"}, "scheme"),
+    ({"user_layout": "grid"}, "user_layout"),
+    ({"area_m": 0.0}, "area_m"),
+    ({"bandwidth_hz": 0.0}, "bandwidth_hz"),
+    ({"carrier_hz": -2.4e9}, "carrier_hz"),
+    ({"d_min_m": 0.0}, "d_min_m"),
+    ({"d_off_m": -0.1}, "d_off_m"),
+    ({"z_min_m": 0.0}, "z_min_m"),
+    ({"v_max_m": 0.0}, "v_max_m"),
+    ({"target_rcs_m2": 0.0}, "target_rcs_m2"),
+    ({"circle_height_m": 130.0}, "circle_height_m"),
+    ({"circle_radius_m": 300.0}, "circle_radius_m"),
+]
+
+
+@pytest.mark.parametrize("changes, field_name", REFUSALS, ids=lambda x: str(x))
+def test_invalid_config_raises_value_error_naming_the_field(changes, field_name):
+    with pytest.raises(ValueError, match=field_name):
+        ScenarioConfig(**changes)
+
+
+def test_refusal_states_the_rule():
+    with pytest.raises(ValueError, match=r"d_min_m.*2 \* d_off_m"):
+        ScenarioConfig(n_antennas=22)
+    with pytest.raises(ValueError, match=r"max_load.*k_users \+ k_targets"):
+        ScenarioConfig(max_load=3)
+    with pytest.raises(ValueError, match=r"n_uav.*>= 2"):
+        ScenarioConfig(n_uav=1)
+    with pytest.raises(ValueError, match=r"z_max_m.*z_min_m"):
+        ScenarioConfig(z_min_m=100.0, z_max_m=90.0)
+
+
+# ---------------------------------------------------------------------------- round trips
+
+NON_DEFAULT = {
+    "n_uav": 4,
+    "k_users": 12,
+    "k_targets": 0,
+    "n_antennas": 8,
+    "p_max_dbm": 27.5,
+    "noise_psd_dbm_hz": -174.0,
+    "beta0_db": -41.25,
+    "max_load": 5,
+    "scheme": "scheme3",
+    "user_layout": "uniform",
+    "gamma_thr_db": 0.1,
+    "extra": {"label": "fig7", "seed": 3},
+}
+
+
+@pytest.mark.parametrize("cfg", [ScenarioConfig(), ScenarioConfig(**NON_DEFAULT)])
+def test_dict_round_trip(cfg):
+    data = cfg.to_dict()
+    json.dumps(data)  # plain, JSON-serialisable
+    back = ScenarioConfig.from_dict(data)
+    assert back == cfg
+    assert back.extra == cfg.extra
+    assert back.to_dict() == data
+
+
+@pytest.mark.parametrize("cfg", [ScenarioConfig(), ScenarioConfig(**NON_DEFAULT)])
+def test_json_text_round_trip(cfg):
+    text = cfg.to_json()
+    back = ScenarioConfig.from_json(text)
+    assert back == cfg
+    assert back.extra == cfg.extra
+
+
+def test_json_file_round_trip(tmp_path):
+    cfg = ScenarioConfig(**NON_DEFAULT)
+    path = tmp_path / "cfg.json"
+    text = cfg.to_json(path)
+    assert json.loads(path.read_text()) == json.loads(text) == cfg.to_dict()
+    assert ScenarioConfig.from_json(path) == cfg  # a Path
+    assert ScenarioConfig.from_json(str(path)) == cfg  # a str path
+    assert ScenarioConfig.from_json(str(path)).extra == cfg.extra
+
+
+def test_partial_dict_uses_defaults():
+    cfg = ScenarioConfig.from_dict({"k_users": 15})
+    assert cfg == ScenarioConfig(k_users=15)
+
+
+def test_json_integral_floats_are_ints():
+    cfg = ScenarioConfig.from_json('{"n_uav": 4.0, "k_users": 6.0}')
+    assert type(cfg.n_uav) is int and cfg.n_uav == 4
+
+
+@given(
+    p_max_dbm=st.floats(-10, 40),
+    noise_dbm=st.floats(-130, -60),
+    k_users=st.integers(0, 30),
+    n_antennas=st.integers(1, 8),
+    iota=st.floats(-math.pi, math.pi),
+)
+def test_json_round_trip_property(p_max_dbm, noise_dbm, k_users, n_antennas, iota):
+    cfg = ScenarioConfig(
+        p_max_dbm=p_max_dbm,
+        noise_dbm=noise_dbm,
+        k_users=k_users,
+        n_antennas=n_antennas,
+        iota_rad=iota,
+    )
+    assert ScenarioConfig.from_json(cfg.to_json()) == cfg
+
+
+def test_unknown_keys_are_refused():
+    with pytest.raises(ValueError, match="n_uavs"):
+        ScenarioConfig.from_dict({"n_uavs": 3})
+    with pytest.raises(ValueError, match="bogus"):
+        ScenarioConfig.from_json('{"k_users": 9, "bogus": 1}')
+    with pytest.raises(ValueError, match="n_uavs"):
+        ScenarioConfig().replace(n_uavs=3)
+
+
+def test_from_dict_refuses_a_non_dict():
+    with pytest.raises(ValueError):
+        ScenarioConfig.from_dict([("n_uav", 3)])
+
+
+def test_from_dict_validates():
+    with pytest.raises(ValueError, match="n_uav"):
+        ScenarioConfig.from_dict({"n_uav": 1})
+
+
+def test_replace_changes_one_field_and_validates():
+    cfg = ScenarioConfig()
+    new = cfg.replace(k_users=12, n_antennas=6)
+    assert new.k_users == 12 and new.n_antennas == 6
+    assert cfg.k_users == 9 and cfg.n_antennas == 4  # original untouched
+    assert new == ScenarioConfig(k_users=12, n_antennas=6)
+    assert new.xi == 7  # derived values follow: ceil(15 / 3) + 2
+    with pytest.raises(ValueError, match="n_uav"):
+        cfg.replace(n_uav=1)
+    with pytest.raises(ValueError, match="n_antennas"):
+        cfg.replace(n_antennas=2.5)
+
+
+def test_numpy_scalars_are_accepted_as_plain_numbers():
+    import numpy as np
+
+    cfg = ScenarioConfig(k_users=np.int64(12), p_max_dbm=np.float32(20.0))
+    assert cfg.k_users == 12 and type(cfg.k_users) is int
+    assert cfg.p_max_dbm == 20.0 and type(cfg.p_max_dbm) is float
+    assert ScenarioConfig.from_json(cfg.to_json()) == cfg

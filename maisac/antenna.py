@@ -16,6 +16,7 @@ __all__ = [
     "rotation_matrix",
     "compensation_angle",
     "array_axis",
+    "COMPENSATIONS",
     "cos_steering",
     "steering_vector",
     "fa_positions",
@@ -73,24 +74,39 @@ def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
     return torch.where(level, torch.zeros_like(P), torch.atan2(P, Q))
 
 
-def array_axis(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
+COMPENSATIONS = ("body_normal", "level")
+"""How `array_axis` levels the array: SPEC §3's rotation about the body normal, or projection."""
+
+
+def array_axis(R: Tensor, iota: Tensor | float = 0.0, mode: str = "body_normal") -> Tensor:
     """Compensated array direction u' after the rotation mu of eq. (5) (SPEC §3, Reading).
 
-    u = R v,  a = R l,  u' = u cos mu + (a x u) sin mu   (Rodrigues, u perpendicular to a)
+    mode "body_normal" (SPEC §3, the default):
+        u = R v,  a = R l,  u' = u cos mu + (a x u) sin mu   (Rodrigues, u perpendicular to a)
+    mode "level" (an alternative Reading, not SPEC's):
+        u' = (u_x, u_y, 0) / |(u_x, u_y)|   (R v projected on the ground plane)
 
-    u' is a unit vector with u'_z = 0 for any attitude: the array lies in a plane parallel to the
-    ground, which is what (5) is for. Note that rotating about the body normal a can only reach
-    the horizontal direction(s) of the tilted body plane, so under small random attitude the
-    azimuth of u' is that of the tilt (about atan2(pitch, roll) for iota = 0), not iota.
+    Both give a unit u' with u'_z = 0 for any attitude within +-60 deg: the array lies in a plane
+    parallel to the ground, which is what (5) is for. Rotating about the body normal a can only
+    reach the level line of the tilted body plane, so under small random attitude the azimuth of
+    the "body_normal" axis follows the tilt (about atan2(pitch, roll) for iota = 0) rather than
+    iota: the array points in an almost uniformly random horizontal direction each slot. "level"
+    keeps it within a few degrees of iota.
 
     Inputs
         R : [..., 3, 3], real
         iota : [...] or float, radians
+        mode : "body_normal" or "level"
     Returns
         axis : [..., 3], unit, horizontal
     """
     v = _hover_axis(iota, R)
     u = (R @ v.unsqueeze(-1)).squeeze(-1)
+    if mode == "level":
+        flat = u * torch.tensor([1.0, 1.0, 0.0], dtype=u.dtype, device=u.device)
+        return flat / torch.linalg.vector_norm(flat, dim=-1, keepdim=True)
+    if mode != "body_normal":
+        raise ValueError(f"mode: must be one of {COMPENSATIONS}, got {mode!r}")
     a = R[..., :, 2]
     mu = compensation_angle(R, iota).unsqueeze(-1)
     return u * torch.cos(mu) + torch.linalg.cross(a, u, dim=-1) * torch.sin(mu)

@@ -71,7 +71,7 @@ _INT_FIELDS = {
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
-_STR_FIELDS = {"scheme", "user_layout"}
+_STR_FIELDS = {"scheme", "user_layout", "array_compensation"}
 
 
 @dataclass(frozen=True)
@@ -136,6 +136,9 @@ class ScenarioConfig:
     """Standard deviation of roll, pitch and yaw, each drawn N(0, std^2) every slot (Reading)."""
     iota_rad: float = 0.0
     """iota_n, array azimuth when hovering (eq. 5) (Reading)."""
+    array_compensation: str = "body_normal"
+    """'body_normal' (SPEC §3: rotate by mu about the body normal) or 'level' (project R v on the
+    ground; an alternative Reading that keeps the azimuth near iota), see `antenna.array_axis`."""
 
     # --- ground entities and mobility (Table I; Readings) ---
     k_users: int = 9
@@ -231,6 +234,11 @@ class ScenarioConfig:
 
         need(self.scheme in SCHEMES, "scheme", f"must be one of {SCHEMES}")
         need(self.user_layout in USER_LAYOUTS, "user_layout", f"must be one of {USER_LAYOUTS}")
+        need(
+            self.array_compensation in ("body_normal", "level"),
+            "array_compensation",
+            "must be 'body_normal' or 'level'",
+        )
         need(self.area_m > 0, "area_m", "must be > 0")
         need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")
         need(self.z_min_m > 0, "z_min_m", "must be > 0 (UAVs fly above the ground)")

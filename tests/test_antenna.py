@@ -385,3 +385,25 @@ def test_ma_positions_dtype_and_gradient(dtype):
     assert r.dtype == dtype
     r.sum().backward()
     assert act.grad is not None and torch.all(act.grad > 0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    roll=st.floats(-math.pi / 3, math.pi / 3),
+    pitch=st.floats(-math.pi / 3, math.pi / 3),
+    yaw=st.floats(-math.pi, math.pi),
+    iota=st.floats(-math.pi, math.pi),
+)
+def test_level_compensation_is_the_ground_projection_of_R_v(roll, pitch, yaw, iota):
+    """The alternative Reading: u' = R v projected on the ground, normalised."""
+    R = rotation_matrix(t64(roll), t64(pitch), t64(yaw))
+    ax = array_axis(R, iota, mode="level").numpy()
+    u = Rotation.from_euler("ZYX", [yaw, pitch, roll]).apply([math.cos(iota), math.sin(iota), 0])
+    want = np.array([u[0], u[1], 0.0]) / np.hypot(u[0], u[1])
+    np.testing.assert_allclose(ax, want, atol=1e-12)
+
+
+def test_unknown_compensation_mode_is_refused():
+    R = rotation_matrix(t64(0.0), t64(0.0), t64(0.0))
+    with pytest.raises(ValueError, match="mode"):
+        array_axis(R, 0.0, mode="gimbal")

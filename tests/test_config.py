@@ -345,3 +345,10 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
     assert cfg.k_users == 12 and type(cfg.k_users) is int
     assert cfg.p_max_dbm == 20.0 and type(cfg.p_max_dbm) is float
     assert ScenarioConfig.from_json(cfg.to_json()) == cfg
+
+
+def test_array_compensation_reading_is_validated():
+    assert ScenarioConfig().array_compensation == "body_normal"
+    assert ScenarioConfig(array_compensation="level").array_compensation == "level"
+    with pytest.raises(ValueError, match="array_compensation"):
+        ScenarioConfig(array_compensation="gimbal")

@@ -1,0 +1,70 @@
+"""Environment steps per second: single `MAISACEnv` vs the batched `MAISACVectorEnv`.
+
+Prints steps/s (environment-steps, i.e. B per batched call) at B = 1, 64, 256, with
+re-clustering every T_c = 10 slots (the default) and without it (T_c = T: clustering only at
+reset, outside the timed loop), and the ratio to the single environment. Target (issue 4):
+batched B = 256 at least 20x the single environment, and re-clustering not dominating a step.
+
+    python benchmarks/bench_env.py [--threads 1] [--steps 60] [--dtype float64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from maisac.config import ScenarioConfig
+from maisac.env import MAISACEnv, MAISACVectorEnv
+
+
+def time_single(cfg: ScenarioConfig, steps: int, dtype) -> float:
+    env = MAISACEnv(cfg, dtype=dtype)
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, np.float32)
+    for _ in range(3):
+        env.step(a)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(a)
+    return steps / (time.perf_counter() - t0)
+
+
+def time_vector(cfg: ScenarioConfig, B: int, steps: int, dtype) -> float:
+    env = MAISACVectorEnv(B, cfg, dtype=dtype)
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, np.float32)
+    for _ in range(3):
+        env.step(a)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(a)
+    return B * steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--steps", type=int, default=60, help="timed steps per measurement")
+    p.add_argument("--dtype", choices=["float32", "float64"], default="float64")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    dtype = getattr(torch, args.dtype)
+    T = args.steps + 10  # no truncation inside the timed loop
+    print(
+        f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, default scenario"
+    )
+    print(f"{'setting':<28}{'steps/s':>12}{'x single':>10}")
+    for label, tc in (("with re-clustering (T_c=10)", 10), ("without re-clustering", T)):
+        cfg = ScenarioConfig(episode_slots=T, recluster_slots=tc)
+        single = time_single(cfg, args.steps, dtype)
+        print(f"single, {label:<20}{single:>12.0f}{1.0:>10.1f}")
+        for B in (1, 64, 256):
+            sps = time_vector(cfg, B, max(10, args.steps // 4 if B >= 64 else args.steps), dtype)
+            print(f"B={B:<4} {label:<20}{sps:>12.0f}{sps / single:>10.1f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,685 @@
+"""The paper's decision process (eqs. 18-20, SPEC §7-8) as Gymnasium environments.
+
+`MAISACEnv` is one scenario (a `gymnasium.Env`, registered as ``maisac/MAISAC-v0``);
+`MAISACVectorEnv` steps B independent copies with one set of tensor operations (a
+`gymnasium.vector.VectorEnv`, registered as a vector entry point of the same id). Both run the same
+`ScenarioCore`, so copy b of a vector environment seeded ``s`` equals a single environment seeded
+``s + b``. Every equation comes from `maisac.antenna`, `maisac.channel`, `maisac.sensing` and
+`maisac.assoc`; nothing here computes physics of its own.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from torch import Tensor
+
+from maisac.antenna import (
+    array_axis,
+    cos_steering,
+    fa_positions,
+    ma_positions,
+    rotation_matrix,
+    steering_vector,
+)
+from maisac.assoc import AssocResult, guidance_forces, make_associator
+from maisac.channel import channel, comm_sinr, distance, rate, split_power
+from maisac.config import ScenarioConfig
+from maisac.sensing import select_receiver, target_sensing_sinr
+
+__all__ = ["MAISACEnv", "MAISACVectorEnv", "ScenarioCore", "ActionLayout", "ENV_ID"]
+
+ENV_ID = "maisac/MAISAC-v0"
+
+
+# ---------------------------------------------------------------------------------------------
+# Action layout (19)
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ActionLayout:
+    """Where each part of the flat action vector lives (eq. 19, SPEC §7).
+
+    Per UAV, in this order: velocity (3), antenna positions (M), then xi service slots, each a
+    beam (2M reals: M real parts then M imaginary parts) and a power logit (1). UAV blocks follow
+    each other: the action has N * (3 + M + xi (2M + 1)) entries.
+    """
+
+    n_uav: int
+    n_antennas: int
+    xi: int
+
+    @property
+    def per_uav(self) -> int:
+        return 3 + self.n_antennas + self.xi * (2 * self.n_antennas + 1)
+
+    @property
+    def size(self) -> int:
+        return self.n_uav * self.per_uav
+
+    def split(self, action: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """[..., size] -> velocity [..., N, 3], antennas [..., N, M], beams complex
+        [..., N, xi, M] (not yet normalised), logits [..., N, xi]."""
+        M, xi = self.n_antennas, self.xi
+        a = action.reshape(*action.shape[:-1], self.n_uav, self.per_uav)
+        vel = a[..., :3]
+        ant = a[..., 3 : 3 + M]
+        slots = a[..., 3 + M :].reshape(*a.shape[:-1], xi, 2 * M + 1)
+        beams = torch.complex(slots[..., :M], slots[..., M : 2 * M])
+        logits = slots[..., 2 * M]
+        return vel, ant, beams, logits
+
+    def join(self, vel: Tensor, ant: Tensor, beams: Tensor, logits: Tensor) -> Tensor:
+        """Inverse of `split`: beams complex [..., N, xi, M] -> flat [..., size]."""
+        slots = torch.cat([beams.real, beams.imag, logits.unsqueeze(-1)], dim=-1)
+        flat = torch.cat([vel, ant, slots.flatten(-2)], dim=-1)
+        return flat.flatten(-2)
+
+
+# ---------------------------------------------------------------------------------------------
+# The batched scenario
+# ---------------------------------------------------------------------------------------------
+class ScenarioCore:
+    """State and dynamics of B independent copies of one scenario, stepped with tensor ops.
+
+    Each copy b owns a numpy Generator; at reset it draws its initial layout and the whole
+    episode's randomness (attitudes, clutter RCS, mobility resamples), so that stepping needs no
+    per-copy Python work and copy b depends only on its own generator.
+    """
+
+    def __init__(self, config: ScenarioConfig, num_envs: int, dtype: torch.dtype = torch.float64):
+        if num_envs < 1:
+            raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype: must be torch.float32 or torch.float64, got {dtype}")
+        self.cfg = config
+        self.B = num_envs
+        self.dtype = dtype
+        self.layout = ActionLayout(config.n_uav, config.n_antennas, config.xi)
+        self.associator = make_associator(config)
+        self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
+        # Observation size: see MAISACEnv's docstring table.
+        N, Kc, Ks, M = config.n_uav, config.k_users, config.k_targets, config.n_antennas
+        self.obs_size = (
+            2 * N * Kc * M + 2 * N * Ks * M + 3 * N + 2 * Kc + 2 * Ks + N * M
+            + N * (Ks + Kc) + 3 * N + 2 * N + 1
+        )  # fmt: skip
+        self.t = 0
+        self._ready = False
+
+    # ------------------------------------------------------------------ reset
+    def _draw_episode(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """One copy's initial layout and episode randomness, drawn in a fixed order."""
+        cfg = self.cfg
+        N, Kc, Ks, T, A = cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.episode_slots, cfg.area_m
+        # UAVs: uniform in the flight box, at least D_0 apart (rejection), or on the circle.
+        if cfg.fixed_trajectory:
+            uav = self._circle(0, 1)[0].numpy()
+        else:
+            uav = np.empty((N, 3))
+            for n in range(N):
+                for _ in range(10_000):
+                    cand = np.array(
+                        [
+                            rng.uniform(0, A),
+                            rng.uniform(0, A),
+                            rng.uniform(cfg.z_min_m, cfg.z_max_m),
+                        ]
+                    )
+                    if n == 0 or np.min(np.linalg.norm(uav[:n] - cand, axis=1)) >= cfg.d0_m:
+                        break
+                uav[n] = cand
+        # Users: Gaussian hotspots (or uniform); targets uniform (Reading).
+        users = np.zeros((Kc, 3))
+        if cfg.user_layout == "hotspots":
+            centres = rng.uniform(0, A, size=(cfg.n_hotspots, 2))
+            which = rng.integers(0, cfg.n_hotspots, size=Kc)
+            users[:, :2] = np.clip(
+                centres[which] + rng.normal(0, cfg.hotspot_sigma_m, (Kc, 2)), 0, A
+            )
+        else:
+            users[:, :2] = rng.uniform(0, A, size=(Kc, 2))
+        targets = np.zeros((Ks, 3))
+        targets[:, :2] = rng.uniform(0, A, size=(Ks, 2))
+        n_resample = T // cfg.user_resample_slots + 1
+        std = math.radians(cfg.attitude_std_deg)
+        return {
+            "uav": uav,
+            "users": users,
+            "targets": targets,
+            "speed": rng.uniform(0, cfg.user_speed_max, size=(n_resample, Kc + Ks)),
+            "heading": rng.uniform(-math.pi, math.pi, size=(n_resample, Kc + Ks)),
+            "attitude": rng.normal(0.0, std, size=(T + 1, N, 3)),
+            "clutter_rcs": rng.exponential(cfg.clutter_rcs_mean_m2, size=(T + 1, Kc))
+            if cfg.clutter_rcs_mean_m2 > 0
+            else np.zeros((T + 1, Kc)),
+        }
+
+    def reset(self, rngs: list[np.random.Generator], which: np.ndarray | None = None) -> None:
+        """Reset every copy (all copies share the slot counter, so a reset is always global)."""
+        if len(rngs) != self.B:
+            raise ValueError(f"rngs: need {self.B} generators, got {len(rngs)}")
+        draws = [self._draw_episode(rng) for rng in rngs]
+        t = lambda k: torch.as_tensor(np.stack([d[k] for d in draws]), dtype=self.dtype)  # noqa: E731
+        self.uav_pos = t("uav")
+        self.user_pos = t("users")
+        self.target_pos = t("targets")
+        self.speed = t("speed")
+        self.heading = t("heading")
+        self.attitude = t("attitude")
+        self.clutter_rcs = t("clutter_rcs")
+        self.ground_vel = self._velocity(0)
+        self.r = self.fa_r.expand(self.B, self.cfg.n_uav, -1).clone()
+        self.trail_start = self.uav_pos.clone()
+        self.t = 0
+        self.associator.reset()
+        self._ready = True
+        self._update_slot()
+
+    # ------------------------------------------------------------------ dynamics
+    def _circle(self, t: int, B: int) -> Tensor:
+        """Fixed circular trajectory of schemes 3 and 4 at slot t: [B, N, 3] (SPEC §8)."""
+        cfg = self.cfg
+        n = torch.arange(cfg.n_uav, dtype=torch.float64)
+        omega = cfg.v_max_m / cfg.circle_radius_m if cfg.circle_radius_m > 0 else 0.0
+        phase = 2 * math.pi * n / cfg.n_uav + omega * t
+        c = cfg.area_m / 2
+        pos = torch.stack(
+            [
+                c + cfg.circle_radius_m * torch.cos(phase),
+                c + cfg.circle_radius_m * torch.sin(phase),
+                torch.full_like(phase, cfg.circle_height_m),
+            ],
+            dim=-1,
+        )
+        return pos.to(self.dtype).expand(B, -1, -1).clone()
+
+    def _velocity(self, t: int) -> Tensor:
+        """Ground entities' (x, y) velocity from the draw in force at slot t: [B, K_s + K_c, 2]."""
+        i = t // self.cfg.user_resample_slots
+        s, h = self.speed[:, i], self.heading[:, i]
+        return torch.stack([s * torch.cos(h), s * torch.sin(h)], dim=-1)
+
+    def _move_ground(self) -> None:
+        """One slot (1 s) of straight motion, reflected at the area edge (SPEC §1)."""
+        A = self.cfg.area_m
+        Ks = self.cfg.k_targets
+        pos = torch.cat([self.target_pos[..., :2], self.user_pos[..., :2]], dim=-2)
+        vel = self.ground_vel
+        pos = pos + vel
+        low, high = pos < 0, pos > A
+        pos = torch.where(low, -pos, torch.where(high, 2 * A - pos, pos)).clamp(0, A)
+        vel = torch.where(low | high, -vel, vel)
+        self.target_pos = torch.cat([pos[:, :Ks], torch.zeros_like(pos[:, :Ks, :1])], dim=-1)
+        self.user_pos = torch.cat([pos[:, Ks:], torch.zeros_like(pos[:, Ks:, :1])], dim=-1)
+        self.ground_vel = vel
+
+    def _update_slot(self) -> None:
+        """Attitude, compensated axis, association and guidance for the current slot."""
+        att = self.attitude[:, self.t]  # [B, N, 3] roll, pitch, yaw
+        self.R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
+        self.axis = array_axis(self.R, self.cfg.iota_rad, self.cfg.array_compensation)
+        self.assoc: AssocResult = self.associator.step(
+            self.t, self.uav_pos, self.user_pos, self.target_pos
+        )
+
+    # ------------------------------------------------------------------ observation (18)
+    def steering(self, r: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """Steering vectors of every UAV toward users [B,N,Kc,M] and targets [B,N,Ks,M]."""
+        r = self.r if r is None else r
+        lam = self.cfg.wavelength_m
+        a_u = steering_vector(r, cos_steering(self.axis, self.uav_pos, self.user_pos), lam)
+        a_t = steering_vector(r, cos_steering(self.axis, self.uav_pos, self.target_pos), lam)
+        return a_u, a_t
+
+    def user_channels(self, r: Tensor | None = None) -> Tensor:
+        """h of eq. (7) for every UAV and user: [B, N, K_c, M]."""
+        r = self.r if r is None else r
+        cfg = self.cfg
+        return channel(self.uav_pos, self.user_pos, r, self.axis, cfg.wavelength_m, cfg.beta0)
+
+    def observation(self) -> np.ndarray:
+        """The state (18), scaled to order one: [B, obs_size] float32 (table in MAISACEnv)."""
+        cfg = self.cfg
+        A = cfg.area_m
+        h = self.user_channels() * (cfg.z_min_m / math.sqrt(cfg.beta0))  # |h| <= 1
+        _, a_t = self.steering()
+        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
+        F = self.assoc.guidance
+        F = F / (1.0 + torch.linalg.vector_norm(F, dim=-1, keepdim=True))
+        scale = torch.tensor([A, A, cfg.z_max_m], dtype=self.dtype)
+        B = self.B
+        parts = [
+            torch.view_as_real(h).movedim(-1, -4).reshape(B, -1),
+            torch.view_as_real(a_t).movedim(-1, -4).reshape(B, -1),
+            (self.uav_pos / scale).reshape(B, -1),
+            (self.user_pos[..., :2] / A).reshape(B, -1),
+            (self.target_pos[..., :2] / A).reshape(B, -1),
+            (self.r / cfg.d_off_m).reshape(B, -1),
+            alpha.reshape(B, -1).to(self.dtype),
+            F.reshape(B, -1),
+            self.axis[..., :2].reshape(B, -1),
+            torch.full((B, 1), self.t / cfg.episode_slots, dtype=self.dtype),
+        ]
+        # Every part lies in [-1, 1] by construction; the clamp only absorbs rounding.
+        return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).numpy()
+
+    # ------------------------------------------------------------------ one slot
+    def entity_beams(self, beams: Tensor, logits: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Slot i of UAV n serves its i-th served entity (targets first, then users, by index).
+
+        Returns unit beams [B, N, E, M], power in watts [B, N, E] (softmax over occupied slots,
+        `split_power`) and the entity association alpha [B, N, E], with E = K_s + K_c.
+        """
+        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
+        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()  # [B, N, E], < xi by the load cap
+        M = beams.shape[-1]
+        w = torch.gather(beams, -2, slot.unsqueeze(-1).expand(*slot.shape, M))
+        norm = torch.sqrt(w.abs().square().sum(-1, keepdim=True) + 1e-12)
+        w = w / norm
+        lg = torch.gather(logits, -1, slot)
+        p = split_power(lg, alpha, self.cfg.p_max_w)
+        return w, p, alpha
+
+    def evaluate(self, r: Tensor, beams: Tensor, logits: Tensor) -> dict[str, Tensor]:
+        """SINRs, rates and sensing of the current slot for antenna positions r and slot beams."""
+        cfg = self.cfg
+        Ks = cfg.k_targets
+        w, p, alpha = self.entity_beams(beams, logits)
+        a_u, a_t = self.steering(r)
+        h = self.user_channels(r)
+        gamma = comm_sinr(h, w[..., Ks:, :], p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
+        tx = self.assoc.serving_target
+        rx = select_receiver(
+            tx, self.uav_pos, self.target_pos, self.assoc.cluster_load, self.assoc.shared
+        )
+        w_t = torch.gather(
+            w[..., :Ks, :], 1, tx[:, None, :, None].expand(-1, 1, -1, w.shape[-1])
+        ).squeeze(1)
+        p_t = torch.gather(p[..., :Ks], 1, tx[:, None, :]).squeeze(1)
+        Gamma, clutter = target_sensing_sinr(
+            a_t,
+            a_u,
+            self.uav_pos,
+            self.target_pos,
+            self.user_pos,
+            tx,
+            rx,
+            w_t,
+            p_t,
+            cfg.target_rcs_m2,
+            self.clutter_rcs[:, self.t],
+            cfg.kappa2,
+            cfg.noise_w,
+        )
+        return {
+            "user_sinr": gamma,
+            "user_rate": rate(gamma, cfg.bandwidth_hz),
+            "sensing_sinr": Gamma,
+            "receiver": rx,
+            "clutter": clutter,
+            "power": p,
+            "beams": w,
+        }
+
+    def ma_or_fixed(self, ant: Tensor) -> Tensor:
+        """Antenna positions for an antenna action [B, N, M]: `ma_positions` (17c, 17d) for MA
+        schemes; FA schemes keep their fixed layout and ignore the action."""
+        if self.cfg.uses_ma:
+            return ma_positions(ant, self.cfg.d_off_m, self.cfg.d_min_m)
+        return self.r
+
+    def slot_objective(self, out: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """The slot's part of reward (20) that beams, power and antennas control: [B] each.
+
+        se = sum_k log2(1 + gamma_k) (bit/s/Hz) and the sensing penalty
+        f_1 sum_{ks : Gamma_ks < Gamma_thr} min(Gamma_thr / Gamma_ks, cap). Differentiable, so
+        `maisac.optimise` ascends exactly what `step` rewards.
+        """
+        cfg = self.cfg
+        se = torch.log2(1.0 + out["user_sinr"]).sum(-1)
+        Gamma = out["sensing_sinr"]
+        ratio = torch.clamp(cfg.gamma_thr / Gamma.clamp_min(1e-30), max=cfg.sensing_ratio_cap)
+        below = Gamma < cfg.gamma_thr
+        sense_pen = cfg.f1 * torch.where(below, ratio, torch.zeros_like(ratio)).sum(-1)
+        return se, sense_pen
+
+    def step(self, action: Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply one action [B, size] (already validated and clipped): reward of this slot, then
+        flight, ground motion and the next slot's association. Returns obs, reward, truncated,
+        info (arrays with a leading B axis)."""
+        if not self._ready:
+            raise RuntimeError("reset() must be called before step()")
+        cfg = self.cfg
+        vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
+        r = self.ma_or_fixed(ant)
+        out = self.evaluate(r, beams, logits)
+        self.r = r
+
+        se, sense_pen = self.slot_objective(out)
+        Gamma = out["sensing_sinr"]
+        ok = Gamma >= cfg.gamma_thr
+
+        # Flight (17e-17i): learned velocity plus guidance, or the fixed circle.
+        old = self.uav_pos
+        if cfg.fixed_trajectory:
+            new = self._circle(self.t + 1, self.B)
+        else:
+            g = cfg.guidance_gain if cfg.guided else 0.0
+            disp = cfg.v_max_m * (g * self.assoc.guidance + vel)
+            n = torch.linalg.vector_norm(disp, dim=-1, keepdim=True)
+            disp = disp * torch.clamp(cfg.v_max_m / n.clamp_min(1e-12), max=1.0)
+            new = old + disp
+            lo = torch.tensor([0.0, 0.0, cfg.z_min_m], dtype=self.dtype)
+            hi = torch.tensor([cfg.area_m, cfg.area_m, cfg.z_max_m], dtype=self.dtype)
+            new = torch.maximum(torch.minimum(new, hi), lo)
+        moved = torch.linalg.vector_norm(new - old, dim=-1)
+        speed_viol = (moved > cfg.v_max_m * (1 + 1e-9)).sum(-1)
+        self.uav_pos = new
+        d_uav = distance(new, new)
+        iu = torch.triu_indices(cfg.n_uav, cfg.n_uav, 1)
+        collisions = (d_uav[:, iu[0], iu[1]] < cfg.d0_m).sum(-1)
+        reward = se - sense_pen - cfg.f_col * collisions - cfg.f2 * speed_viol
+
+        info = {
+            "sum_rate_mbps": (out["user_rate"].sum(-1) / 1e6).numpy(),
+            "spectral_efficiency": se.numpy(),
+            "user_sinr": out["user_sinr"].numpy(),
+            "sensing_sinr": Gamma.numpy(),
+            "sensing_ok": ok.numpy(),
+            "sensing_penalty": sense_pen.numpy(),
+            "collisions": collisions.numpy(),
+            "speed_violations": speed_viol.numpy(),
+            "serving_user": self.assoc.serving_user.numpy(),
+            "serving_target": self.assoc.serving_target.numpy(),
+            "receiver": out["receiver"].numpy(),
+            "power_per_uav": out["power"].sum(-1).numpy(),
+            "antenna_positions": r.numpy(),
+            "slot": np.full(self.B, self.t),
+        }
+        # Ground motion and the next slot.
+        self.t += 1
+        self._move_ground()
+        if self.t % cfg.user_resample_slots == 0 and self.t < cfg.episode_slots:
+            self.ground_vel = self._velocity(self.t)
+        truncated = self.t >= cfg.episode_slots
+        if not truncated:
+            self._update_slot()
+        else:
+            self._ready = False
+            # Keep a valid observation of the final state (same slot's attitude and association).
+            self.t = cfg.episode_slots
+            self._update_final()
+        obs = self.observation()
+        return obs, reward.numpy(), np.full(self.B, truncated), info
+
+    def _update_final(self) -> None:
+        """Final observation after the last slot: attitude T and a fresh association."""
+        att = self.attitude[:, self.t]
+        self.R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
+        self.axis = array_axis(self.R, self.cfg.iota_rad, self.cfg.array_compensation)
+        self.assoc = self.associator.step(self.t, self.uav_pos, self.user_pos, self.target_pos)
+
+    # ------------------------------------------------------------------ reference policies
+    def heuristic_action(self) -> Tensor:
+        """Maximum-ratio beams toward each served entity, equal power, flight along guidance.
+
+        Antennas stay at the fixed-array layout; UAVs descend toward z_min and fly along the
+        clustering guidance F_n (or, without clustering, toward the mean of their served users,
+        through the same force law). Returns [B, size] in [-1, 1].
+        """
+        cfg = self.cfg
+        M, xi, N = cfg.n_antennas, cfg.xi, cfg.n_uav
+        a_u, a_t = self.steering(self.fa_r.expand(self.B, N, -1))
+        a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
+        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
+        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()
+        idx = torch.where(alpha.bool(), slot, torch.full_like(slot, xi))  # unserved -> dropped
+        beams_ext = torch.zeros(self.B, N, xi + 1, M, dtype=a_all.dtype)
+        beams_ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
+        beams = beams_ext[..., :xi, :]
+        logits = torch.zeros(self.B, N, xi, dtype=self.dtype)
+        # Antennas: the inverse of ma_positions at the fixed-array layout.
+        span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
+        y = self.fa_r - torch.arange(M, dtype=self.dtype) * cfg.d_min_m
+        ant = (2 * (y + cfg.d_off_m) / span - 1).expand(self.B, N, -1)
+        if cfg.uses_clustering:
+            F = self.assoc.guidance
+        else:
+            alpha_u = self.assoc.alpha_users
+            cnt = alpha_u.sum(-1, keepdim=True)
+            mean = (alpha_u.unsqueeze(-1) * self.user_pos.unsqueeze(-3)).sum(-2) / cnt.clamp_min(1)
+            mean = torch.where(cnt > 0, mean, torch.full_like(mean, torch.nan))
+            F = guidance_forces(self.uav_pos, mean, cfg)
+        vel = F.clone()
+        vel[..., 2] = -1.0
+        act = self.layout.join(vel.clamp(-1, 1), ant.clamp(-1, 1), beams, logits)
+        return act.clamp(-1, 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Gymnasium front ends
+# ---------------------------------------------------------------------------------------------
+def _check_action(action, size: int, B: int | None) -> Tensor:
+    """Shape, NaN and inf checks; finite values outside [-1, 1] are clipped."""
+    a = np.asarray(action.detach().cpu() if isinstance(action, Tensor) else action)
+    if not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"action: must be numeric, got dtype {a.dtype}")
+    want = (size,) if B is None else (B, size)
+    if a.shape != want:
+        raise ValueError(f"action: expected shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError("action: contains NaN or infinite values")
+    a = np.clip(a.astype(np.float64), -1.0, 1.0)
+    return torch.as_tensor(a if B is not None else a[None])
+
+
+def _config(config: ScenarioConfig | dict | None, overrides: dict) -> ScenarioConfig:
+    if config is None:
+        config = ScenarioConfig()
+    elif isinstance(config, dict):
+        config = ScenarioConfig.from_dict(config)
+    elif not isinstance(config, ScenarioConfig):
+        raise ValueError(f"config: expected ScenarioConfig, dict or None, got {type(config)}")
+    return config.replace(**overrides) if overrides else config
+
+
+_DOC_TABLE = """
+    ## Observation Space (eq. 18)
+
+    ``Box(-1, 1, (obs_size,), float32)``; parts in this order (N UAVs, K_c users, K_s
+    targets, M antennas; defaults give 385 entries):
+
+    | part | shape | scaling |
+    |---|---|---|
+    | Re, Im of user channels h (7) | 2 x N x K_c x M | times z_min / sqrt(beta_0): |.| <= 1 |
+    | Re, Im of steering vectors a_{n,ks} (6) | 2 x N x K_s x M | none: unit modulus |
+    | UAV positions | N x 3 | x / area, y / area, z / z_max |
+    | user positions (x, y) | K_c x 2 | / area |
+    | target positions (x, y) | K_s x 2 | / area |
+    | current antenna positions r | N x M | / D_off |
+    | association alpha (targets then users) | N x (K_s + K_c) | one-hot columns |
+    | guidance F_n | N x 3 | F / (1 + abs(F)) |
+    | compensated array axis (x, y) | N x 2 | unit (not in the paper; shows eq. 5's effect) |
+    | slot t / T | 1 | in [0, 1] (not in the paper; makes truncation observable) |
+
+    ## Action Space (eq. 19)
+
+    ``Box(-1, 1, (N (3 + M + xi (2M + 1)),), float32)``; per UAV (see `ActionLayout`):
+
+    | part | size | meaning |
+    |---|---|---|
+    | velocity | 3 | displacement = clip_norm(V (g F_n + a), V), then clipped to the box |
+    | antenna positions | M | `ma_positions` (17c, 17d); ignored by FA schemes |
+    | slot i beam | 2M | Re then Im, normalised to unit norm; slot i serves the UAV's i-th entity |
+    | slot i power logit | 1 | power = P_max softmax over occupied slots (`split_power`) |
+
+    Fixed-trajectory schemes ignore the velocity. A wrong shape, NaN or inf raises
+    ``ValueError``; finite values outside [-1, 1] are clipped.
+
+    ## Rewards (eq. 20)
+
+    r = sum_k log2(1 + gamma_k) - f_1 sum_{ks: Gamma < thr} min(thr / Gamma, cap)
+        - f_col (UAV pairs closer than D_0) - f_2 (speed violations; none after the clip).
+
+    ## Starting State
+
+    UAVs uniform in the flight box at least D_0 apart (or on the circle of schemes 3-4), users
+    in Gaussian hotspots (or uniform), targets uniform, antennas at the fixed half-wavelength
+    layout, association of slot 0.
+
+    ## Episode Truncation
+
+    After T = ``episode_slots`` slots (``truncated=True``); never terminated.
+
+    ## Info
+
+    ``sum_rate_mbps``, ``spectral_efficiency``, ``user_sinr`` (K_c), ``sensing_sinr`` (K_s),
+    ``sensing_ok`` (K_s), ``sensing_penalty``, ``collisions``, ``speed_violations``,
+    ``serving_user``, ``serving_target``, ``receiver``, ``power_per_uav`` (N),
+    ``antenna_positions`` (N x M), ``slot``.
+
+    ## Arguments
+
+    ``config``: a `ScenarioConfig` (or dict); keyword overrides of its fields;
+    ``dtype``: torch.float64 (default) or torch.float32 for the physics.
+"""
+
+
+class MAISACEnv(gym.Env):
+    """Multi-UAV movable-antenna ISAC: one centralised agent (paper Section III-B, SPEC §7).
+
+    ## Description
+
+    N UAVs with (movable or fixed) linear arrays serve K_c moving users and sense K_s moving
+    targets bistatically. Each slot the agent sets every UAV's velocity, antenna positions, one
+    beam and power logit per service slot; association comes from HDBSCAN (Algorithm 1) or the
+    nearest UAV, by scheme (SPEC §8).
+    """
+
+    __doc__ = (__doc__ or "") + _DOC_TABLE
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        config: ScenarioConfig | dict | None = None,
+        *,
+        dtype: torch.dtype = torch.float64,
+        render_mode: str | None = None,
+        **overrides: Any,
+    ):
+        self.config = _config(config, overrides)
+        if render_mode is not None:
+            raise ValueError(
+                f"render_mode: none supported (use maisac.record), got {render_mode!r}"
+            )
+        self.render_mode = None
+        self.core = ScenarioCore(self.config, 1, dtype)
+        self.observation_space = spaces.Box(
+            -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.layout.size,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.core.reset([self.np_random])
+        return self.core.observation()[0], {}
+
+    def step(self, action):
+        a = _check_action(action, self.core.layout.size, None)
+        obs, reward, truncated, info = self.core.step(a)
+        info = {k: v[0] for k, v in info.items()}
+        return obs[0], float(reward[0]), False, bool(truncated[0]), info
+
+    def heuristic_action(self) -> np.ndarray:
+        """The heuristic policy's action for the current state (see `ScenarioCore`)."""
+        return self.core.heuristic_action()[0].numpy().astype(np.float32)
+
+
+class MAISACVectorEnv(VectorEnv):
+    """B independent copies of `MAISACEnv`, stepped together with tensor operations.
+
+    Follows Gymnasium's vector API with ``AutoresetMode.NEXT_STEP`` (as `SyncVectorEnv`): the
+    step after a truncation resets every copy (they share T) and returns the first observation
+    with reward 0. ``reset(seed=s)`` seeds copy b with ``s + b``, so copy b equals
+    ``MAISACEnv(config).reset(seed=s + b)`` step for step. Info values are arrays with a leading
+    B axis (and Gymnasium's ``_key`` masks).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
+    def __init__(
+        self,
+        num_envs: int = 8,
+        config: ScenarioConfig | dict | None = None,
+        *,
+        dtype: torch.dtype = torch.float64,
+        **overrides: Any,
+    ):
+        self.config = _config(config, overrides)
+        self.num_envs = num_envs
+        self.core = ScenarioCore(self.config, num_envs, dtype)
+        self.single_observation_space = spaces.Box(
+            -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
+        )
+        self.single_action_space = spaces.Box(
+            -1.0, 1.0, shape=(self.core.layout.size,), dtype=np.float32
+        )
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, num_envs
+        )
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self._rngs: list[np.random.Generator] | None = None
+        self._needs_reset = False
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        if seed is None:
+            if self._rngs is None:
+                self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
+        else:
+            seeds = [seed + b for b in range(self.num_envs)] if isinstance(seed, int) else seed
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: need {self.num_envs} seeds, got {len(seeds)}")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        self.core.reset(self._rngs)
+        self._needs_reset = False
+        return self.core.observation(), {}
+
+    def step(self, actions):
+        a = _check_action(actions, self.core.layout.size, self.num_envs)
+        B = self.num_envs
+        if self._needs_reset:
+            obs, _ = self.reset()
+            z = np.zeros(B, dtype=bool)
+            return obs, np.zeros(B), z, z.copy(), {}
+        obs, reward, truncated, info = self.core.step(a)
+        self._needs_reset = bool(truncated[0])
+        info_out: dict[str, Any] = {}
+        for k, v in info.items():
+            info_out[k] = v
+            info_out["_" + k] = np.ones(B, dtype=bool)
+        return obs, reward.astype(np.float64), np.zeros(B, dtype=bool), truncated, info_out
+
+    def heuristic_action(self) -> np.ndarray:
+        """The heuristic policy's actions for the current states, [B, size]."""
+        return self.core.heuristic_action().numpy().astype(np.float32)
+
+
+def _register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(
+            id=ENV_ID,
+            entry_point="maisac.env:MAISACEnv",
+            vector_entry_point="maisac.env:MAISACVectorEnv",
+            max_episode_steps=None,
+        )
+
+
+_register()

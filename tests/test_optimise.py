@@ -1,0 +1,55 @@
+"""Tests of the per-slot upper reference (maisac/optimise.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from maisac.config import ScenarioConfig
+from maisac.env import MAISACEnv
+from maisac.optimise import OptimiserSettings, optimise_slot, upper_reference
+
+FAST = OptimiserSettings(restarts=1, iters=25)
+
+
+@pytest.mark.parametrize("scheme,seed", [("proposed", 0), ("scheme2", 1), ("scheme3", 2)])
+def test_never_below_heuristic_on_fixed_seeds(scheme, seed):
+    cfg = ScenarioConfig(scheme=scheme, episode_slots=20)
+    res = upper_reference(cfg, "heuristic", seed, FAST, slots=3)
+    assert np.all(res["optimised_objective"] >= res["heuristic_objective"] - 1e-9)
+    # The heuristic policy's own reward is the heuristic objective minus position penalties.
+    assert np.all(res["optimised_reward"] >= res["policy_reward"] - 1e-9)
+    assert res["optimised_objective"].mean() > res["heuristic_objective"].mean()
+
+
+def test_replay_keeps_the_trajectory():
+    """The optimiser changes beams, power and antennas only: UAV paths are those of the policy."""
+    cfg = ScenarioConfig(episode_slots=20)
+    env = MAISACEnv(cfg)
+    env.reset(seed=4)
+    a = env.heuristic_action()
+    path = []
+    for _ in range(3):
+        env.step(a)
+        path.append(env.core.uav_pos[0].clone())
+    env.reset(seed=4)
+    vel = env.core.layout.split(torch.as_tensor(a, dtype=torch.float64)[None])[0]
+    for t in range(3):
+        act, _ = optimise_slot(env.core, vel, FAST)
+        env.step(act[0].numpy())
+        torch.testing.assert_close(env.core.uav_pos[0], path[t])
+
+
+def test_optimised_action_is_a_valid_action():
+    env = MAISACEnv(episode_slots=5)
+    env.reset(seed=0)
+    act, obj = optimise_slot(env.core, settings=FAST)
+    assert env.action_space.contains(act[0].numpy().astype(np.float32))
+    _, r, _, _, info = env.step(act[0].numpy())
+    assert torch.isfinite(obj).all() and np.isfinite(r)
+
+
+def test_bad_policy_is_refused():
+    with pytest.raises(ValueError, match="policy"):
+        upper_reference(ScenarioConfig(episode_slots=5), "greedy", 0, FAST, slots=1)

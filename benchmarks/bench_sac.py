@@ -1,0 +1,208 @@
+"""Gradient updates per second of our SAC against Stable-Baselines3's SAC, in the same run.
+
+Both learners get the same networks ([256, 256] policy and twin Q-networks), batch 256, Adam at
+1e-4, automatic entropy, a replay buffer pre-filled with random transitions; we time the
+gradient steps only (SB3: ``model.train(gradient_steps=n)``; ours: ``agent.update`` on a sampled
+batch, sampling included). Variants of ours: float32 with two separate critics (the plain path),
+fused critics (one batched matmul per layer), bfloat16 autocast (float32 master weights and
+losses), both; each at every requested thread count. Measurements are interleaved in rounds (each
+learner timed once per round) and medians are reported; the ratio to SB3 is the median of the
+per-round ratios, because this machine's 2 cores are shared and their speed drifts.
+
+Sizes: ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the default scenario's
+385 / 183), ``pendulum`` (3 / 1, on Pendulum-v1 for SB3).
+
+    python benchmarks/bench_sac.py                       # everything, ~10 min on 2 busy cores
+    python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
+
+Stable-Baselines3 is a benchmark-only extra: pip install stable-baselines3 -c constraints.txt
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from maisac.sac import SAC, ReplayBuffer, SACConfig
+
+SIZES = {"default": (300, 80), "maisac": (385, 183), "pendulum": (3, 1)}
+VARIANTS = {
+    "fp32": dict(fused_critics=False, amp_bf16=False),
+    "fp32-fused": dict(fused_critics=True, amp_bf16=False),
+    "bf16": dict(fused_critics=False, amp_bf16=True),
+    "bf16-fused": dict(fused_critics=True, amp_bf16=True),
+}
+BATCH, FILL = 256, 5000
+
+
+class BoxEnv(gym.Env):
+    """Spaces only (SB3 needs an env to build its networks); never stepped."""
+
+    def __init__(self, obs_dim: int, act_dim: int):
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+
+
+def random_transitions(obs_dim, act_dim, n, seed=0):
+    rng = np.random.default_rng(seed)
+    return (
+        rng.uniform(-1, 1, (n, obs_dim)).astype(np.float32),
+        rng.uniform(-1, 1, (n, act_dim)).astype(np.float32),
+        rng.normal(size=n).astype(np.float32),
+        rng.uniform(-1, 1, (n, obs_dim)).astype(np.float32),
+    )
+
+
+class Ours:
+    def __init__(self, obs_dim, act_dim, variant):
+        self.agent = SAC(obs_dim, act_dim, SACConfig(**VARIANTS[variant]), seed=0)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, FILL)
+        o, a, r, o2 = random_transitions(obs_dim, act_dim, FILL)
+        self.buffer.add(o, a, r, o2, np.zeros(FILL))
+
+    def run(self, n):
+        for _ in range(n):
+            self.agent.update(self.buffer.sample(BATCH, self.agent.generator))
+
+
+class SB3:
+    def __init__(self, obs_dim, act_dim, size):
+        from stable_baselines3 import SAC as SB3SAC
+        from stable_baselines3.common.logger import configure
+
+        env = gym.make("Pendulum-v1") if size == "pendulum" else BoxEnv(obs_dim, act_dim)
+        self.model = SB3SAC(
+            "MlpPolicy",
+            env,
+            learning_rate=1e-4,
+            batch_size=BATCH,
+            buffer_size=FILL,
+            learning_starts=0,
+            policy_kwargs=dict(net_arch=[256, 256]),
+            device="cpu",
+            seed=0,
+        )
+        self.model.set_logger(configure(None, []))
+        rb = self.model.replay_buffer
+        o, a, r, o2 = random_transitions(obs_dim, act_dim, FILL)
+        rb.observations[:, 0] = o
+        rb.actions[:, 0] = a
+        rb.rewards[:, 0] = r
+        rb.next_observations[:, 0] = o2
+        rb.dones[:] = 0
+        rb.full, rb.pos = True, 0
+
+    def run(self, n):
+        self.model.train(gradient_steps=n, batch_size=BATCH)
+
+
+def bench(sizes, threads, variants, n_updates, rounds, with_sb3):
+    results = []
+    for size in sizes:
+        obs_dim, act_dim = SIZES[size]
+        learners = {v: Ours(obs_dim, act_dim, v) for v in variants}
+        if with_sb3:
+            learners["sb3"] = SB3(obs_dim, act_dim, size)
+        for t in threads:
+            torch.set_num_threads(t)
+            rates = {name: [] for name in learners}
+            for learner in learners.values():  # warm up (allocator, oneDNN kernels)
+                learner.run(5)
+            for _ in range(rounds):
+                for name, learner in learners.items():
+                    start = time.perf_counter()
+                    learner.run(n_updates)
+                    rates[name].append(n_updates / (time.perf_counter() - start))
+            for name, r in rates.items():
+                row = {
+                    "size": size,
+                    "obs_dim": obs_dim,
+                    "act_dim": act_dim,
+                    "threads": t,
+                    "learner": name,
+                    "updates_per_s": statistics.median(r),
+                    "rounds": r,
+                }
+                results.append(row)
+                print(
+                    f"{size:9s} obs {obs_dim:3d} act {act_dim:3d} threads {t}  {name:10s} "
+                    f"{row['updates_per_s']:7.1f} upd/s  (rounds {[round(x, 1) for x in r]})",
+                    flush=True,
+                )
+    return results
+
+
+def ratios(results):
+    """Ours / SB3, paired round by round (the two were timed seconds apart, so a load change on
+    the shared machine hits both), then the median over rounds; same size, same threads."""
+    sb3 = {(r["size"], r["threads"]): r["rounds"] for r in results if r["learner"] == "sb3"}
+    out = []
+    for r in results:
+        key = (r["size"], r["threads"])
+        if r["learner"] == "sb3" or key not in sb3:
+            continue
+        paired = [ours / theirs for ours, theirs in zip(r["rounds"], sb3[key], strict=True)]
+        out.append(
+            {
+                "size": r["size"],
+                "threads": r["threads"],
+                "learner": r["learner"],
+                "ratio_vs_sb3": statistics.median(paired),
+                "ratio_rounds": [round(x, 2) for x in paired],
+            }
+        )
+    return out
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
+    p.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    p.add_argument("--updates", type=int, default=30, help="updates per timed round")
+    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    p.add_argument("--out", default="benchmarks/results/bench_sac.json")
+    args = p.parse_args(argv)
+
+    results = bench(
+        args.sizes, args.threads, args.variants, args.updates, args.rounds, not args.no_sb3
+    )
+    rel = ratios(results)
+    for r in rel:
+        print(
+            f"{r['size']:9s} threads {r['threads']}  {r['learner']:10s} "
+            f"x{r['ratio_vs_sb3']:.2f} vs SB3 (median of per-round ratios {r['ratio_rounds']})"
+        )
+    versions = {"python": platform.python_version(), "torch": torch.__version__}
+    try:
+        import stable_baselines3
+
+        versions["stable_baselines3"] = stable_baselines3.__version__
+    except ImportError:
+        pass
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "settings": vars(args),
+        "batch": BATCH,
+        "hidden": [256, 256],
+        "cpu": platform.processor() or platform.machine(),
+        "versions": versions,
+        "results": results,
+        "ratios": rel,
+    }
+    out.write_text(json.dumps(payload, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,735 @@
+"""Soft actor-critic (SAC), the paper's learner: eqs. (21)-(25); its loop, Algorithm 2, is train.py.
+
+One readable file in the spirit of CleanRL's ``sac_continuous_action.py``: a tanh-squashed
+Gaussian policy pi_vartheta, two Q-networks Q_theta1, Q_theta2 and their target copies
+Q_theta1', Q_theta2', the clipped double-Q target (22), the critic loss (23), the policy loss
+(24), the entropy-coefficient loss (25) with H_target = -dim(A), and Polyak target updates.
+The paper's entropy coefficient lambda_e is called ``alpha`` here, as in every SAC code base.
+
+Pieces the other learners reuse (DDPG, PPO, CMA-ES; no second copy): `mlp`, `EnsembleMLP`,
+`ReplayBuffer` and `Batch`, `polyak_update`, `check_finite` and `NonFiniteError`, `autocast`,
+`check_field_types`, `check_hidden` and `HyperparameterDict` (their configs).
+
+Actions: the agent works in [-1, 1]^dim(A) (the tanh range); `maisac.train.to_env_action` maps
+that box onto an environment's own bounds. The replay buffer stores the agent's [-1, 1] actions.
+
+Shapes: ``B`` batch, ``E`` ensemble members (2 for the twin critics), ``O`` observation size,
+``A`` action size.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = [
+    "SACConfig",
+    "check_field_types",
+    "check_hidden",
+    "HyperparameterDict",
+    "SAC",
+    "Actor",
+    "TwinQ",
+    "EnsembleMLP",
+    "mlp",
+    "ReplayBuffer",
+    "Batch",
+    "soft_q_target",
+    "critic_loss",
+    "actor_loss",
+    "alpha_loss",
+    "tanh_log_abs_det_jacobian",
+    "polyak_update",
+    "check_finite",
+    "NonFiniteError",
+    "autocast",
+]
+
+
+# ----------------------------------------------------------------------------- hyperparameters
+def check_field_types(cfg: Any, skip: tuple[str, ...] = ()) -> None:
+    """Check (and normalise) a hyperparameter dataclass's fields against their annotations.
+
+    ``bool`` fields must be bools; ``int`` fields ints (9.0 from JSON becomes 9); ``float`` fields
+    finite numbers (stored as float); ``X | None`` also takes None. Raises ``ValueError`` naming
+    the field. Shared by every learner's config (SAC here; DDPG and PPO reuse it).
+    """
+    for f in fields(cfg):
+        name, value, kind = f.name, getattr(cfg, f.name), str(f.type)
+        if name in skip or (value is None and "None" in kind):
+            continue
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be a bool, got {value!r}")
+        elif kind.startswith("int"):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+                object.__setattr__(cfg, name, value)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{name}: must be an int, got {value!r}")
+        elif kind.startswith("float"):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name}: must be a number, got {value!r}")
+            value = float(value)
+            object.__setattr__(cfg, name, value)
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+
+
+def check_hidden(cfg: Any) -> None:
+    """Normalise ``cfg.hidden`` to a tuple of positive ints (an int or a JSON list works too);
+    ``ValueError`` otherwise. For every learner's config (SAC, DDPG, PPO, CMA-ES)."""
+    hidden = (cfg.hidden,) if isinstance(cfg.hidden, int) else cfg.hidden
+    if isinstance(hidden, (list, tuple)):
+        hidden = tuple(hidden)
+        object.__setattr__(cfg, "hidden", hidden)
+    if (
+        not isinstance(hidden, tuple)
+        or not hidden
+        or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)
+    ):
+        raise ValueError(f"hidden: must be a sequence of positive ints, got {cfg.hidden!r}")
+
+
+class HyperparameterDict:
+    """``to_dict`` / ``from_dict`` for a frozen hyperparameter dataclass with a ``hidden`` tuple
+    (`SACConfig` and the baselines' configs)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dict of the fields (``hidden`` as a list)."""
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
+        unknown = set(data) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} field(s): {sorted(unknown)}")
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class SACConfig(HyperparameterDict):
+    """SAC hyperparameters. Paper values (Section IV) where it gives them, the usual ones elsewhere.
+
+    The training loop (`maisac.train.train`) reads ``epochs``, ``steps_per_epoch``,
+    ``updates_per_epoch``, ``learning_starts``, ``batch_size`` and ``buffer_size``; any other
+    learner's config that has those fields runs in the same loop.
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the policy and of each Q-network (paper: [256, 256])."""
+    lr: float = 1e-4
+    """Adam learning rate of the policy, the Q-networks and log alpha (paper: 1e-4 for all)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 256)."""
+    epochs: int = 1200
+    """N_epoch of Algorithm 2 (paper: 1200)."""
+    steps_per_epoch: int | None = None
+    """T_step of Algorithm 2, environment steps per epoch. None: the environment's episode length
+    (T = `episode_slots` = 200 for maisac, 200 for Pendulum-v1)."""
+    updates_per_epoch: int | None = None
+    """K of Algorithm 2, gradient steps after each epoch. None: steps_per_epoch (one update per
+    transition, the usual SAC update-to-data ratio; the paper does not give K)."""
+    gamma: float = 0.99
+    """Discount factor gamma of (21)-(22) (paper silent; the usual 0.99)."""
+    tau: float = 0.005
+    """Polyak coefficient of the target update theta' <- tau theta + (1 - tau) theta' (paper
+    silent; 0.005 as in the SAC paper, Stable-Baselines3 and CleanRL)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (paper silent; 1e6 as in SB3/CleanRL, which holds the whole paper run
+    of 1200 x 200 transitions). Memory is committed only as the buffer fills."""
+    learning_starts: int = 1000
+    """Warm-up: environment steps with uniform random actions and no gradient step before
+    learning (not in Algorithm 2; SB3 uses 100, CleanRL 5000). 1000 = 5 epochs of T = 200, so the
+    first batches are not 256 draws from the 200 transitions of one episode."""
+    alpha_init: float = 1.0
+    """Initial entropy coefficient lambda_e (SB3 'auto' and CleanRL start at 1.0)."""
+    autotune_alpha: bool = True
+    """Learn alpha by (25). False keeps alpha = alpha_init."""
+    target_entropy: float | None = None
+    """H_target of (25). None: -dim(A) (the paper's choice)."""
+    log_std_min: float = -20.0
+    """Lower clamp of the policy's log standard deviation (SAC reference code and SB3)."""
+    log_std_max: float = 2.0
+    """Upper clamp of the policy's log standard deviation (SAC reference code and SB3)."""
+    fused_critics: bool = True
+    """Evaluate Q_theta1 and Q_theta2 as one batched matmul per layer (`EnsembleMLP`) instead of
+    two separate networks. Same maths and same initial weights; faster on CPU (bench_sac.py)."""
+    amp_bf16: bool = False
+    """Run the networks' forward passes under bfloat16 autocast (weights, optimiser states, targets
+    and losses stay float32). Up to 1.6x faster per update on CPUs with AMX/AVX512-BF16, and its
+    Pendulum-v1 curve matches float32 (benchmarks/pendulum_sac.py --amp-bf16). Off by default:
+    slow on CPUs without bf16 units, and not yet compared with float32 on the maisac task."""
+
+    def __post_init__(self) -> None:
+        check_hidden(self)
+        check_field_types(self, skip=("hidden",))
+
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
+
+        need(self.lr > 0, "lr", "must be > 0")
+        need(self.batch_size >= 1, "batch_size", "must be >= 1")
+        need(self.epochs >= 1, "epochs", "must be >= 1")
+        need(
+            self.steps_per_epoch is None or self.steps_per_epoch >= 1,
+            "steps_per_epoch",
+            "must be None or >= 1",
+        )
+        need(
+            self.updates_per_epoch is None or self.updates_per_epoch >= 0,
+            "updates_per_epoch",
+            "must be None or >= 0",
+        )
+        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
+        need(0.0 < self.tau <= 1.0, "tau", "must be in (0, 1]")
+        need(self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size")
+        need(self.learning_starts >= 0, "learning_starts", "must be >= 0")
+        need(self.alpha_init > 0, "alpha_init", "must be > 0")
+        need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
+
+
+# ----------------------------------------------------------------------------- building blocks
+def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int | None) -> nn.Sequential:
+    """Linear-ReLU stack: in_dim -> hidden[0] -> ... -> hidden[-1] (-> out_dim, no activation).
+
+    With ``out_dim=None`` the stack ends with the last hidden ReLU (a trunk for several heads).
+    """
+    layers: list[nn.Module] = []
+    widths = (in_dim, *hidden)
+    for w_in, w_out in zip(widths[:-1], widths[1:], strict=True):
+        layers += [nn.Linear(w_in, w_out), nn.ReLU()]
+    if out_dim is not None:
+        layers.append(nn.Linear(widths[-1], out_dim))
+    return nn.Sequential(*layers)
+
+
+class EnsembleMLP(nn.Module):
+    """E independent MLPs of one shape evaluated together: one ``baddbmm`` per layer.
+
+    Built from E `mlp` networks (so it starts from exactly their weights) whose Linear layers are
+    stacked: weight [E, in, out] (transposed from nn.Linear's [out, in]), bias [E, 1, out].
+
+    Inputs
+        x : [B, in] (the same input for every member) or [E, B, in]
+    Returns
+        [E, B, out]
+    """
+
+    def __init__(self, members: list[nn.Sequential]) -> None:
+        super().__init__()
+        self.n_members = len(members)
+        linears = [[m for m in net if isinstance(m, nn.Linear)] for net in members]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for layer in zip(*linears, strict=True):
+            w = torch.stack([lin.weight.detach().T for lin in layer]).contiguous()
+            b = torch.stack([lin.bias.detach()[None, :] for lin in layer]).contiguous()
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+
+    def forward(self, x: Tensor) -> Tensor:
+        if x.dim() == 2:
+            x = x.expand(self.n_members, *x.shape)
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+
+class Actor(nn.Module):
+    """pi_vartheta(a | s): tanh-squashed diagonal Gaussian, a = tanh(u), u ~ N(mu(s), sigma(s)^2).
+
+    A shared trunk and one linear head giving [mu, log sigma] (one matmul instead of two).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        log_std_min: float = -20.0,
+        log_std_max: float = 2.0,
+    ) -> None:
+        super().__init__()
+        self.trunk = mlp(obs_dim, hidden, None)
+        self.head = nn.Linear(hidden[-1], 2 * act_dim)
+        self.log_std_min = log_std_min
+        self.log_std_max = log_std_max
+
+    def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
+        """mu, log sigma : [B, A] each, float32 (also under bf16 autocast)."""
+        out = self.head(self.trunk(obs))
+        if out.dtype in (torch.bfloat16, torch.float16):  # autocast: distribution maths in fp32
+            out = out.float()
+        mean, log_std = out.chunk(2, dim=-1)
+        # Bounded log-std (SAC reference code, SB3): sigma in [e^-20, e^2] keeps exp() and the
+        # log-density finite whatever the trunk outputs.
+        log_std = log_std.clamp(self.log_std_min, self.log_std_max)
+        return mean, log_std
+
+    def sample(self, obs: Tensor, generator: torch.Generator | None) -> tuple[Tensor, Tensor]:
+        """A reparameterised sample a = tanh(mu + sigma * eps) and its log-density log pi(a | s).
+
+        Returns
+            action : [B, A] in (-1, 1);  log_pi : [B]
+        """
+        mean, log_std = self(obs)
+        eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
+        u = mean + log_std.exp() * eps  # reparameterisation trick: gradients flow to mu, sigma
+        action = torch.tanh(u)
+        # log N(u; mu, sigma^2) with (u - mu) / sigma = eps, summed over the action dimensions
+        log_prob_u = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+        # change of variables a = tanh(u): log pi(a|s) = log N(u) - sum log(1 - tanh(u)^2)
+        log_pi = log_prob_u - tanh_log_abs_det_jacobian(u).sum(-1)
+        return action, log_pi
+
+    def deterministic(self, obs: Tensor) -> Tensor:
+        """The policy's mode tanh(mu(s)), [B, A] (evaluation)."""
+        mean, _ = self(obs)
+        return torch.tanh(mean)
+
+
+def tanh_log_abs_det_jacobian(u: Tensor) -> Tensor:
+    """log(1 - tanh(u)^2), elementwise, computed on the unsquashed u.
+
+    log(1 - tanh(u)^2) = 2 (log 2 - u - softplus(-2u))
+
+    SB3 and CleanRL write ``log(1 - tanh(u)^2 + 1e-6)``; this identity (TensorFlow Probability's
+    TanhBijector, Spinning Up) is exact and finite for every finite u, where 1 - tanh(u)^2
+    underflows to 0 in float32 for |u| > 9 and the 1e-6 then caps the correction.
+    """
+    return 2.0 * (math.log(2.0) - u - F.softplus(-2.0 * u))
+
+
+class TwinQ(nn.Module):
+    """Q_theta1(s, a) and Q_theta2(s, a), each an `mlp` on the concatenation [s, a].
+
+    ``fused=True`` evaluates both as one `EnsembleMLP` (same initial weights as the two separate
+    networks built from the same seed).
+
+    Returns
+        [2, B]: row 0 is Q_theta1, row 1 is Q_theta2
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], fused: bool) -> None:
+        super().__init__()
+        members = [mlp(obs_dim + act_dim, hidden, 1) for _ in range(2)]
+        self.fused = fused
+        if fused:
+            self.q = EnsembleMLP(members)
+        else:
+            self.q1, self.q2 = members
+
+    def forward(self, obs: Tensor, action: Tensor) -> Tensor:
+        sa = torch.cat([obs, action], dim=-1)
+        if self.fused:
+            return self.q(sa).squeeze(-1)
+        return torch.stack([self.q1(sa).squeeze(-1), self.q2(sa).squeeze(-1)])
+
+
+# ----------------------------------------------------------------------------- losses (22)-(25)
+def soft_q_target(
+    rewards: Tensor,
+    terminated: Tensor,
+    qf1_next_target: Tensor,
+    qf2_next_target: Tensor,
+    next_log_pi: Tensor,
+    alpha: Tensor | float,
+    gamma: float,
+) -> Tensor:
+    """Soft Bellman target y, eq. (22), one sample a' ~ pi(.|s') per transition.
+
+    y = r + gamma (1 - d) (min_i Q_theta_i'(s', a') - alpha log pi(a'|s'))
+
+    The (1 - d) factor is not in (22): maisac episodes only end by truncation (d = 0, bootstrap),
+    but a generic gymnasium task may terminate, and then there is no future value (SB3, CleanRL).
+
+    Inputs: all [B] (terminated as 0/1 floats); Returns y : [B]
+    """
+    min_qf_next_target = torch.min(qf1_next_target, qf2_next_target) - alpha * next_log_pi
+    return rewards + (1.0 - terminated) * gamma * min_qf_next_target
+
+
+def critic_loss(qf1: Tensor, qf2: Tensor, y: Tensor) -> Tensor:
+    """Sum of the two Q-network losses, eq. (23): L(theta_i) = E[1/2 (Q_theta_i(s, a) - y)^2].
+
+    The two networks have disjoint parameters, so one optimiser on the sum is two updates.
+    Inputs: [B] each; Returns a scalar.
+    """
+    qf1_loss = 0.5 * (qf1 - y).pow(2).mean()
+    qf2_loss = 0.5 * (qf2 - y).pow(2).mean()
+    return qf1_loss + qf2_loss
+
+
+def actor_loss(log_pi: Tensor, qf1_pi: Tensor, qf2_pi: Tensor, alpha: Tensor | float) -> Tensor:
+    """Policy loss, eq. (24): L(vartheta) = E[alpha log pi(a|s) - min_i Q_theta_i(s, a)], a ~ pi.
+
+    Inputs: [B] each; Returns a scalar.
+    """
+    min_qf_pi = torch.min(qf1_pi, qf2_pi)
+    return (alpha * log_pi - min_qf_pi).mean()
+
+
+def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tensor:
+    """Entropy-coefficient loss, eq. (25): L(alpha) = E[-alpha log pi(a|s) - alpha H_target].
+
+    alpha = exp(log_alpha): we optimise log alpha so that alpha stays positive (SB3, following
+    softlearning#37; CleanRL). The value is (25) exactly; its gradient in log alpha is alpha times
+    (25)'s gradient in alpha, the same direction.
+
+    Inputs: log_alpha scalar (learnable), log_pi [B] (detached); Returns a scalar.
+    """
+    return (-log_alpha.exp() * (log_pi + target_entropy)).mean()
+
+
+# ----------------------------------------------------------------------------- utilities
+class NonFiniteError(FloatingPointError):
+    """A loss (or another training quantity) became NaN or infinite; ``name`` says which."""
+
+    def __init__(self, name: str, value: float) -> None:
+        super().__init__(f"{name} is {value} (not finite)")
+        self.name = name
+        self.value = value
+
+
+def check_finite(name: str, value: Tensor) -> None:
+    """Raise `NonFiniteError` naming ``name`` if the scalar ``value`` is NaN or infinite.
+
+    Called before every optimiser step, so a bad loss is never applied to the weights.
+    """
+    if not bool(torch.isfinite(value)):
+        raise NonFiniteError(name, float(value.detach()))
+
+
+@torch.no_grad()
+def polyak_update(params, target_params, tau: float) -> None:
+    """Target networks: theta' <- tau theta + (1 - tau) theta' (Algorithm 2, last line)."""
+    params, target_params = list(params), list(target_params)
+    if len(params) != len(target_params):
+        raise ValueError("polyak_update: networks of different structure")
+    torch._foreach_lerp_(target_params, params, tau)  # one fused call for all tensors
+
+
+def autocast(device: torch.device, enabled: bool):
+    """bfloat16 autocast on ``device`` when ``enabled``; a no-op context otherwise."""
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=enabled)
+
+
+# ----------------------------------------------------------------------------- replay buffer
+class Batch(NamedTuple):
+    """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1)."""
+
+    obs: Tensor
+    actions: Tensor
+    rewards: Tensor
+    next_obs: Tensor
+    terminated: Tensor
+
+
+class ReplayBuffer:
+    """The experience replay buffer M: a ring of preallocated float32 rows.
+
+    One row per transition, packed as [s (O) | a (A) | r | d | s' (O)], so that drawing a batch is
+    a single gather; ``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs`` are column
+    views of the store (and of a sampled `Batch`). ``add`` takes one transition or a batch of
+    them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
+    using the given ``torch.Generator``; ``state_dict`` holds only the filled rows.
+    """
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, capacity: int, device: str | torch.device = "cpu"
+    ) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity: must be >= 1 (got {capacity})")
+        self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
+        self.device = torch.device(device)
+        self.width = 2 * self.obs_dim + self.act_dim + 2
+        # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
+        self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def _split(self, rows: Tensor) -> Batch:
+        O, A = self.obs_dim, self.act_dim
+        obs, actions, rewards, terminated, next_obs = rows.split([O, A, 1, 1, O], dim=-1)
+        return Batch(obs, actions, rewards.squeeze(-1), next_obs, terminated.squeeze(-1))
+
+    @property
+    def obs(self) -> Tensor:
+        return self._split(self.rows).obs
+
+    @property
+    def actions(self) -> Tensor:
+        return self._split(self.rows).actions
+
+    @property
+    def rewards(self) -> Tensor:
+        return self._split(self.rows).rewards
+
+    @property
+    def next_obs(self) -> Tensor:
+        return self._split(self.rows).next_obs
+
+    @property
+    def terminated(self) -> Tensor:
+        return self._split(self.rows).terminated
+
+    def add(self, obs, action, reward, next_obs, terminated) -> None:
+        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them."""
+
+        def column(x, width: int) -> Tensor:
+            return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
+
+        obs = column(obs, self.obs_dim)
+        n = obs.shape[0]
+        parts = [
+            obs,
+            column(action, self.act_dim),
+            column(reward, 1),
+            column(terminated, 1),
+            column(next_obs, self.obs_dim),
+        ]
+        if any(p.shape[0] != n for p in parts):
+            raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
+        rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
+        n = rows.shape[0]
+        idx = (self.pos + torch.arange(n)) % self.capacity
+        self.rows[idx.to(self.device)] = rows.to(self.device)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def clear(self) -> None:
+        """Forget every stored transition (an on-policy learner's rollout storage, each epoch)."""
+        self.pos = self.size = 0
+
+    def contents(self) -> Batch:
+        """The filled rows as one `Batch` of views, in the order added while the ring has not
+        wrapped (an on-policy rollout: `clear`, then at most ``capacity`` transitions)."""
+        return self._split(self.rows[: self.size])
+
+    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
+        """B transitions drawn uniformly with replacement from the filled part."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        return self._split(self.rows[idx])
+
+    def state_dict(self) -> dict[str, Any]:
+        """Sizes, ring position and the filled rows (a copy, not a view of the whole store)."""
+        return {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "capacity": self.capacity,
+            "pos": self.pos,
+            "size": self.size,
+            "rows": self.rows[: self.size].clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
+        for key in ("obs_dim", "act_dim", "capacity"):
+            if state[key] != getattr(self, key):
+                raise ValueError(
+                    f"replay buffer {key} mismatch: checkpoint {state[key]}, "
+                    f"this run {getattr(self, key)}"
+                )
+        size, rows = int(state["size"]), state["rows"]
+        if tuple(rows.shape) != (size, self.width):
+            raise ValueError(f"replay buffer rows: shape {tuple(rows.shape)} is wrong")
+        self.rows[:size] = rows.to(self.device)
+        self.pos, self.size = int(state["pos"]), size
+
+
+# ----------------------------------------------------------------------------- the agent
+class SAC:
+    """Soft actor-critic agent: networks, optimisers, alpha and the update of Algorithm 2.
+
+    ``seed`` fixes the initial weights and the agent's own ``torch.Generator``, which draws every
+    policy sample (acting and training), so a run is reproducible without touching the global
+    torch RNG.
+
+    Interface used by `maisac.train` (and shared with the other learners):
+    ``act(obs, deterministic)``, ``update(batch) -> dict``, ``metric_names``, ``generator``,
+    ``state_dict()``, ``load_state_dict(state)``, ``parameters_vector()``.
+    """
+
+    algorithm = "sac"
+    metric_names = ("critic_loss", "actor_loss", "alpha_loss", "alpha", "entropy", "q")
+    """What `update` reports (the columns of metrics.csv after the environment's)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        cfg: SACConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.cfg = cfg = cfg if cfg is not None else SACConfig()
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.device = torch.device(device)
+        init_seed, sample_seed = np.random.SeedSequence([seed, 0x5AC]).generate_state(2)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(init_seed))
+            self.actor = Actor(obs_dim, act_dim, cfg.hidden, cfg.log_std_min, cfg.log_std_max)
+            self.critic = TwinQ(obs_dim, act_dim, cfg.hidden, cfg.fused_critics)
+        self.actor.to(self.device)
+        self.critic.to(self.device)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.generator = torch.Generator(self.device).manual_seed(int(sample_seed))
+
+        # H_target = -dim(A), the paper's (and the SAC paper's) choice
+        self.target_entropy = (
+            -float(act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
+        )
+        self.log_alpha = torch.tensor(
+            math.log(cfg.alpha_init), device=self.device, requires_grad=cfg.autotune_alpha
+        )
+        # fused Adam: the same update rule in one kernel per optimiser (faster on CPU and CUDA)
+        fused = self.device.type in ("cpu", "cuda")
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=fused)
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.lr, fused=fused)
+
+    @property
+    def alpha(self) -> float:
+        """The entropy coefficient lambda_e = exp(log alpha)."""
+        return float(self.log_alpha.detach().exp())
+
+    @torch.no_grad()
+    def act(self, obs, deterministic: bool = False) -> Tensor:
+        """Action(s) in [-1, 1] for observation(s) [O] or [B, O]: a sample, or tanh(mu) if
+        ``deterministic``. Always float32 (acting is cheap; autocast is for training)."""
+        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        single = obs.dim() == 1
+        obs = obs.reshape(-1, self.obs_dim)
+        if deterministic:
+            action = self.actor.deterministic(obs)
+        else:
+            action, _ = self.actor.sample(obs, self.generator)
+        return action[0] if single else action
+
+    def update(self, data: Batch) -> dict[str, Tensor]:
+        """One training iteration of Algorithm 2: critics (22)-(23), policy (24), alpha (25),
+        targets (Polyak). Raises `NonFiniteError` before applying a non-finite loss.
+
+        Returns detached scalars: critic_loss, actor_loss, alpha_loss, alpha, entropy, q.
+        """
+        cfg = self.cfg
+        amp = cfg.amp_bf16
+        alpha = self.log_alpha.detach().exp()  # lambda_e for this iteration
+
+        # --- Q-networks: target y of (22), loss (23)
+        with torch.no_grad(), autocast(self.device, amp):
+            next_actions, next_log_pi = self.actor.sample(data.next_obs, self.generator)
+            qf_next_target = self.critic_target(data.next_obs, next_actions).float()
+        y = soft_q_target(
+            data.rewards,
+            data.terminated,
+            qf_next_target[0],
+            qf_next_target[1],
+            next_log_pi,
+            alpha,
+            cfg.gamma,
+        )
+        with autocast(self.device, amp):
+            qf = self.critic(data.obs, data.actions).float()
+        qf_loss = critic_loss(qf[0], qf[1], y)
+        check_finite("critic_loss", qf_loss)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.critic_optimizer.step()
+
+        # --- policy: loss (24), through the just-updated Q-networks (paper's order, as SB3).
+        # The critics are frozen for this backward: (24) trains vartheta only, and skipping the
+        # critics' weight gradients saves a third of that backward.
+        self.critic.requires_grad_(False)
+        try:
+            with autocast(self.device, amp):
+                pi, log_pi = self.actor.sample(data.obs, self.generator)
+                qf_pi = self.critic(data.obs, pi).float()
+            pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
+        finally:
+            self.critic.requires_grad_(True)
+        check_finite("actor_loss", pi_loss)
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        pi_loss.backward()
+        self.actor_optimizer.step()
+
+        # --- entropy coefficient: loss (25), on this iteration's log pi (detached; SB3 does the
+        # same with the pre-update sample; CleanRL draws a fresh one, a forward pass more)
+        log_pi = log_pi.detach()
+        if cfg.autotune_alpha:
+            a_loss = alpha_loss(self.log_alpha, log_pi, self.target_entropy)
+            check_finite("alpha_loss", a_loss)
+            self.alpha_optimizer.zero_grad(set_to_none=True)
+            a_loss.backward()
+            self.alpha_optimizer.step()
+        else:
+            a_loss = torch.zeros((), device=self.device)
+
+        # --- target Q-networks: theta_i' <- tau theta_i + (1 - tau) theta_i'
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), cfg.tau)
+
+        return {
+            "critic_loss": qf_loss.detach(),
+            "actor_loss": pi_loss.detach(),
+            "alpha_loss": a_loss.detach(),
+            "alpha": alpha,
+            "entropy": -log_pi.mean(),
+            "q": qf.detach().mean(),
+        }
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that determines the agent's future: weights, optimisers, alpha, RNG."""
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "alpha_optimizer": self.alpha_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from `state_dict` (strict: a network of another shape raises)."""
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
+        self.generator.set_state(state["generator"])
+
+    def parameters_vector(self) -> Tensor:
+        """All learnable values (actor, critics, targets, log alpha) as one flat float64 vector."""
+        tensors = [
+            *self.actor.state_dict().values(),
+            *self.critic.state_dict().values(),
+            *self.critic_target.state_dict().values(),
+            self.log_alpha.detach().reshape(1),
+        ]
+        return torch.cat([t.detach().reshape(-1).double().cpu() for t in tensors])

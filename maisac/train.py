@@ -1,0 +1,804 @@
+"""The training loop of Algorithm 2, its metrics, checkpoints and resume, and policy evaluation.
+
+Algorithm 2, for epoch e = 1 .. N_epoch: reset the environment, act for T_step slots storing
+(s, a, r, s', d) in the replay buffer, then run K training iterations (`SAC.update`). It works on
+the maisac environment and on any gymnasium environment with a bounded Box action space; the
+agent acts in [-1, 1]^dim(A) and `to_env_action` maps that box onto the environment's bounds.
+
+Reproducibility: the agent's weights and policy noise come from its own ``torch.Generator``
+(seeded from ``RunConfig.seed``), warm-up actions from the loop's generator, and the environment
+is reset at epoch e, episode i, with the seed `episode_seed(seed, e, i)`; nothing depends on the
+environment's internal random state across epochs. A checkpoint (written atomically at the end of
+an epoch) holds the networks, optimisers, alpha, replay buffer, every generator and the global
+torch/numpy/python RNG states, and the epoch counter, so a resumed run finishes with the same
+parameters, bit for bit, as an uninterrupted run with the same seed and thread count.
+
+Reused by the other learners: `train` runs any agent registered in `ALGORITHMS` that has the
+`SAC` interface (``act``, ``update`` or ``learn_epoch``, ``metric_names``, ``generator``,
+``state_dict``, ``load_state_dict``); the pieces `collect_epoch`, `run_updates`,
+`save_checkpoint` / `load_checkpoint`, `MetricsWriter`, `Progress`, `evaluate`, `make_env` and
+`to_env_action` also stand alone. On-policy agents (PPO, CMA-ES: class attribute
+``on_policy = True``) get a `RolloutBuffer` instead of the replay buffer: just the epoch's T
+transitions in time order, with the epoch's `EpochStats` (where episodes ended, the return).
+
+Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
+scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
+``metrics.csv`` (one row per epoch, written as it ends), ``checkpoint.pt`` (the latest).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import platform
+import random
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from maisac.cmaes import CMAES, CMAESConfig
+from maisac.ddpg import DDPG, DDPGConfig
+from maisac.ppo import PPO, PPOConfig
+from maisac.sac import SAC, NonFiniteError, ReplayBuffer, SACConfig
+
+__all__ = [
+    "ALGORITHMS",
+    "RunConfig",
+    "TrainResult",
+    "TrainingDiverged",
+    "CheckpointError",
+    "train",
+    "collect_epoch",
+    "run_updates",
+    "RolloutBuffer",
+    "epoch_steps",
+    "EpochStats",
+    "evaluate",
+    "agent_policy",
+    "make_env",
+    "to_env_action",
+    "episode_length",
+    "episode_seed",
+    "save_checkpoint",
+    "load_checkpoint",
+    "MetricsWriter",
+    "Progress",
+    "MAISAC_ENV_ID",
+    "CHECKPOINT_NAME",
+]
+
+MAISAC_ENV_ID = "maisac/MAISAC-v0"
+CHECKPOINT_NAME = "checkpoint.pt"
+CHECKPOINT_FORMAT = 1
+_MAGIC = b"MAISAC-CHECKPOINT\n"
+
+ALGORITHMS: dict[str, tuple[type, type]] = {
+    "sac": (SACConfig, SAC),
+    "ddpg": (DDPGConfig, DDPG),
+    "ppo": (PPOConfig, PPO),
+    "cmaes": (CMAESConfig, CMAES),
+}
+"""Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
+
+
+# ----------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings of one run that are not hyperparameters (saved in run.json all the same)."""
+
+    seed: int = 0
+    """Seeds the weights, the policy noise, the warm-up actions and every episode's reset."""
+    out_dir: str | None = None
+    """Run folder (run.json, metrics.csv, checkpoint.pt). None: keep everything in memory."""
+    checkpoint_every: int = 10
+    """Write a checkpoint every this many epochs (and after the last one). 0: only the last."""
+    device: str = "cpu"
+    """Torch device of the networks and the replay buffer."""
+    threads: int | None = None
+    """torch.set_num_threads for this run; None leaves torch's choice. Bit-identical resume needs
+    the same thread count as the original run."""
+    progress: bool = False
+    """Print a progress line to stderr."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed: must be an int >= 0 (got {self.seed!r})")
+        if self.checkpoint_every < 0:
+            raise ValueError(f"checkpoint_every: must be >= 0 (got {self.checkpoint_every!r})")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"threads: must be None or >= 1 (got {self.threads!r})")
+
+
+class TrainingDiverged(FloatingPointError):
+    """A loss, reward or observation became NaN/inf; says the epoch and the quantity."""
+
+    def __init__(self, epoch: int, name: str, value: float, detail: str = "") -> None:
+        msg = f"training diverged at epoch {epoch}: {name} is {value} (not finite)"
+        if detail:
+            msg += f"; {detail}"
+        super().__init__(msg)
+        self.epoch, self.name, self.value = epoch, name, value
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, damaged, or belongs to another run configuration."""
+
+
+@dataclass
+class TrainResult:
+    """What `train` returns: the trained agent, its buffer, every epoch's metrics."""
+
+    agent: Any
+    buffer: ReplayBuffer
+    metrics: list[dict[str, Any]] = field(default_factory=list)
+    out_dir: Path | None = None
+    epochs_done: int = 0
+
+
+# ----------------------------------------------------------------------------- environments
+def make_env(env_spec: dict[str, Any]) -> gym.Env:
+    """Build the environment that ``env_spec`` describes (the dict saved in run.json).
+
+    ``{"id": "maisac/MAISAC-v0", "scenario": {...ScenarioConfig fields...}}`` builds
+    `maisac.env.MAISACEnv`; any other id goes to ``gymnasium.make(id, **kwargs)``.
+    """
+    env_id = env_spec["id"]
+    if env_id == MAISAC_ENV_ID:
+        from maisac.config import ScenarioConfig
+        from maisac.env import MAISACEnv
+
+        scenario = env_spec.get("scenario")
+        return MAISACEnv(ScenarioConfig.from_dict(scenario) if scenario is not None else None)
+    return gym.make(env_id, **env_spec.get("kwargs", {}))
+
+
+def episode_length(env: gym.Env) -> int:
+    """T: the environment's episode length (maisac: ``episode_slots``; else the TimeLimit)."""
+    config = getattr(env.unwrapped, "config", None)
+    slots = getattr(config, "episode_slots", None)
+    if isinstance(slots, int):
+        return slots
+    spec = env.spec
+    if spec is not None and spec.max_episode_steps:
+        return int(spec.max_episode_steps)
+    raise ValueError(
+        "the environment does not give its episode length; set steps_per_epoch explicitly"
+    )
+
+
+def _action_bounds(space: gym.Space) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(space, gym.spaces.Box) or len(space.shape) != 1:
+        raise ValueError(f"SAC needs a 1-D Box action space, got {space}")
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        raise ValueError(f"SAC needs bounded actions (tanh policy), got {space}")
+    return space.low.astype(np.float64), space.high.astype(np.float64)
+
+
+def to_env_action(action, space: gym.spaces.Box) -> np.ndarray:
+    """Map an agent action in [-1, 1]^A onto the Box [low, high]: low + (a + 1)/2 (high - low)."""
+    low, high = _action_bounds(space)
+    # outside [-1, 1] (PPO's unsquashed Gaussian samples): clipped, as SB3 and CleanRL clip PPO's
+    # actions at the environment; tanh policies never leave the box
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return (low + 0.5 * (a + 1.0) * (high - low)).astype(space.dtype)
+
+
+def episode_seed(seed: int, epoch: int, episode: int = 0) -> int:
+    """Reset seed of episode ``episode`` within epoch ``epoch`` of a run seeded ``seed``."""
+    return int(np.random.SeedSequence([seed, epoch, episode]).generate_state(1)[0])
+
+
+# ----------------------------------------------------------------------------- collection
+@dataclass
+class EpochStats:
+    """What one epoch of interaction produced (rewards summed, rates and sensing averaged)."""
+
+    steps: int = 0
+    episodes: int = 0
+    reward_sum: float = 0.0
+    sum_rate_sum: float = 0.0
+    sum_rate_count: int = 0
+    sensing_ok_sum: float = 0.0
+    sensing_ok_count: int = 0
+    sensing_all_ok_sum: float = 0.0
+    sensing_steps: int = 0
+    episode_returns: list[float] = field(default_factory=list)
+    episode_ends: list[int] = field(default_factory=list)
+    """Steps t (0-based, within the epoch) at which an episode ended (terminated or truncated)."""
+
+    def add_info(self, info: dict[str, Any]) -> None:
+        rate = info.get("sum_rate_mbps")
+        if rate is not None:
+            self.sum_rate_sum += float(rate)
+            self.sum_rate_count += 1
+        ok = info.get("sensing_ok")
+        if ok is not None:
+            ok = np.asarray(ok, dtype=bool).reshape(-1)
+            self.sensing_ok_sum += float(ok.sum())
+            self.sensing_ok_count += ok.size
+            self.sensing_all_ok_sum += float(ok.all())  # no targets: trivially met
+            self.sensing_steps += 1
+
+    def summary(self) -> dict[str, float]:
+        """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
+        (slot, target) pairs with Gamma >= Gamma_thr); sensing_all_ok_frac (fraction of slots in
+        which every target meets it). NaN where the environment does not report them."""
+        nan = float("nan")
+        rate = self.sum_rate_sum / self.sum_rate_count if self.sum_rate_count else nan
+        if self.sensing_ok_count:
+            ok_frac = self.sensing_ok_sum / self.sensing_ok_count
+        else:
+            ok_frac = 1.0 if self.sensing_steps else nan
+        all_ok = self.sensing_all_ok_sum / self.sensing_steps if self.sensing_steps else nan
+        return {
+            "cumulative_reward": self.reward_sum,
+            "mean_sum_rate_mbps": rate,
+            "sensing_ok_frac": ok_frac,
+            "sensing_all_ok_frac": all_ok,
+        }
+
+
+class RolloutBuffer(ReplayBuffer):
+    """An on-policy learner's storage (PPO, CMA-ES): the epoch's T transitions in time order.
+
+    `train` clears it before each epoch (capacity T, so the ring never wraps) and sets ``stats``
+    to that epoch's `EpochStats` once collected: ``stats.episode_ends`` says where the stored
+    sequence breaks, ``stats.reward_sum`` is the epoch's return. Checkpoints hold it as they hold
+    the replay buffer.
+    """
+
+    stats: EpochStats | None = None
+
+
+def epoch_steps(cfg: Any, env: gym.Env) -> int:
+    """T, environment steps per epoch: ``steps_per_epoch`` (SAC, DDPG) or ``rollout_steps``
+    (PPO) where the config has it and it is set, else the episode length (always for CMA-ES)."""
+    for name in ("steps_per_epoch", "rollout_steps"):
+        value = getattr(cfg, name, None)
+        if value is not None:
+            return int(value)
+    return episode_length(env)
+
+
+def collect_epoch(
+    env: gym.Env,
+    act: Callable[[np.ndarray], np.ndarray],
+    buffer: ReplayBuffer | None,
+    *,
+    steps: int,
+    seed: int,
+    epoch: int,
+) -> EpochStats:
+    """Act for ``steps`` environment steps from a fresh reset (Algorithm 2, inner loop).
+
+    ``act(obs)`` returns the agent's action in [-1, 1]^A (stored in ``buffer``), mapped onto the
+    environment's bounds for the step. An episode that ends inside the epoch is followed by a
+    reset with the next `episode_seed`; the epoch's last transition is stored as not terminated
+    (it is a time-limit cut: bootstrap). Only ``terminated`` stops bootstrapping, never
+    ``truncated`` (maisac episodes always end by truncation).
+
+    Raises `TrainingDiverged` if the environment returns a non-finite reward or observation.
+    """
+    stats = EpochStats()
+    episode = 0
+    obs, _ = env.reset(seed=episode_seed(seed, epoch, episode))
+    obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+    episode_return = 0.0
+    for t in range(steps):
+        action = np.asarray(act(obs), dtype=np.float32)
+        next_obs, reward, terminated, truncated, info = env.step(
+            to_env_action(action, env.action_space)
+        )
+        next_obs = np.asarray(next_obs, dtype=np.float32).reshape(-1)
+        reward = float(reward)
+        if not math.isfinite(reward):
+            raise TrainingDiverged(epoch, "reward", reward, f"environment step {t}")
+        if not np.all(np.isfinite(next_obs)):
+            raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
+        if buffer is not None:
+            buffer.add(obs, action, reward, next_obs, float(terminated))
+        stats.steps += 1
+        stats.reward_sum += reward
+        stats.add_info(info)
+        episode_return += reward
+        if terminated or truncated:
+            stats.episodes += 1
+            stats.episode_returns.append(episode_return)
+            stats.episode_ends.append(t)
+            episode_return = 0.0
+            if t + 1 < steps:
+                episode += 1
+                obs, _ = env.reset(seed=episode_seed(seed, epoch, episode))
+                obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+                continue
+        obs = next_obs
+    return stats
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+    """Write ``payload`` atomically: serialise, checksum, write ``path.tmp``, fsync, os.replace.
+
+    A crash at any moment leaves either the previous checkpoint or the new one, never half of
+    one. The file is a short magic line, the SHA-256 of the payload, then torch.save's bytes.
+    """
+    path = Path(path)
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    data = buf.getbuffer()
+    digest = hashlib.sha256(data).hexdigest().encode()
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(_MAGIC)
+        fh.write(digest + b"\n")
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a checkpoint written by `save_checkpoint`; `CheckpointError` if missing or damaged."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    raw = path.read_bytes()
+    if not raw.startswith(_MAGIC):
+        raise CheckpointError(f"{path} is not a maisac checkpoint (bad header)")
+    header_end = len(_MAGIC) + 65
+    digest, data = raw[len(_MAGIC) : header_end - 1], memoryview(raw)[header_end:]
+    if hashlib.sha256(data).hexdigest().encode() != digest:
+        raise CheckpointError(
+            f"{path} is damaged (checksum mismatch: truncated or corrupted); "
+            "restore it from a copy or start a new run"
+        )
+    try:
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as exc:  # a valid checksum over an unreadable payload: wrong writer
+        raise CheckpointError(f"{path} cannot be read: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(
+            f"{path}: unsupported checkpoint format {payload.get('format')!r} "
+            f"(this maisac writes format {CHECKPOINT_FORMAT})"
+        )
+    return payload
+
+
+def _global_rng_state() -> dict[str, Any]:
+    """The global torch, numpy and python RNG states. maisac draws from none of them, but code it
+    calls might (a wrapper, a library); saving them keeps such a run resumable too."""
+    np_state = np.random.get_state(legacy=False)  # noqa: NPY002 (saving, not drawing)
+    np_state = {
+        **np_state,
+        "state": {k: np.asarray(v).tolist() for k, v in np_state["state"].items()},
+    }
+    return {"torch": torch.get_rng_state(), "numpy": np_state, "python": random.getstate()}
+
+
+def _set_global_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np_state = dict(state["numpy"])
+    np_state["state"] = {
+        "key": np.asarray(np_state["state"]["key"], dtype=np.uint32),
+        "pos": int(np_state["state"]["pos"]),
+    }
+    np.random.set_state(np_state)  # noqa: NPY002 (restoring the global state)
+    random.setstate(_tuplify(state["python"]))
+
+
+def _tuplify(x):
+    return tuple(_tuplify(v) for v in x) if isinstance(x, (list, tuple)) else x
+
+
+def _compare_meta(saved: dict[str, Any], current: dict[str, Any], path: Path) -> None:
+    """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow)."""
+    diffs = []
+    for key in sorted(set(saved) | set(current)):
+        a, b = saved.get(key), current.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            for sub in sorted(set(a) | set(b)):
+                if sub == "epochs":
+                    continue
+                if a.get(sub) != b.get(sub):
+                    diffs.append(f"{key}.{sub}: checkpoint {a.get(sub)!r}, now {b.get(sub)!r}")
+        elif a != b:
+            diffs.append(f"{key}: checkpoint {a!r}, now {b!r}")
+    if diffs:
+        raise CheckpointError(
+            f"{path} belongs to another configuration; refusing to resume:\n  " + "\n  ".join(diffs)
+        )
+
+
+# ----------------------------------------------------------------------------- metrics, progress
+class MetricsWriter:
+    """metrics.csv, one row per epoch, flushed as it is written (columns from the first row)."""
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.columns: list[str] | None = None
+        if self.path.exists():
+            with open(self.path, newline="", encoding="utf-8") as fh:
+                header = next(csv.reader(fh), None)
+            self.columns = header or None
+
+    def truncate_after(self, epoch: int) -> None:
+        """Keep only rows with epoch <= ``epoch`` (rows written after the checkpoint resumed)."""
+        if not self.path.exists():
+            return
+        with open(self.path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        kept = [r for r in rows if int(r["epoch"]) <= epoch]
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            if self.columns:
+                writer = csv.DictWriter(fh, fieldnames=self.columns)
+                writer.writeheader()
+                writer.writerows(kept)
+        os.replace(tmp, self.path)
+
+    def write(self, row: dict[str, Any]) -> None:
+        new = self.columns is None
+        if new:
+            self.columns = list(row)
+        with open(self.path, "a", newline="", encoding="utf-8") as fh:
+            writer = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
+            if new:
+                writer.writeheader()
+            writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
+            fh.flush()
+
+
+def _fmt(v: Any) -> Any:
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return v
+
+
+class Progress:
+    """A plain-text progress line on stderr: rewritten in place on a terminal, else one line every
+    ``every_s`` seconds (and at the end). No dependency."""
+
+    def __init__(self, total: int, start: int = 0, enabled: bool = True, every_s: float = 10.0):
+        self.total, self.start, self.enabled, self.every_s = total, start, enabled, every_s
+        self.t0 = time.perf_counter()
+        self.last = -math.inf
+        self.tty = sys.stderr.isatty()
+
+    def update(self, epoch: int, row: dict[str, Any]) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        done = epoch - self.start
+        if not (self.tty or now - self.last >= self.every_s or epoch == self.total):
+            return
+        self.last = now
+        rate = (now - self.t0) / max(done, 1)
+        eta = rate * (self.total - epoch)
+        frac = epoch / self.total
+        bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
+        parts = [f"epoch {epoch}/{self.total} [{bar}] {100 * frac:5.1f}%"]
+        parts.append(f"reward {row['cumulative_reward']:.4g}")
+        rate_mbps = row.get("mean_sum_rate_mbps")
+        if isinstance(rate_mbps, float) and not math.isnan(rate_mbps):
+            parts.append(f"rate {rate_mbps:.4g} Mbit/s")
+        sens = row.get("sensing_all_ok_frac")
+        if isinstance(sens, float) and not math.isnan(sens):
+            parts.append(f"sensing {100 * sens:.0f}%")
+        alpha = row.get("alpha")
+        if isinstance(alpha, float) and not math.isnan(alpha):
+            parts.append(f"alpha {alpha:.3g}")
+        parts.append(f"{rate:.1f} s/epoch ETA {_hms(eta)}")
+        line = "  ".join(parts)
+        if self.tty:
+            end = "\n" if epoch == self.total else ""
+            sys.stderr.write("\r" + line + "\x1b[K" + end)
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+
+def _hms(seconds: float) -> str:
+    s = int(seconds)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def _versions() -> dict[str, str]:
+    import maisac
+
+    return {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "gymnasium": gym.__version__,
+        "maisac": maisac.__version__,
+    }
+
+
+# ----------------------------------------------------------------------------- the loop
+def run_updates(
+    agent: Any, buffer: ReplayBuffer, n_updates: int, batch_size: int | None
+) -> tuple[dict[str, float], int]:
+    """The K training iterations of Algorithm 2: ``agent.update`` on K sampled batches.
+
+    An agent that defines ``learn_epoch(buffer, n_updates, batch_size)`` (an on-policy learner
+    training on the epoch's own transitions) is called instead. Returns the mean over the
+    iterations of everything ``update`` reports, and the number of gradient steps taken. A
+    `NonFiniteError` from the agent propagates with ``.update`` set to the iteration (1-based).
+    """
+    learn_epoch = getattr(agent, "learn_epoch", None)
+    if learn_epoch is not None:
+        return learn_epoch(buffer, n_updates, batch_size)
+    sums: dict[str, torch.Tensor] = {}
+    for k in range(n_updates):
+        try:
+            out = agent.update(buffer.sample(batch_size, agent.generator))
+        except NonFiniteError as exc:
+            exc.update = k + 1
+            raise
+        for name, value in out.items():
+            sums[name] = sums[name] + value if name in sums else value.clone()
+    return {name: float(total) / n_updates for name, total in sums.items()}, n_updates
+
+
+def train(
+    env: gym.Env,
+    cfg: Any | None = None,
+    run: RunConfig | None = None,
+    *,
+    algorithm: str = "sac",
+    env_spec: dict[str, Any] | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    callback: Callable[[int, dict[str, Any], Any], None] | None = None,
+    command: list[str] | None = None,
+) -> TrainResult:
+    """Train ``algorithm`` on ``env`` by Algorithm 2; returns the agent and the metrics.
+
+    Inputs
+        env : a gymnasium env with a bounded 1-D Box action space (flattened Box observations)
+        cfg : the algorithm's hyperparameters (`SACConfig` for "sac"); None: its defaults
+        run : seed, output folder, checkpoint period, device, threads, progress
+        env_spec : how to rebuild ``env`` (saved in run.json and checked on resume), e.g.
+            ``{"id": "maisac/MAISAC-v0", "scenario": config.to_dict()}``
+        resume : continue from ``run.out_dir/checkpoint.pt``; a missing, damaged or mismatched
+            checkpoint raises `CheckpointError` (never a silent fresh start)
+        overwrite : allow a fresh run in a folder that already holds one
+        callback : ``callback(epoch, row, agent)`` after each epoch's metrics and checkpoint
+    Raises
+        TrainingDiverged with the epoch and the loss (or reward) that became NaN/inf.
+    """
+    config_cls, agent_cls = ALGORITHMS[algorithm]
+    cfg = cfg if cfg is not None else config_cls()
+    run = run if run is not None else RunConfig()
+    if run.threads is not None:
+        torch.set_num_threads(run.threads)
+    _action_bounds(env.action_space)
+    if not isinstance(env.observation_space, gym.spaces.Box):
+        raise ValueError(f"needs a Box observation space, got {env.observation_space}")
+    obs_dim = int(np.prod(env.observation_space.shape))
+    act_dim = int(env.action_space.shape[0])
+    steps = epoch_steps(cfg, env)
+    on_policy = bool(getattr(agent_cls, "on_policy", False))
+    # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
+    updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
+    n_updates = updates_per_epoch if updates_per_epoch is not None else steps
+    learning_starts = getattr(cfg, "learning_starts", 0)
+    batch_size = getattr(cfg, "batch_size", None)
+    if env_spec is None:
+        env_spec = {"id": env.spec.id if env.spec is not None else type(env.unwrapped).__name__}
+
+    agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, device=run.device)
+    if on_policy:
+        buffer = RolloutBuffer(obs_dim, act_dim, steps, device=run.device)
+    else:
+        buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, device=run.device)
+    loop_generator = torch.Generator().manual_seed(
+        int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
+    )
+    meta = {
+        "algorithm": algorithm,
+        "hyperparameters": cfg.to_dict(),
+        "env": env_spec,
+        "obs_dim": obs_dim,
+        "act_dim": act_dim,
+        "seed": run.seed,
+        "steps_per_epoch": steps,
+        "updates_per_epoch": None if on_policy else n_updates,  # on-policy: the agent's choice
+    }
+
+    out = Path(run.out_dir) if run.out_dir is not None else None
+    ckpt_path = out / CHECKPOINT_NAME if out is not None else None
+    metrics_writer = None
+    start_epoch, global_step, n_updates_done, wall_before = 1, 0, 0, 0.0
+    if resume:
+        if ckpt_path is None:
+            raise CheckpointError("resume needs an output folder (RunConfig.out_dir)")
+        state = load_checkpoint(ckpt_path)
+        _compare_meta(state["meta"], meta, ckpt_path)
+        try:
+            agent.load_state_dict(state["agent"])
+            buffer.load_state_dict(state["buffer"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise CheckpointError(f"{ckpt_path} does not fit this run: {exc}") from exc
+        loop_generator.set_state(state["loop_generator"])
+        _set_global_rng_state(state["global_rng"])
+        start_epoch = int(state["epoch"]) + 1
+        global_step = int(state["global_step"])
+        n_updates_done = int(state["updates"])
+        wall_before = float(state["wall_time_s"])
+        metrics_writer = MetricsWriter(out / "metrics.csv")
+        metrics_writer.truncate_after(int(state["epoch"]))
+        _note_resume(out, start_epoch, command)
+    elif out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        existing = [p for p in (ckpt_path, out / "metrics.csv") if p.exists()]
+        if existing and not overwrite:
+            raise FileExistsError(
+                f"{out} already holds a run ({existing[0].name}); resume it (--resume) "
+                "or overwrite it (--force)"
+            )
+        for p in existing:
+            p.unlink()
+        _write_run_json(out, meta, run, command)
+        if env_spec.get("scenario") is not None:
+            (out / "scenario.json").write_text(
+                json.dumps(env_spec["scenario"], indent=2, sort_keys=True) + "\n", encoding="utf-8"
+            )
+        metrics_writer = MetricsWriter(out / "metrics.csv")
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        nonlocal global_step
+        warm_up = global_step < learning_starts
+        global_step += 1
+        if warm_up:  # uniform random actions before learning starts
+            return (torch.rand(act_dim, generator=loop_generator) * 2.0 - 1.0).numpy()
+        return agent.act(obs).cpu().numpy()
+
+    progress = Progress(cfg.epochs, start_epoch - 1, enabled=run.progress)
+    metrics: list[dict[str, Any]] = []
+    t_start = time.perf_counter()
+    for epoch in range(start_epoch, cfg.epochs + 1):
+        t0 = time.perf_counter()
+        if on_policy:
+            buffer.clear()
+        stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
+        if on_policy:
+            buffer.stats = stats
+        t1 = time.perf_counter()
+
+        means: dict[str, float] = {}
+        if global_step >= learning_starts:
+            try:
+                means, k_done = run_updates(agent, buffer, n_updates, batch_size)
+            except NonFiniteError as exc:
+                where = f"update {getattr(exc, 'update', '?')}/{n_updates}"
+                last = f"; the last good checkpoint is {ckpt_path}" if ckpt_path else ""
+                raise TrainingDiverged(epoch, exc.name, exc.value, where + last) from exc
+            n_updates_done += k_done
+        t2 = time.perf_counter()
+
+        row: dict[str, Any] = {"epoch": epoch, "env_steps": global_step, "updates": n_updates_done}
+        row.update(stats.summary())
+        row["episodes"] = stats.episodes
+        for name in agent.metric_names:
+            row[name] = means.get(name, float("nan"))
+        if not means and hasattr(agent, "alpha"):  # warm-up epochs: alpha still means something
+            row["alpha"] = float(agent.alpha)
+        row["collect_s"] = t1 - t0
+        row["update_s"] = t2 - t1
+        row["wall_time_s"] = wall_before + (time.perf_counter() - t_start)
+        metrics.append(row)
+        if metrics_writer is not None:
+            metrics_writer.write(row)
+        progress.update(epoch, row)
+
+        last_epoch = epoch == cfg.epochs
+        if ckpt_path is not None and (
+            last_epoch or (run.checkpoint_every and epoch % run.checkpoint_every == 0)
+        ):
+            save_checkpoint(
+                ckpt_path,
+                {
+                    "format": CHECKPOINT_FORMAT,
+                    "meta": meta,
+                    "epoch": epoch,
+                    "global_step": global_step,
+                    "updates": n_updates_done,
+                    "wall_time_s": row["wall_time_s"],
+                    "agent": agent.state_dict(),
+                    "buffer": buffer.state_dict(),
+                    "loop_generator": loop_generator.get_state(),
+                    "global_rng": _global_rng_state(),
+                },
+            )
+        if callback is not None:
+            callback(epoch, row, agent)
+
+    return TrainResult(agent, buffer, metrics, out, cfg.epochs)
+
+
+def _write_run_json(out: Path, meta: dict, run: RunConfig, command: list[str] | None) -> None:
+    data = {
+        **meta,
+        "run": asdict(run),
+        "versions": _versions(),
+        "command": command,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "resumes": [],
+    }
+    (out / "run.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+def _note_resume(out: Path, start_epoch: int, command: list[str] | None) -> None:
+    path = out / "run.json"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    data.setdefault("resumes", []).append(
+        {"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "from_epoch": start_epoch, "command": command}
+    )
+    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+# ----------------------------------------------------------------------------- evaluation
+def agent_policy(agent: Any, space: gym.spaces.Box) -> Callable[[np.ndarray, gym.Env], np.ndarray]:
+    """The agent's deterministic policy tanh(mu(s)) as ``policy(obs, env) -> env action``."""
+
+    def policy(obs: np.ndarray, env: gym.Env) -> np.ndarray:
+        return to_env_action(agent.act(obs, deterministic=True).cpu().numpy(), space)
+
+    return policy
+
+
+def evaluate(
+    env: gym.Env,
+    policy: Callable[[np.ndarray, gym.Env], np.ndarray],
+    episodes: int = 10,
+    seed: int = 10_000,
+) -> dict[str, Any]:
+    """Play ``episodes`` full episodes, episode i reset with seed ``seed + i``.
+
+    ``policy(obs, env)`` returns an action in the environment's own bounds (e.g. `agent_policy`,
+    or ``lambda obs, env: env.unwrapped.heuristic_action()``); the same ``seed`` gives every
+    policy the same episodes.
+
+    Returns mean_return, std_return, returns, mean_sum_rate_mbps, sensing_ok_frac,
+    sensing_all_ok_frac, steps.
+    """
+    returns = []
+    total = EpochStats()
+    for i in range(episodes):
+        obs, _ = env.reset(seed=seed + i)
+        ret, done = 0.0, False
+        while not done:
+            action = policy(np.asarray(obs, dtype=np.float32).reshape(-1), env)
+            obs, reward, terminated, truncated, info = env.step(action)
+            ret += float(reward)
+            total.steps += 1
+            total.add_info(info)
+            done = terminated or truncated
+        returns.append(ret)
+    summary = total.summary()
+    return {
+        "episodes": episodes,
+        "seed": seed,
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "returns": returns,
+        "mean_sum_rate_mbps": summary["mean_sum_rate_mbps"],
+        "sensing_ok_frac": summary["sensing_ok_frac"],
+        "sensing_all_ok_frac": summary["sensing_all_ok_frac"],
+        "steps": total.steps,
+    }

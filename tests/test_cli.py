@@ -1,0 +1,140 @@
+"""The ``maisac`` command line: help texts, train/evaluate round trips, resume, clear errors,
+and a smoke run on the maisac environment itself."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+
+import pytest
+
+from maisac.cli import build_parser, main, parse_overrides
+
+PENDULUM_SMOKE = ["--env", "Pendulum-v1", "--profile", "smoke", "--hp", "steps_per_epoch=10"]
+
+
+def rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_every_option_is_explained(capsys):
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    for name, p in sub.choices.items():
+        for action in p._actions:
+            assert action.help, f"maisac {name} {action.option_strings or action.dest}: no help"
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for option in ("--resume", "--scheme", "--scenario", "--set", "--hp", "--profile", "--record"):
+        assert option in out
+
+
+def test_parse_overrides():
+    assert parse_overrides(["a=1", "b=true", "c=[1, 2]", "d=64,64", "e=proposed"], "--x") == {
+        "a": 1,
+        "b": True,
+        "c": [1, 2],
+        "d": [64, 64],
+        "e": "proposed",
+    }
+    with pytest.raises(SystemExit):
+        parse_overrides(["novalue"], "--set")
+
+
+def test_train_then_evaluate_on_pendulum(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", *PENDULUM_SMOKE, "--out", str(out), "--quiet"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["epochs"] == 2
+    assert (out / "run.json").exists() and (out / "checkpoint.pt").exists()
+    assert [r["epoch"] for r in rows(out / "metrics.csv")] == ["1", "2"]
+    run = json.loads((out / "run.json").read_text())
+    assert run["command"][:2] == ["maisac", "train"] and run["hyperparameters"]["hidden"] == [
+        32,
+        32,
+    ]
+
+    report = tmp_path / "eval.json"
+    rc = main(["evaluate", str(out), "--episodes", "2", "--random", "--json", str(report)])
+    assert rc == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["epoch"] == 2 and result["sac"]["episodes"] == 2
+    assert math.isfinite(result["sac"]["mean_return"]) and "random" in result
+    assert json.loads(report.read_text()) == result
+
+
+def test_resume_through_the_cli_extends_a_run(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--quiet"]) == 0
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--quiet"]) == 2  # exists: refused
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--epochs", "3", "--resume"]) == 0
+    assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
+
+
+def test_errors_are_reported_not_raised(tmp_path, capsys):
+    out = str(tmp_path / "none")
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--resume"]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--set", "n_uav=4"]) == 2
+    assert "only to the maisac environment" in capsys.readouterr().err
+    assert main(["train", *PENDULUM_SMOKE, "--out", out, "--hp", "learning_rate=1"]) == 2
+    assert "learning_rate" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"junk")
+    assert main(["evaluate", str(bad)]) == 2
+    assert "not a maisac checkpoint" in capsys.readouterr().err
+
+
+def test_console_script_is_installed():
+    exe = shutil.which("maisac")
+    if exe is None:
+        pytest.skip("the maisac console script is not on PATH (package not installed)")
+    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "evaluate" in proc.stdout
+
+
+def test_smoke_train_and_evaluate_on_the_maisac_environment(tmp_path, capsys):
+    pytest.importorskip("maisac.env")
+    out = tmp_path / "maisac"
+    rc = main(["train", "--profile", "smoke", "--seed", "1", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    capsys.readouterr()
+    metrics = rows(out / "metrics.csv")
+    assert len(metrics) == 2
+    for r in metrics:
+        assert float(r["mean_sum_rate_mbps"]) > 0
+        assert 0.0 <= float(r["sensing_ok_frac"]) <= 1.0
+        assert 0.0 <= float(r["sensing_all_ok_frac"]) <= 1.0
+    assert math.isfinite(float(metrics[-1]["critic_loss"]))
+    scenario = json.loads((out / "scenario.json").read_text())
+    assert scenario["episode_slots"] == 5 and scenario["scheme"] == "proposed"
+
+    rec = tmp_path / "episode.rrd"
+    rc = main(["evaluate", str(out), "--episodes", "1", "--heuristic", "--record", str(rec)])
+    assert rc == 0, capsys.readouterr().err
+    result = json.loads(capsys.readouterr().out)
+    assert result["sac"]["steps"] == 5 and result["heuristic"]["steps"] == 5
+    assert result["sac"]["mean_sum_rate_mbps"] > 0
+    assert rec.exists() and result["recording"]["slots"] == 5
+
+
+def test_scheme_and_set_reach_the_scenario(tmp_path, capsys):
+    pytest.importorskip("maisac.env")
+    out = tmp_path / "s2"
+    args = ["train", "--profile", "smoke", "--scheme", "scheme2", "--set", "gamma_thr_db=5"]
+    assert main([*args, "--epochs", "1", "--out", str(out), "--quiet"]) == 0
+    scenario = json.loads((out / "scenario.json").read_text())
+    assert scenario["scheme"] == "scheme2" and scenario["gamma_thr_db"] == 5.0
+    scenario_file = tmp_path / "scn.json"
+    scenario_file.write_text(json.dumps({**scenario, "k_users": 6}))
+    out2 = tmp_path / "from-file"
+    args = ["train", "--profile", "smoke", "--scenario", str(scenario_file), "--epochs", "1"]
+    assert main([*args, "--out", str(out2), "--quiet"]) == 0
+    assert json.loads((out2 / "scenario.json").read_text())["k_users"] == 6

@@ -1,0 +1,355 @@
+"""SAC: each loss of (22)-(25) against a hand computation, the squashed Gaussian, the update
+against an independent re-derivation, buffer, determinism, state round trips, NaN guard."""
+
+from __future__ import annotations
+
+import copy
+import io
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from maisac.sac import (
+    SAC,
+    Actor,
+    Batch,
+    NonFiniteError,
+    ReplayBuffer,
+    SACConfig,
+    TwinQ,
+    actor_loss,
+    alpha_loss,
+    critic_loss,
+    polyak_update,
+    soft_q_target,
+    tanh_log_abs_det_jacobian,
+)
+
+TINY = SACConfig(hidden=(8, 8), batch_size=4, buffer_size=64, learning_starts=0)
+
+
+def tiny_batch(obs_dim=3, act_dim=2, n=4, seed=0) -> Batch:
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        obs=torch.randn(n, obs_dim, generator=g),
+        actions=torch.rand(n, act_dim, generator=g) * 2 - 1,
+        rewards=torch.randn(n, generator=g),
+        next_obs=torch.randn(n, obs_dim, generator=g),
+        terminated=torch.tensor([0.0, 1.0, 0.0, 0.0])[:n],
+    )
+
+
+# ----------------------------------------------------------------------------- losses by hand
+def test_soft_q_target_by_hand():
+    # y = r + gamma (1 - d) (min(Q1', Q2') - alpha log pi')
+    y = soft_q_target(
+        rewards=torch.tensor([1.0, 2.0]),
+        terminated=torch.tensor([0.0, 1.0]),
+        qf1_next_target=torch.tensor([3.0, 5.0]),
+        qf2_next_target=torch.tensor([4.0, 1.0]),
+        next_log_pi=torch.tensor([-1.0, 0.5]),
+        alpha=0.2,
+        gamma=0.9,
+    )
+    # row 0: 1 + 0.9 * (3 - 0.2 * -1) = 3.88; row 1 terminal: 2
+    torch.testing.assert_close(y, torch.tensor([3.88, 2.0]))
+
+
+def test_critic_loss_by_hand():
+    q1, q2, y = torch.tensor([1.0, 2.0]), torch.tensor([0.0, 4.0]), torch.tensor([1.5, 3.0])
+    # 1/2 mean((q1 - y)^2) = 1/2 (0.25 + 1)/2 = 0.3125; 1/2 mean((q2 - y)^2) = 1/2 (2.25 + 1)/2
+    assert critic_loss(q1, q2, y).item() == pytest.approx(0.3125 + 0.8125)
+
+
+def test_actor_loss_by_hand():
+    log_pi, q1, q2 = torch.tensor([-1.0, 2.0]), torch.tensor([3.0, 1.0]), torch.tensor([2.0, 5.0])
+    # mean(0.5 * log_pi - min(q1, q2)) = mean(-0.5 - 2, 1 - 1) = -1.25
+    assert actor_loss(log_pi, q1, q2, 0.5).item() == pytest.approx(-1.25)
+
+
+def test_alpha_loss_by_hand_and_its_gradient_direction():
+    log_alpha = torch.tensor(math.log(0.5), requires_grad=True)
+    log_pi = torch.tensor([-1.0, -3.0])
+    # (25): mean(-alpha log pi - alpha H) = -0.5 * mean((-1 - 2), (-3 - 2)) = 2.0 with H = -2
+    loss = alpha_loss(log_alpha, log_pi, target_entropy=-2.0)
+    assert loss.item() == pytest.approx(2.0)
+    loss.backward()
+    # entropy -mean(log pi) = 2 is above the target -2: descent lowers alpha
+    assert log_alpha.grad.item() == pytest.approx(2.0)
+
+
+def test_polyak_update_by_hand():
+    p, p_target = [torch.tensor([1.0, 3.0])], [torch.tensor([0.0, 1.0])]
+    polyak_update(p, p_target, tau=0.25)  # 0.25 * p + 0.75 * p'
+    torch.testing.assert_close(p_target[0], torch.tensor([0.25, 1.5]))
+
+
+# ----------------------------------------------------------------------------- squashed Gaussian
+def test_tanh_correction_is_exact_and_finite():
+    u = torch.linspace(-8, 8, 101, dtype=torch.float64)
+    naive = torch.log(1 - torch.tanh(u) ** 2)
+    torch.testing.assert_close(tanh_log_abs_det_jacobian(u), naive)
+    big = torch.tensor([-50.0, 50.0])  # float32 1 - tanh^2 underflows to 0 here
+    out = tanh_log_abs_det_jacobian(big)
+    assert torch.isfinite(out).all()
+    torch.testing.assert_close(out, 2 * (math.log(2) - big.abs()))
+
+
+def test_actor_log_prob_matches_torch_distributions():
+    torch.manual_seed(0)
+    actor = Actor(3, 2, (8,)).double()
+    obs = torch.randn(5, 3, dtype=torch.float64)
+    g = torch.Generator().manual_seed(1)
+    action, log_pi = actor.sample(obs, g)
+    mean, log_std = actor(obs)
+    dist = torch.distributions.TransformedDistribution(
+        torch.distributions.Normal(mean.double(), log_std.double().exp()),
+        [torch.distributions.TanhTransform()],
+    )
+    u = torch.atanh(action)
+    expected = dist.base_dist.log_prob(u).sum(-1) - torch.log(1 - action**2).sum(-1)
+    torch.testing.assert_close(log_pi, expected, rtol=1e-6, atol=1e-6)
+    assert (action.abs() < 1).all()
+    torch.testing.assert_close(actor.deterministic(obs), torch.tanh(mean))
+
+
+def test_log_std_is_clamped_and_log_pi_finite():
+    actor = Actor(2, 3, (4,), log_std_min=-20.0, log_std_max=2.0)
+    with torch.no_grad():
+        actor.head.bias[3:] = 1e4  # log-std head far above the clamp
+        actor.head.bias[:3] = 1e3  # mean far into tanh saturation
+    _, log_std = actor(torch.zeros(1, 2))
+    assert (log_std == 2.0).all()
+    _, log_pi = actor.sample(torch.zeros(1, 2), torch.Generator().manual_seed(0))
+    assert torch.isfinite(log_pi).all()
+
+
+# ----------------------------------------------------------------------------- critics
+def test_fused_critics_equal_separate_networks():
+    torch.manual_seed(3)
+    separate = TwinQ(3, 2, (8, 8), fused=False)
+    torch.manual_seed(3)
+    fused = TwinQ(3, 2, (8, 8), fused=True)
+    obs, act = torch.randn(6, 3), torch.randn(6, 2)
+    q = separate(obs, act)
+    assert q.shape == (2, 6)
+    torch.testing.assert_close(fused(obs, act), q, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(q[0], separate.q1(torch.cat([obs, act], -1)).squeeze(-1))
+
+
+def test_fused_and_separate_agents_train_alike():
+    agents = [SAC(3, 2, SACConfig(fused_critics=f, **_no("fused_critics"))) for f in (False, True)]
+    for k in range(5):
+        batch = tiny_batch(seed=k)
+        for a in agents:
+            a.update(batch)
+    obs = torch.randn(4, 3)
+    a0, a1 = (a.act(obs, deterministic=True) for a in agents)
+    torch.testing.assert_close(a0, a1, rtol=1e-4, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- the update
+def test_update_matches_an_independent_rederivation():
+    """One `SAC.update`, redone by hand from the networks: losses and new weights agree."""
+    agent = SAC(3, 2, TINY, seed=7)
+    ref = copy.deepcopy(agent)  # same weights, optimiser states and generator
+    batch = tiny_batch()
+    out = agent.update(batch)
+
+    gamma, tau = TINY.gamma, TINY.tau
+    alpha = ref.log_alpha.detach().exp()
+
+    def sample(obs):
+        mean, log_std = ref.actor(obs)
+        eps = torch.randn(mean.shape, generator=ref.generator)
+        u = mean + log_std.exp() * eps
+        normal = torch.distributions.Normal(mean, log_std.exp())
+        return torch.tanh(u), (normal.log_prob(u) - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
+
+    def q(net, obs, act):
+        return net(obs, act)
+
+    with torch.no_grad():
+        a_next, logp_next = sample(batch.next_obs)
+        qt = q(ref.critic_target, batch.next_obs, a_next)
+        y = batch.rewards + gamma * (1 - batch.terminated) * (
+            torch.minimum(qt[0], qt[1]) - alpha * logp_next
+        )
+    qf = q(ref.critic, batch.obs, batch.actions)
+    loss_q = ((qf[0] - y) ** 2).mean() / 2 + ((qf[1] - y) ** 2).mean() / 2
+    ref.critic_optimizer.zero_grad()
+    loss_q.backward()
+    ref.critic_optimizer.step()
+
+    a_pi, logp = sample(batch.obs)
+    q_pi = q(ref.critic, batch.obs, a_pi)
+    loss_pi = (alpha * logp - torch.minimum(q_pi[0], q_pi[1])).mean()
+    ref.actor_optimizer.zero_grad()
+    loss_pi.backward()
+    ref.actor_optimizer.step()
+
+    loss_alpha = -(ref.log_alpha.exp() * (logp.detach() - 2.0)).mean()  # H_target = -dim(A) = -2
+    ref.alpha_optimizer.zero_grad()
+    loss_alpha.backward()
+    ref.alpha_optimizer.step()
+    with torch.no_grad():
+        for p, pt in zip(ref.critic.parameters(), ref.critic_target.parameters(), strict=True):
+            pt.copy_(tau * p + (1 - tau) * pt)
+
+    assert out["critic_loss"].item() == pytest.approx(loss_q.item(), rel=1e-5)
+    assert out["actor_loss"].item() == pytest.approx(loss_pi.item(), rel=1e-5, abs=1e-6)
+    assert out["alpha_loss"].item() == pytest.approx(loss_alpha.item(), rel=1e-5)
+    assert out["alpha"].item() == pytest.approx(1.0)
+    assert out["entropy"].item() == pytest.approx(-logp.mean().item(), rel=1e-5)
+    torch.testing.assert_close(agent.parameters_vector(), ref.parameters_vector())
+
+
+def test_target_entropy_defaults_to_minus_action_dim():
+    assert SAC(3, 5, TINY).target_entropy == -5.0
+    assert SAC(3, 5, SACConfig(target_entropy=-1.5, **_no("target_entropy"))).target_entropy == -1.5
+
+
+def _no(*names):
+    return {k: v for k, v in TINY.to_dict().items() if k not in names}
+
+
+def test_fixed_alpha_does_not_move():
+    agent = SAC(
+        3, 2, SACConfig(autotune_alpha=False, alpha_init=0.3, **_no("autotune_alpha", "alpha_init"))
+    )
+    for k in range(3):
+        out = agent.update(tiny_batch(seed=k))
+    assert agent.alpha == pytest.approx(0.3)
+    assert out["alpha_loss"].item() == 0.0
+
+
+def test_bf16_autocast_update_keeps_fp32_master_weights():
+    agent = SAC(3, 2, SACConfig(amp_bf16=True, **_no("amp_bf16")))
+    before = agent.parameters_vector()
+    for k in range(3):
+        out = agent.update(tiny_batch(seed=k))
+    assert all(torch.isfinite(v) for v in out.values())
+    assert all(p.dtype == torch.float32 for p in agent.actor.parameters())
+    assert all(p.dtype == torch.float32 for p in agent.critic.parameters())
+    assert not torch.equal(before, agent.parameters_vector())
+
+
+def test_non_finite_loss_raises_before_any_step():
+    agent = SAC(3, 2, TINY)
+    before = agent.parameters_vector()
+    bad = tiny_batch()._replace(rewards=torch.tensor([0.0, float("nan"), 0.0, 0.0]))
+    with pytest.raises(NonFiniteError, match="critic_loss") as info:
+        agent.update(bad)
+    assert info.value.name == "critic_loss"
+    torch.testing.assert_close(agent.parameters_vector(), before, rtol=0, atol=0)
+
+
+# ----------------------------------------------------------------------------- determinism, state
+def test_same_seed_same_numbers_other_seed_other_numbers():
+    def run(seed):
+        agent = SAC(3, 2, TINY, seed=seed)
+        losses = [agent.update(tiny_batch(seed=k))["critic_loss"].item() for k in range(4)]
+        return agent.parameters_vector(), losses, agent.act(torch.zeros(3)).numpy()
+
+    p0, l0, a0 = run(0)
+    p1, l1, a1 = run(0)
+    p2, _, _ = run(1)
+    assert torch.equal(p0, p1) and l0 == l1 and np.array_equal(a0, a1)
+    assert not torch.equal(p0, p2)
+
+
+def test_state_dict_round_trip_continues_identically():
+    agent = SAC(3, 2, TINY, seed=2)
+    for k in range(3):
+        agent.update(tiny_batch(seed=k))
+    buf = io.BytesIO()
+    torch.save(agent.state_dict(), buf)
+    buf.seek(0)
+    clone = SAC(3, 2, TINY, seed=99)  # other seed: everything must come from the state
+    clone.load_state_dict(torch.load(buf, weights_only=True))
+    assert torch.equal(clone.parameters_vector(), agent.parameters_vector())
+    for k in range(3, 6):
+        a, b = agent.update(tiny_batch(seed=k)), clone.update(tiny_batch(seed=k))
+        assert a["actor_loss"].item() == b["actor_loss"].item()
+    assert torch.equal(clone.parameters_vector(), agent.parameters_vector())
+    assert torch.equal(clone.act(torch.ones(3)), agent.act(torch.ones(3)))
+
+
+def test_state_dict_of_another_shape_is_refused():
+    state = SAC(3, 2, TINY).state_dict()
+    with pytest.raises(RuntimeError):
+        SAC(4, 2, TINY).load_state_dict(state)
+
+
+# ----------------------------------------------------------------------------- replay buffer
+def test_replay_buffer_ring_sample_and_round_trip():
+    buf = ReplayBuffer(2, 1, capacity=5)
+    for i in range(3):
+        buf.add([i, i], [0.1 * i], float(i), [i + 1, i + 1], 0.0)
+    assert len(buf) == 3 and buf.pos == 3
+    buf.add(np.full((4, 2), 9.0), np.zeros((4, 1)), np.arange(4), np.zeros((4, 2)), np.ones(4))
+    assert len(buf) == 5 and buf.pos == 2  # wrapped: rows 3, 4, 0, 1 overwritten
+    assert buf.rewards.tolist() == [2.0, 3.0, 2.0, 0.0, 1.0]
+    assert buf.obs.dtype == torch.float32
+
+    batch = buf.sample(7, torch.Generator().manual_seed(0))
+    assert batch.obs.shape == (7, 2) and batch.actions.shape == (7, 1)
+    assert batch.rewards.shape == (7,) and batch.terminated.shape == (7,)
+    again = buf.sample(7, torch.Generator().manual_seed(0))
+    assert all(torch.equal(x, y) for x, y in zip(batch, again, strict=True))
+
+    clone = ReplayBuffer(2, 1, capacity=5)
+    clone.load_state_dict(buf.state_dict())
+    assert (clone.pos, clone.size) == (buf.pos, buf.size)
+    assert torch.equal(clone.obs, buf.obs) and torch.equal(clone.terminated, buf.terminated)
+    with pytest.raises(ValueError, match="capacity"):
+        ReplayBuffer(2, 1, capacity=6).load_state_dict(buf.state_dict())
+    with pytest.raises(ValueError, match="empty"):
+        ReplayBuffer(2, 1, capacity=3).sample(1)
+
+
+def test_buffer_state_holds_only_the_filled_rows():
+    buf = ReplayBuffer(4, 2, capacity=1000)
+    buf.add(np.zeros((3, 4)), np.zeros((3, 2)), np.zeros(3), np.zeros((3, 4)), np.zeros(3))
+    state = buf.state_dict()
+    assert state["rows"].shape == (3, 2 * 4 + 2 + 2)
+    assert state["rows"].untyped_storage().nbytes() == 3 * 12 * 4  # a copy, not the whole store
+
+
+# ----------------------------------------------------------------------------- config
+def test_config_defaults_are_the_papers():
+    cfg = SACConfig()
+    assert cfg.hidden == (256, 256) and cfg.lr == 1e-4 and cfg.batch_size == 256
+    assert cfg.epochs == 1200 and cfg.gamma == 0.99 and cfg.tau == 0.005
+    assert SACConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("lr", 0.0),
+        ("lr", float("nan")),
+        ("batch_size", 0),
+        ("batch_size", 2.5),
+        ("hidden", (0, 3)),
+        ("hidden", ()),
+        ("gamma", 1.5),
+        ("tau", 0.0),
+        ("learning_starts", -1),
+        ("amp_bf16", 1),
+        ("log_std_min", 3.0),
+    ],
+)
+def test_config_refuses_bad_values_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        SACConfig(**{field: value})
+
+
+def test_config_from_dict_names_unknown_keys_and_accepts_json_types():
+    with pytest.raises(ValueError, match="learning_rate"):
+        SACConfig.from_dict({"learning_rate": 1e-3})
+    cfg = SACConfig.from_dict({"hidden": [64, 64], "batch_size": 64.0, "lr": 1})
+    assert cfg.hidden == (64, 64) and cfg.batch_size == 64 and cfg.lr == 1.0
+    assert SACConfig(hidden=64).hidden == (64,) and SACConfig(steps_per_epoch=None).epochs == 1200

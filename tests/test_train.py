@@ -1,0 +1,384 @@
+"""Algorithm 2 loop: smoke runs, metrics, determinism, checkpoints, resume equality (after an
+exception and after a SIGKILL), damaged and mismatched checkpoints, the NaN guard."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import maisac.sac
+from maisac.sac import SACConfig
+from maisac.train import (
+    CheckpointError,
+    RunConfig,
+    TrainingDiverged,
+    agent_policy,
+    collect_epoch,
+    episode_seed,
+    evaluate,
+    load_checkpoint,
+    save_checkpoint,
+    to_env_action,
+    train,
+)
+
+# 5 epochs of 8 Pendulum steps, 8 updates each after a 10-step warm-up: about a second.
+SMALL = dict(
+    hidden=(16, 16),
+    batch_size=8,
+    buffer_size=500,
+    learning_starts=10,
+    steps_per_epoch=8,
+    updates_per_epoch=8,
+    epochs=5,
+)
+
+
+def pendulum():
+    return gym.make("Pendulum-v1")
+
+
+class InfoEnv(gym.Env):
+    """A 6-step toy task reporting maisac's info keys: sum rate = 10 (1 + a_0), target 0 sensed
+    when a_1 > 0, target 1 always."""
+
+    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    action_space = gym.spaces.Box(-2.0, 2.0, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self.np_random.uniform(-1, 1, 3).astype(np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+        info = {
+            "sum_rate_mbps": 10.0 * (1.0 + float(action[0])),
+            "sensing_ok": np.array([action[1] > 0, True]),
+        }
+        return obs, -float(np.sum(action**2)), False, self.t >= 6, info
+
+
+class CrashAt(gym.Wrapper):
+    """Raises after ``n`` environment steps: a run stopped in the middle of an epoch."""
+
+    def __init__(self, env, n):
+        super().__init__(env)
+        self.n, self.k = n, 0
+
+    def step(self, action):
+        self.k += 1
+        if self.k == self.n:
+            raise KeyboardInterrupt("stopped by the test")
+        return self.env.step(action)
+
+
+def params(result):
+    return result.agent.parameters_vector()
+
+
+# ----------------------------------------------------------------------------- smoke and metrics
+def test_smoke_run_on_pendulum_writes_metrics_and_run_files(tmp_path):
+    res = train(pendulum(), SACConfig(**SMALL), RunConfig(seed=0, out_dir=str(tmp_path)))
+    assert [r["epoch"] for r in res.metrics] == [1, 2, 3, 4, 5]
+    assert res.metrics[0]["updates"] == 0  # 8 steps < 10 warm-up steps: no update yet
+    assert res.metrics[1]["updates"] == 8 and res.metrics[-1]["env_steps"] == 40
+    assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss", "alpha"))
+    with open(tmp_path / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 5
+    for col in ("cumulative_reward", "mean_sum_rate_mbps", "sensing_ok_frac", "alpha"):
+        assert col in rows[0]
+    for col in ("critic_loss", "actor_loss", "alpha_loss", "wall_time_s"):
+        assert col in rows[0]
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["hyperparameters"]["lr"] == 1e-4 and run["hyperparameters"]["hidden"] == [16, 16]
+    assert run["env"] == {"id": "Pendulum-v1"} and run["seed"] == 0
+    assert run["obs_dim"] == 3 and run["act_dim"] == 1 and "torch" in run["versions"]
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["epoch"] == 5
+
+
+def test_epoch_metrics_of_rate_and_sensing():
+    env = InfoEnv()
+    actions = iter([np.array([0.0, 1.0]), np.array([1.0, -1.0])] * 6)
+    stats = collect_epoch(env, lambda obs: next(actions), None, steps=12, seed=0, epoch=1)
+    s = stats.summary()
+    assert stats.steps == 12 and stats.episodes == 2
+    # env actions: [-2,2] box: agent 0 -> 0, 1 -> 2: rates 10 and 30, sensing (ok, ok), (no, ok)
+    assert s["mean_sum_rate_mbps"] == pytest.approx(20.0)
+    assert s["sensing_ok_frac"] == pytest.approx(0.75)
+    assert s["sensing_all_ok_frac"] == pytest.approx(0.5)
+    assert s["cumulative_reward"] == pytest.approx(-6 * 4.0 - 6 * 8.0)
+
+
+def test_to_env_action_maps_the_unit_box_onto_the_bounds():
+    space = gym.spaces.Box(np.array([-2, 0], np.float32), np.array([2, 10], np.float32))
+    out = to_env_action(np.array([[-1.0, -1.0], [0.0, 0.5], [1.0, 1.0]]), space)
+    np.testing.assert_allclose(out, [[-2, 0], [0, 7.5], [2, 10]])
+    assert out.dtype == np.float32
+    with pytest.raises(ValueError, match="bounded"):
+        to_env_action(np.zeros(1), gym.spaces.Box(-np.inf, np.inf, (1,)))
+
+
+def test_episode_seeds_differ_between_epochs_and_episodes():
+    seeds = {episode_seed(0, e, i) for e in range(1, 50) for i in range(3)}
+    assert len(seeds) == 49 * 3
+    assert episode_seed(1, 1, 0) != episode_seed(0, 1, 0)
+
+
+def test_an_episode_that_ends_inside_an_epoch_is_followed_by_a_reset():
+    cfg = SACConfig(**{**SMALL, "steps_per_epoch": 15, "epochs": 2})
+    res = train(InfoEnv(), cfg, RunConfig(seed=0))
+    assert [r["episodes"] for r in res.metrics] == [2, 2]  # 6 + 6 + 3 (cut, bootstrapped)
+    assert len(res.buffer) == 30 and res.buffer.terminated[:30].sum() == 0
+
+
+# ----------------------------------------------------------------------------- determinism
+def test_same_seed_same_run_other_seed_other_run():
+    cfg = SACConfig(**{**SMALL, "epochs": 3})
+    a, b = (train(pendulum(), cfg, RunConfig(seed=1)) for _ in range(2))
+    c = train(pendulum(), cfg, RunConfig(seed=2))
+    assert torch.equal(params(a), params(b))
+    assert [r["cumulative_reward"] for r in a.metrics] == [
+        r["cumulative_reward"] for r in b.metrics
+    ]
+    assert not torch.equal(params(a), params(c))
+
+
+def test_evaluate_is_deterministic_and_shares_episodes_across_policies():
+    res = train(pendulum(), SACConfig(**{**SMALL, "epochs": 2}), RunConfig(seed=0))
+    env = pendulum()
+    policy = agent_policy(res.agent, env.action_space)
+    e1, e2 = evaluate(env, policy, 2, seed=5), evaluate(env, policy, 2, seed=5)
+    assert e1["returns"] == e2["returns"] and e1["steps"] == 400
+    zero = evaluate(env, lambda obs, e: np.zeros(1, np.float32), 2, seed=5)
+    first_obs = [env.reset(seed=5 + i)[0] for i in range(2)]
+    assert zero["returns"] != e1["returns"] and len(first_obs) == 2
+
+
+# ----------------------------------------------------------------------------- resume
+def test_resume_after_a_crash_mid_epoch_equals_an_uninterrupted_run(tmp_path):
+    cfg = SACConfig(**SMALL)
+    full = train(pendulum(), cfg, RunConfig(seed=3, out_dir=str(tmp_path / "full")))
+
+    run = RunConfig(seed=3, out_dir=str(tmp_path / "cut"), checkpoint_every=2)
+    with pytest.raises(KeyboardInterrupt):  # stops in epoch 4, step 4: checkpoint is epoch 2
+        train(CrashAt(pendulum(), 3 * 8 + 4), cfg, run)
+    assert load_checkpoint(tmp_path / "cut" / "checkpoint.pt")["epoch"] == 2
+    resumed = train(pendulum(), cfg, run, resume=True)
+
+    assert torch.equal(params(resumed), params(full))
+    assert torch.equal(resumed.buffer.obs[:40], full.buffer.obs[:40])
+    with open(tmp_path / "cut" / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(tmp_path / "full" / "metrics.csv", newline="") as fh:
+        full_rows = list(csv.DictReader(fh))
+    assert [r["epoch"] for r in rows] == ["1", "2", "3", "4", "5"]  # epoch 3 written once
+    for r, f in zip(rows, full_rows, strict=True):
+        assert r["cumulative_reward"] == f["cumulative_reward"]
+        assert r["critic_loss"] == f["critic_loss"]
+    assert json.loads((tmp_path / "cut" / "run.json").read_text())["resumes"][0]["from_epoch"] == 3
+
+
+_KILL_SCRIPT = textwrap.dedent(
+    """
+    import json, os, signal, sys
+    import gymnasium as gym
+    from maisac.sac import SACConfig
+    from maisac.train import RunConfig, train
+
+    class KillAt(gym.Wrapper):
+        def __init__(self, env, n):
+            super().__init__(env)
+            self.n, self.k = n, 0
+        def step(self, action):
+            self.k += 1
+            if self.k == self.n:
+                os.kill(os.getpid(), signal.SIGKILL)
+            return self.env.step(action)
+
+    out, cfg, n = sys.argv[1], json.loads(sys.argv[2]), int(sys.argv[3])
+    run = RunConfig(seed=4, out_dir=out, checkpoint_every=2, threads=1)
+    train(KillAt(gym.make("Pendulum-v1"), n), SACConfig(**cfg), run)
+    """
+)
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+    cfg = SACConfig(**SMALL)
+    out = tmp_path / "killed"
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILL_SCRIPT, str(out), json.dumps(cfg.to_dict()), str(4 * 8 + 2)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert load_checkpoint(out / "checkpoint.pt")["epoch"] == 4
+    assert not (out / "checkpoint.pt.tmp").exists()
+    run = RunConfig(seed=4, out_dir=str(out), checkpoint_every=2, threads=1)
+    resumed = train(pendulum(), cfg, run, resume=True)
+    full = train(pendulum(), cfg, RunConfig(seed=4, threads=1))
+    assert torch.equal(params(resumed), params(full))
+
+
+def test_resume_may_extend_the_number_of_epochs(tmp_path):
+    run = RunConfig(seed=0, out_dir=str(tmp_path))
+    train(pendulum(), SACConfig(**{**SMALL, "epochs": 3}), run)
+    longer = train(pendulum(), SACConfig(**SMALL), run, resume=True)
+    full = train(pendulum(), SACConfig(**SMALL), RunConfig(seed=0))
+    assert [r["epoch"] for r in longer.metrics] == [4, 5]
+    assert torch.equal(params(longer), params(full))
+
+
+# ----------------------------------------------------------------------------- bad checkpoints
+@pytest.fixture
+def finished_run(tmp_path):
+    run = RunConfig(seed=0, out_dir=str(tmp_path))
+    train(pendulum(), SACConfig(**{**SMALL, "epochs": 2}), run)
+    return run, tmp_path / "checkpoint.pt"
+
+
+def test_truncated_checkpoint_is_refused_clearly(finished_run):
+    run, path = finished_run
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="damaged"):
+        train(pendulum(), SACConfig(**SMALL), run, resume=True)
+
+
+def test_flipped_byte_is_detected(finished_run):
+    _, path = finished_run
+    data = bytearray(path.read_bytes())
+    data[len(data) - 100] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="checksum"):
+        load_checkpoint(path)
+
+
+def test_foreign_file_and_missing_checkpoint_are_refused(finished_run, tmp_path):
+    run, path = finished_run
+    path.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="not a maisac checkpoint"):
+        load_checkpoint(path)
+    empty = RunConfig(seed=0, out_dir=str(tmp_path / "nothing"))
+    with pytest.raises(CheckpointError, match="no checkpoint"):
+        train(pendulum(), SACConfig(**SMALL), empty, resume=True)
+
+
+def test_mismatched_configuration_is_refused_naming_the_difference(finished_run):
+    run, _ = finished_run
+    with pytest.raises(CheckpointError, match="hyperparameters.lr"):
+        train(pendulum(), SACConfig(**{**SMALL, "lr": 3e-4}), run, resume=True)
+    with pytest.raises(CheckpointError, match="seed"):
+        train(pendulum(), SACConfig(**SMALL), RunConfig(seed=1, out_dir=run.out_dir), resume=True)
+    with pytest.raises(CheckpointError, match="act_dim: checkpoint 1, now 2"):
+        train(InfoEnv(), SACConfig(**SMALL), run, resume=True, env_spec={"id": "Pendulum-v1"})
+
+
+def test_a_crash_while_writing_keeps_the_previous_checkpoint(finished_run, monkeypatch):
+    _, path = finished_run
+    before = path.read_bytes()
+
+    def boom(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", boom)
+    with pytest.raises(OSError, match="disk full"):
+        save_checkpoint(path, {"format": 1, "anything": torch.zeros(3)})
+    assert path.read_bytes() == before
+    assert load_checkpoint(path)["epoch"] == 2
+
+
+def test_a_fresh_run_does_not_overwrite_an_existing_one(finished_run):
+    run, _ = finished_run
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(pendulum(), SACConfig(**SMALL), run)
+    res = train(pendulum(), SACConfig(**{**SMALL, "epochs": 1}), run, overwrite=True)
+    assert res.metrics[-1]["epoch"] == 1
+
+
+# ----------------------------------------------------------------------------- NaN guard
+def test_nan_loss_raises_with_epoch_and_loss_name(monkeypatch):
+    calls = {"n": 0}
+    real = maisac.sac.critic_loss
+
+    def poisoned(qf1, qf2, y):
+        calls["n"] += 1
+        loss = real(qf1, qf2, y)
+        return loss * float("nan") if calls["n"] > 8 else loss  # 9th update: epoch 3
+
+    monkeypatch.setattr(maisac.sac, "critic_loss", poisoned)
+    with pytest.raises(TrainingDiverged, match="epoch 3: critic_loss is nan") as info:
+        train(pendulum(), SACConfig(**SMALL), RunConfig(seed=0))
+    assert info.value.epoch == 3 and info.value.name == "critic_loss"
+
+
+class NanReward(gym.Wrapper):
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        return obs, float("nan"), term, trunc, info
+
+
+def test_nan_reward_raises_with_epoch():
+    with pytest.raises(TrainingDiverged, match="epoch 1: reward is nan"):
+        train(NanReward(pendulum()), SACConfig(**SMALL), RunConfig(seed=0))
+
+
+def test_unbounded_or_discrete_actions_are_refused():
+    with pytest.raises(ValueError, match="Box"):
+        train(gym.make("CartPole-v1"), SACConfig(**SMALL), RunConfig())
+
+
+# ----------------------------------------------------------------------------- other learners
+class CountingAgent:
+    """The smallest agent `train` runs: acts 0, trains by ``learn_epoch`` (the on-policy hook)."""
+
+    metric_names = ("epochs_learned",)
+
+    def __init__(self, obs_dim, act_dim, cfg, *, seed, device):
+        self.act_dim, self.learned = act_dim, 0
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def act(self, obs, deterministic=False):
+        return torch.zeros(self.act_dim)
+
+    def learn_epoch(self, buffer, n_updates, batch_size):
+        self.learned += 1
+        return {"epochs_learned": float(self.learned)}, 0
+
+    def state_dict(self):
+        return {"learned": self.learned}
+
+    def load_state_dict(self, state):
+        self.learned = state["learned"]
+
+
+def test_the_loop_runs_any_registered_learner(tmp_path, monkeypatch):
+    from maisac import train as train_module
+
+    monkeypatch.setitem(train_module.ALGORITHMS, "counting", (SACConfig, CountingAgent))
+    cfg = SACConfig(**{**SMALL, "learning_starts": 0, "epochs": 3})
+    run = RunConfig(seed=0, out_dir=str(tmp_path), checkpoint_every=1)
+    res = train(pendulum(), cfg, run, algorithm="counting")
+    assert [r["epochs_learned"] for r in res.metrics] == [1.0, 2.0, 3.0]
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["agent"] == {"learned": 3}
+    more = train(
+        pendulum(),
+        SACConfig(**{**SMALL, "learning_starts": 0}),
+        run,
+        resume=True,
+        algorithm="counting",
+    )
+    assert more.agent.learned == 5

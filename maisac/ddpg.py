@@ -1,0 +1,285 @@
+"""Deep deterministic policy gradient (DDPG), a baseline of the paper's Fig. 5.
+
+Lillicrap et al. 2016, "Continuous control with deep reinforcement learning", in the one-file
+style of CleanRL's ``ddpg_continuous_action.py``: a deterministic policy mu_phi(s) = tanh(...), one
+Q-network Q_theta(s, a), target copies mu_phi' and Q_theta', and
+
+    y        = r + gamma (1 - d) Q_theta'(s', mu_phi'(s'))            (critic target)
+    L(theta) = E[(Q_theta(s, a) - y)^2]                               (critic loss)
+    L(phi)   = -E[Q_theta(s, mu_phi(s))]                              (actor loss)
+    theta' <- tau theta + (1 - tau) theta',  phi' <- tau phi + (1 - tau) phi'
+
+Exploration: a = clip(mu_phi(s) + sigma_e eps, -1, 1), eps ~ N(0, I), sigma_e = 0.1 of the
+half-range of every action (the TD3 paper's and CleanRL's Gaussian noise; the DDPG paper used an
+Ornstein-Uhlenbeck process, which Fujimoto et al. 2018 found no better). The replay buffer stores
+the clipped action, the one the environment executed.
+
+The agent has `maisac.sac.SAC`'s interface, so `maisac.train.train` runs it unchanged (Algorithm
+2's loop: T steps into the replay buffer, then K updates from it) and shares its pieces: `mlp`,
+`ReplayBuffer`, `Batch`, `polyak_update`, `check_finite`. Actions live in [-1, 1]^dim(A).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from maisac.sac import (
+    Batch,
+    HyperparameterDict,
+    check_field_types,
+    check_finite,
+    check_hidden,
+    mlp,
+    polyak_update,
+)
+
+__all__ = [
+    "DDPGConfig",
+    "DDPG",
+    "DeterministicActor",
+    "QNetwork",
+    "ddpg_target",
+    "ddpg_critic_loss",
+    "ddpg_actor_loss",
+]
+
+
+@dataclass(frozen=True)
+class DDPGConfig(HyperparameterDict):
+    """DDPG hyperparameters: the paper's common settings (Section IV), the usual ones elsewhere.
+
+    The loop (`maisac.train.train`) reads ``epochs``, ``steps_per_epoch``, ``updates_per_epoch``,
+    ``learning_starts``, ``batch_size`` and ``buffer_size``, as for SAC.
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the policy and of the Q-network (paper: [256, 256])."""
+    lr: float = 1e-4
+    """Adam learning rate of the policy and the Q-network (paper: 1e-4 for every learner; the
+    DDPG paper used 1e-4 for the actor and 1e-3 for the critic)."""
+    batch_size: int = 256
+    """Transitions per gradient step (paper: 256)."""
+    epochs: int = 1200
+    """N_epoch of Algorithm 2 (paper: 1200)."""
+    steps_per_epoch: int | None = None
+    """T_step, environment steps per epoch. None: the environment's episode length."""
+    updates_per_epoch: int | None = None
+    """K, gradient steps after each epoch. None: steps_per_epoch (one update per transition, as
+    the DDPG paper and CleanRL do)."""
+    gamma: float = 0.99
+    """Discount factor gamma (DDPG paper: 0.99)."""
+    tau: float = 0.005
+    """Polyak coefficient of both target networks (SB3, CleanRL, TD3; the DDPG paper used 0.001)."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (DDPG paper, SB3, CleanRL: 1e6)."""
+    learning_starts: int = 1000
+    """Warm-up: environment steps with uniform random actions and no update (as SACConfig)."""
+    exploration_noise: float = 0.1
+    """sigma_e, standard deviation of the Gaussian action noise in units of the half-range of
+    each action, i.e. on the agent's [-1, 1] scale (TD3 paper, CleanRL: 0.1)."""
+
+    def __post_init__(self) -> None:
+        check_hidden(self)
+        check_field_types(self, skip=("hidden",))
+
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
+
+        need(self.lr > 0, "lr", "must be > 0")
+        need(self.batch_size >= 1, "batch_size", "must be >= 1")
+        need(self.epochs >= 1, "epochs", "must be >= 1")
+        need(
+            self.steps_per_epoch is None or self.steps_per_epoch >= 1,
+            "steps_per_epoch",
+            "must be None or >= 1",
+        )
+        need(
+            self.updates_per_epoch is None or self.updates_per_epoch >= 0,
+            "updates_per_epoch",
+            "must be None or >= 0",
+        )
+        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
+        need(0.0 < self.tau <= 1.0, "tau", "must be in (0, 1]")
+        need(self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size")
+        need(self.learning_starts >= 0, "learning_starts", "must be >= 0")
+        need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
+
+
+# ----------------------------------------------------------------------------- networks
+class DeterministicActor(nn.Module):
+    """mu_phi(s) = tanh(mlp(s)) in (-1, 1)^A: [B, O] -> [B, A]. Also CMA-ES's policy network."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim, hidden, act_dim)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        return torch.tanh(self.net(obs))
+
+
+class QNetwork(nn.Module):
+    """Q_theta(s, a), an `mlp` on the concatenation [s, a]: [B, O], [B, A] -> [B]."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, hidden, 1)
+
+    def forward(self, obs: Tensor, action: Tensor) -> Tensor:
+        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+
+# ----------------------------------------------------------------------------- losses
+def ddpg_target(
+    rewards: Tensor, terminated: Tensor, qf_next_target: Tensor, gamma: float
+) -> Tensor:
+    """Critic target y = r + gamma (1 - d) Q_theta'(s', mu_phi'(s')).
+
+    (1 - d) stops bootstrapping at a true terminal state only; time-limit cuts bootstrap.
+    Inputs: all [B] (terminated as 0/1 floats); Returns y : [B]
+    """
+    return rewards + (1.0 - terminated) * gamma * qf_next_target
+
+
+def ddpg_critic_loss(qf: Tensor, y: Tensor) -> Tensor:
+    """L(theta) = E[(Q_theta(s, a) - y)^2] (the DDPG paper's mean squared Bellman error)."""
+    return (qf - y).pow(2).mean()
+
+
+def ddpg_actor_loss(qf_pi: Tensor) -> Tensor:
+    """L(phi) = -E[Q_theta(s, mu_phi(s))]: ascend the critic along the policy's actions."""
+    return -qf_pi.mean()
+
+
+# ----------------------------------------------------------------------------- the agent
+class DDPG:
+    """DDPG agent with `maisac.sac.SAC`'s interface: ``act``, ``update``, ``metric_names``,
+    ``generator``, ``state_dict``, ``load_state_dict``, ``parameters_vector``.
+
+    ``seed`` fixes the initial weights and the agent's ``torch.Generator`` (exploration noise and
+    the loop's replay sampling); the global torch RNG is not touched.
+    """
+
+    algorithm = "ddpg"
+    on_policy = False
+    metric_names = ("critic_loss", "actor_loss", "q")
+    """What `update` reports (the columns of metrics.csv after the environment's)."""
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        cfg: DDPGConfig | None = None,
+        *,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ) -> None:
+        self.cfg = cfg = cfg if cfg is not None else DDPGConfig()
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.device = torch.device(device)
+        init_seed, noise_seed = np.random.SeedSequence([seed, 0xDD96]).generate_state(2)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(int(init_seed))
+            self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
+            self.critic = QNetwork(obs_dim, act_dim, cfg.hidden)
+        self.actor.to(self.device)
+        self.critic.to(self.device)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.generator = torch.Generator(self.device).manual_seed(int(noise_seed))
+        fused = self.device.type in ("cpu", "cuda")  # as SAC: one fused Adam kernel
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=fused)
+        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=fused)
+
+    @torch.no_grad()
+    def act(self, obs, deterministic: bool = False) -> Tensor:
+        """Action(s) in [-1, 1] for observation(s) [O] or [B, O]: mu_phi(s), plus clipped
+        Gaussian noise sigma_e eps unless ``deterministic``."""
+        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        single = obs.dim() == 1
+        action = self.actor(obs.reshape(-1, self.obs_dim))
+        if not deterministic:
+            eps = torch.randn(
+                action.shape, generator=self.generator, dtype=action.dtype, device=self.device
+            )
+            action = (action + self.cfg.exploration_noise * eps).clamp(-1.0, 1.0)
+        return action[0] if single else action
+
+    def update(self, data: Batch) -> dict[str, Tensor]:
+        """One gradient step of the critic, then of the actor, then both Polyak target updates.
+
+        Raises `NonFiniteError` before applying a non-finite loss.
+        Returns detached scalars: critic_loss, actor_loss, q.
+        """
+        cfg = self.cfg
+        # --- critic: y from the target networks, mean squared Bellman error
+        with torch.no_grad():
+            next_actions = self.actor_target(data.next_obs)
+            qf_next_target = self.critic_target(data.next_obs, next_actions)
+        y = ddpg_target(data.rewards, data.terminated, qf_next_target, cfg.gamma)
+        qf = self.critic(data.obs, data.actions)
+        qf_loss = ddpg_critic_loss(qf, y)
+        check_finite("critic_loss", qf_loss)
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        qf_loss.backward()
+        self.critic_optimizer.step()
+
+        # --- actor: through the just-updated critic (DDPG's order), whose weights are frozen
+        # for this backward as in SAC (L(phi) trains phi only)
+        self.critic.requires_grad_(False)
+        try:
+            pi_loss = ddpg_actor_loss(self.critic(data.obs, self.actor(data.obs)))
+        finally:
+            self.critic.requires_grad_(True)
+        check_finite("actor_loss", pi_loss)
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        pi_loss.backward()
+        self.actor_optimizer.step()
+
+        # --- target networks, every step (the DDPG paper; TD3's delayed updates are not DDPG)
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), cfg.tau)
+        polyak_update(self.actor.parameters(), self.actor_target.parameters(), cfg.tau)
+        return {
+            "critic_loss": qf_loss.detach(),
+            "actor_loss": pi_loss.detach(),
+            "q": qf.detach().mean(),
+        }
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Weights, target weights, optimisers and the noise generator."""
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from `state_dict` (strict: a network of another shape raises)."""
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.generator.set_state(state["generator"])
+
+    def parameters_vector(self) -> Tensor:
+        """Every network's values (actor, critic and both targets) as one flat float64 vector."""
+        tensors = [
+            *self.actor.state_dict().values(),
+            *self.critic.state_dict().values(),
+            *self.actor_target.state_dict().values(),
+            *self.critic_target.state_dict().values(),
+        ]
+        return torch.cat([t.detach().reshape(-1).double().cpu() for t in tensors])

@@ -1,0 +1,476 @@
+"""The paper's experiments (Section IV, SPEC §9): one command per figure, raw numbers, plots.
+
+``maisac reproduce FIG --profile {smoke,quick,paper} --seeds 0 1 2`` runs what figure FIG needs,
+each run in its own folder named by its parameters under ``OUT/runs/``, in parallel processes
+where runs are independent. A finished run (its ``eval.json`` exists) is skipped; an interrupted
+one resumes from its checkpoint, so a stopped sweep goes on where it stopped. Runs are shared
+between figures: the proposed scheme's SAC run at the defaults serves fig2, fig3 (M = 4), fig4,
+fig5, fig6 (K_c = 9) and fig7 (10 dB).
+
+For each figure it writes, under ``OUT/``:
+
+- ``FIG.csv``: one row per run (figure, algorithm, scheme, swept parameter and value, seed,
+  profile, epochs, evaluation metrics, run folder);
+- ``FIG_curves.csv`` (fig2, fig5): one row per run and epoch (training metrics);
+- ``FIG_trajectory.csv`` (fig4): UAV, user and target positions per slot of one evaluated episode;
+- ``FIG.json``: profile, seeds, the scenario and hyperparameters of every run, package versions;
+- ``FIG.png``: drawn by `plot_figure` from the CSV files alone (mean over seeds, with the spread).
+
+Every trained policy is evaluated deterministically on the same episodes (reset seeds 10 000 +
+i); the heuristic policy of the environment is evaluated alongside as a reference where a figure
+sweeps a parameter.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maisac.config import SCHEMES, ScenarioConfig
+
+__all__ = [
+    "FIGURES",
+    "PROFILES",
+    "Profile",
+    "RunSpec",
+    "figure_runs",
+    "run_one",
+    "reproduce",
+    "plot_figure",
+]
+
+EVAL_SEED = 10_000
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How long a figure's runs train and how many episodes evaluate them."""
+
+    epochs: int
+    eval_episodes: int
+    scenario: tuple[tuple[str, Any], ...] = ()
+    """Scenario overrides (e.g. shorter episodes for smoke)."""
+    hyperparameters: tuple[tuple[str, Any], ...] = ()
+    """Hyperparameter overrides, applied where the learner's config has the field."""
+
+
+PROFILES: dict[str, Profile] = {
+    # Seconds: tiny networks and episodes; checks the plumbing, not the learning.
+    "smoke": Profile(
+        epochs=2,
+        eval_episodes=1,
+        scenario=(("episode_slots", 6),),
+        hyperparameters=(
+            ("hidden", (16, 16)),
+            ("batch_size", 8),
+            ("learning_starts", 4),
+            ("buffer_size", 1000),
+            ("popsize", 2),
+            ("rollout_steps", 6),
+            ("minibatch_size", 6),
+        ),
+    ),
+    # Minutes per run on a 2-core CPU: 30 episodes of the default scenario.
+    "quick": Profile(epochs=30, eval_episodes=3),
+    # The paper: 1200 epochs (hours per run on a CPU).
+    "paper": Profile(epochs=1200, eval_episodes=10),
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training-and-evaluation run: learner, scheme, one swept scenario field, seed."""
+
+    algo: str
+    """"sac", "ddpg", "ppo", "cmaes" (trained) or "heuristic" (evaluated only)."""
+    scheme: str
+    param: str | None = None
+    """Swept ScenarioConfig field (n_antennas, k_users, gamma_thr_db) or None."""
+    value: Any = None
+    seed: int = 0
+
+    @property
+    def name(self) -> str:
+        sweep = f"-{self.param}={self.value}" if self.param is not None else ""
+        return f"{self.algo}-{self.scheme}{sweep}-seed{self.seed}"
+
+    def scenario(self, profile: Profile) -> ScenarioConfig:
+        cfg = ScenarioConfig(scheme=self.scheme).replace(**dict(profile.scenario))
+        return cfg.replace(**{self.param: self.value}) if self.param is not None else cfg
+
+
+SWEEPS = {
+    "fig3": ("n_antennas", (2, 4, 6, 8)),
+    "fig6": ("k_users", (6, 9, 12, 15)),
+    "fig7": ("gamma_thr_db", (0.0, 5.0, 10.0, 15.0, 20.0)),
+}
+FIGURES = {
+    "fig2": "Sum rate under different schemes: SAC training curves, proposed and schemes 1-4",
+    "fig3": "Average rate vs number of antennas M (MA scheme1 vs FA scheme2, and proposed)",
+    "fig4": "UAV trajectories with users and targets, one evaluated episode (proposed, SAC)",
+    "fig5": "Cumulative reward under algorithms: SAC, DDPG, PPO, CMA-ES (proposed)",
+    "fig6": "Sum rate vs number of users K_c (K_s = 3)",
+    "fig7": "Sum rate vs sensing threshold Gamma_thr",
+}
+FIG5_ALGOS = ("sac", "ddpg", "ppo", "cmaes")
+
+
+def _default_value(param: str) -> Any:
+    return getattr(ScenarioConfig(), param)
+
+
+def figure_runs(fig: str, seeds: Iterable[int]) -> list[RunSpec]:
+    """The runs figure ``fig`` needs (SPEC §9), shared names across figures."""
+    if fig not in FIGURES:
+        raise ValueError(f"figure: must be one of {sorted(FIGURES)}, got {fig!r}")
+    runs: list[RunSpec] = []
+    for seed in seeds:
+        if fig == "fig2":
+            runs += [RunSpec("sac", s, seed=seed) for s in SCHEMES]
+        elif fig == "fig4":
+            runs.append(RunSpec("sac", "proposed", seed=seed))
+        elif fig == "fig5":
+            runs += [RunSpec(a, "proposed", seed=seed) for a in FIG5_ALGOS]
+        else:
+            param, values = SWEEPS[fig]
+            schemes = ("proposed", "scheme1", "scheme2") if fig == "fig3" else ("proposed",)
+            for v in values:
+                # The default value is the plain run that the other figures share.
+                p, val = (None, None) if v == _default_value(param) else (param, v)
+                for s in schemes:
+                    runs.append(RunSpec("sac", s, p, val, seed))
+                runs.append(RunSpec("heuristic", "proposed", p, val, seed))
+    return runs
+
+
+def _versions() -> dict[str, str]:
+    from maisac.train import _versions as versions
+
+    return versions()
+
+
+def _hyperparameters(algo: str, profile: Profile):
+    from maisac.train import ALGORITHMS
+
+    if algo not in ALGORITHMS:
+        raise ValueError(f"algorithm: {algo!r} is not available (have {sorted(ALGORITHMS)})")
+    config_cls = ALGORITHMS[algo][0]
+    names = {f.name for f in fields(config_cls)}
+    hp = {k: v for k, v in profile.hyperparameters if k in names}
+    hp["epochs"] = profile.epochs
+    return config_cls(**hp)
+
+
+def _trajectory(env, policy) -> list[dict[str, Any]]:
+    """Positions of every UAV, user and target at each slot of one episode (seed EVAL_SEED)."""
+    rows = []
+    obs, _ = env.reset(seed=EVAL_SEED)
+    core = env.unwrapped.core
+    done, slot = False, 0
+    while True:
+        for kind, pos in (
+            ("uav", core.uav_pos),
+            ("user", core.user_pos),
+            ("target", core.target_pos),
+        ):
+            for i, p in enumerate(pos[0].tolist()):
+                rows.append({"slot": slot, "kind": kind, "id": i, "x": p[0], "y": p[1], "z": p[2]})
+        if done:
+            return rows
+        obs, _, terminated, truncated, _ = env.step(policy(np.asarray(obs, np.float32), env))
+        done = terminated or truncated
+        slot += 1
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _write_json(path: Path, data: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def run_one(spec: RunSpec, profile_name: str, root: str | os.PathLike) -> dict[str, Any]:
+    """Train (or resume) and evaluate one run; writes ``eval.json`` last, as its done-marker.
+
+    Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
+    """
+    import torch
+
+    from maisac.env import MAISACEnv
+    from maisac.train import RunConfig, agent_policy, evaluate, train
+
+    torch.set_num_threads(1)
+    profile = PROFILES[profile_name]
+    out = Path(root) / "runs" / profile_name / spec.name
+    done = out / "eval.json"
+    if done.exists():
+        return json.loads(done.read_text(encoding="utf-8"))
+    out.mkdir(parents=True, exist_ok=True)
+    scenario = spec.scenario(profile)
+    env = MAISACEnv(scenario)
+    t0 = time.perf_counter()
+    hp = None
+    if spec.algo == "heuristic":
+        policy = lambda obs, e: e.unwrapped.heuristic_action()  # noqa: E731
+        epochs = 0
+    else:
+        hp = _hyperparameters(spec.algo, profile)
+        resume = (out / "checkpoint.pt").exists()
+        result = train(
+            env,
+            hp,
+            RunConfig(seed=spec.seed, out_dir=str(out), checkpoint_every=5, threads=1),
+            algorithm=spec.algo,
+            env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
+            resume=resume,
+            overwrite=not resume,
+            command=["maisac", "reproduce", f"--profile={profile_name}"],
+        )
+        policy = agent_policy(result.agent, env.action_space)
+        epochs = hp.epochs
+    ev = evaluate(env, policy, episodes=profile.eval_episodes, seed=EVAL_SEED)
+    if spec.algo != "heuristic" and spec.scheme == "proposed" and spec.param is None:
+        _write_csv(out / "trajectory.csv", _trajectory(env, policy))
+    record = {
+        "run": spec.name,
+        "algo": spec.algo,
+        "scheme": spec.scheme,
+        "param": spec.param,
+        "value": spec.value,
+        "seed": spec.seed,
+        "profile": profile_name,
+        "epochs": epochs,
+        **{k: v for k, v in ev.items() if k != "returns"},
+        "returns": ev["returns"],
+        "scenario": scenario.to_dict(),
+        "hyperparameters": hp.to_dict() if hp is not None else None,
+        "versions": _versions(),
+        "seconds": time.perf_counter() - t0,
+    }
+    _write_json(done, record)
+    return record
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def reproduce(
+    fig: str,
+    profile: str = "smoke",
+    seeds: Iterable[int] = (0,),
+    out: str | os.PathLike = "results",
+    jobs: int | None = None,
+) -> dict[str, Path]:
+    """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
+
+    Returns the paths written. ``jobs`` worker processes (default: the CPU count) run the
+    independent runs; finished runs are skipped and interrupted ones resume.
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"profile: must be one of {sorted(PROFILES)}, got {profile!r}")
+    seeds = list(seeds)
+    if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
+    specs = figure_runs(fig, seeds)
+    for algo in {s.algo for s in specs} - {"heuristic"}:
+        _hyperparameters(algo, PROFILES[profile])  # fail before any work if a learner is missing
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    jobs = jobs or os.cpu_count() or 1
+    todo = [s for s in specs if not (root / "runs" / profile / s.name / "eval.json").exists()]
+    _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
+    t0 = time.perf_counter()
+    if todo and jobs > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(run_one, s, profile, str(root)): s for s in todo}
+            for i, fut in enumerate(as_completed(futures), 1):
+                rec = fut.result()
+                _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
+                     f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    else:
+        for i, s in enumerate(todo, 1):
+            rec = run_one(s, profile, root)
+            _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
+                 f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    return collect(fig, specs, profile, seeds, root)
+
+
+def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root: Path):
+    """Gather the runs' files into the figure's CSV/JSON files and draw its PNG."""
+    rows, curves, configs = [], [], []
+    for s in specs:
+        run_dir = root / "runs" / profile / s.name
+        rec = json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
+        param, value = s.param, s.value
+        if fig in SWEEPS and param is None:
+            param, value = SWEEPS[fig][0], _default_value(SWEEPS[fig][0])
+        rows.append(
+            {
+                "figure": fig,
+                "algo": s.algo,
+                "scheme": s.scheme,
+                "param": param or "",
+                "value": value if value is not None else "",
+                "seed": s.seed,
+                "profile": profile,
+                "epochs": rec["epochs"],
+                "mean_sum_rate_mbps": rec["mean_sum_rate_mbps"],
+                "sensing_ok_frac": rec["sensing_ok_frac"],
+                "sensing_all_ok_frac": rec["sensing_all_ok_frac"],
+                "mean_return": rec["mean_return"],
+                "eval_episodes": rec["episodes"],
+                "run_dir": str(run_dir.relative_to(root)),
+            }
+        )
+        configs.append({k: rec[k] for k in ("run", "scenario", "hyperparameters", "versions")})
+        if fig in ("fig2", "fig5"):
+            with open(run_dir / "metrics.csv", newline="", encoding="utf-8") as fh:
+                for m in csv.DictReader(fh):
+                    curves.append(
+                        {
+                            "figure": fig,
+                            "algo": s.algo,
+                            "scheme": s.scheme,
+                            "seed": s.seed,
+                            "epoch": int(m["epoch"]),
+                            "cumulative_reward": float(m["cumulative_reward"]),
+                            "mean_sum_rate_mbps": float(m["mean_sum_rate_mbps"]),
+                            "sensing_ok_frac": float(m["sensing_ok_frac"]),
+                        }
+                    )
+    paths = {"csv": root / f"{fig}.csv", "json": root / f"{fig}.json", "png": root / f"{fig}.png"}
+    _write_csv(paths["csv"], rows)
+    if curves:
+        paths["curves"] = root / f"{fig}_curves.csv"
+        _write_csv(paths["curves"], curves)
+    if fig == "fig4":
+        traj = []
+        for s in specs:
+            with open(root / "runs" / profile / s.name / "trajectory.csv", encoding="utf-8") as fh:
+                traj += [{"seed": s.seed, **r} for r in csv.DictReader(fh)]
+        paths["trajectory"] = root / f"{fig}_trajectory.csv"
+        _write_csv(paths["trajectory"], traj)
+    _write_json(
+        paths["json"],
+        {
+            "figure": fig,
+            "title": FIGURES[fig],
+            "profile": profile,
+            "seeds": seeds,
+            "eval_seed": EVAL_SEED,
+            "runs": configs,
+            "versions": _versions(),
+        },
+    )
+    plot_figure(fig, root)
+    return paths
+
+
+# ----------------------------------------------------------------------------- plotting
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _band(ax, x, ys, label):
+    ys = np.asarray(ys, dtype=float)
+    m = ys.mean(0)
+    ax.plot(x, m, label=label)
+    if ys.shape[0] > 1:
+        sd = ys.std(0, ddof=1)
+        ax.fill_between(x, m - sd, m + sd, alpha=0.2)
+
+
+def plot_figure(fig: str, root: str | os.PathLike) -> Path:
+    """Draw ``root/FIG.png`` from ``root/FIG*.csv`` only (mean over seeds, +-1 s.d. band/bars)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(root)
+    f = plt.figure(figsize=(6.4, 4.4))
+    if fig in ("fig2", "fig5"):
+        ax = f.add_subplot()
+        rows = _read_csv(root / f"{fig}_curves.csv")
+        key = "scheme" if fig == "fig2" else "algo"
+        ycol = "mean_sum_rate_mbps" if fig == "fig2" else "cumulative_reward"
+        for name in dict.fromkeys(r[key] for r in rows):
+            sub = [r for r in rows if r[key] == name]
+            by_seed: dict[str, dict[int, float]] = {}
+            for r in sub:
+                by_seed.setdefault(r["seed"], {})[int(r["epoch"])] = float(r[ycol])
+            epochs = sorted(set.intersection(*(set(d) for d in by_seed.values())))
+            _band(ax, epochs, [[d[e] for e in epochs] for d in by_seed.values()], name)
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("sum rate per slot (Mbit/s)" if fig == "fig2" else "cumulative reward")
+        ax.legend()
+    elif fig == "fig4":
+        ax = f.add_subplot(projection="3d")
+        rows = _read_csv(root / "fig4_trajectory.csv")
+        seed = rows[0]["seed"]
+        rows = [r for r in rows if r["seed"] == seed]
+        for kind, style in (("uav", "-"), ("user", ":"), ("target", "--")):
+            for i in sorted({int(r["id"]) for r in rows if r["kind"] == kind}):
+                mine = [r for r in rows if r["kind"] == kind and int(r["id"]) == i]
+                pts = np.array([[float(r[c]) for c in "xyz"] for r in mine])
+                label = f"UAV {i}" if kind == "uav" else (kind + "s" if i == 0 else None)
+                color = None if kind == "uav" else ("grey" if kind == "user" else "red")
+                ax.plot(pts[:, 0], pts[:, 1], pts[:, 2], style, color=color, label=label)
+                marker = {"uav": "o", "user": ".", "target": "^"}[kind]
+                ax.scatter(*pts[0], marker=marker, s=14, color=color)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_zlabel("z (m)")
+        ax.legend(fontsize=7)
+    else:
+        ax = f.add_subplot()
+        rows = _read_csv(root / f"{fig}.csv")
+        groups = dict.fromkeys((r["algo"], r["scheme"]) for r in rows)
+        for algo, scheme in groups:
+            sub = [r for r in rows if r["algo"] == algo and r["scheme"] == scheme]
+            xs = sorted({float(r["value"]) for r in sub})
+            vals = [
+                [float(r["mean_sum_rate_mbps"]) for r in sub if float(r["value"]) == x] for x in xs
+            ]
+            m = [float(np.mean(v)) for v in vals]
+            sd = [float(np.std(v, ddof=1)) if len(v) > 1 else 0.0 for v in vals]
+            label = "heuristic" if algo == "heuristic" else f"{scheme} ({algo.upper()})"
+            ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label=label)
+        xlabel = {"fig3": "antennas M", "fig6": "users K_c", "fig7": "Gamma_thr (dB)"}[fig]
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("mean sum rate per slot (Mbit/s)")
+        ax.legend()
+    seeds = sorted({r["seed"] for r in _read_csv(root / f"{fig}.csv")})
+    profile = _read_csv(root / f"{fig}.csv")[0]["profile"]
+    title = FIGURES[fig].split(":")[0]
+    ax.set_title(f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)})", fontsize=9)
+    f.tight_layout()
+    path = root / f"{fig}.png"
+    f.savefig(path, dpi=120)
+    plt.close(f)
+    return path

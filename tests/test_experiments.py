@@ -1,0 +1,122 @@
+"""Tests of the experiment runner (maisac/experiments.py): every figure at the smoke profile."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import pytest
+
+from maisac.experiments import FIGURES, SWEEPS, figure_runs, plot_figure, reproduce
+
+METRICS = ("mean_sum_rate_mbps", "sensing_ok_frac", "mean_return")
+
+
+def read(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    """All six figures at the smoke profile, two seeds, into one folder (runs are shared)."""
+    out = tmp_path_factory.mktemp("results")
+    paths = {fig: reproduce(fig, "smoke", [0, 1], out, jobs=1) for fig in sorted(FIGURES)}
+    return out, paths
+
+
+@pytest.mark.parametrize("fig", sorted(FIGURES))
+def test_each_figure_writes_its_files_with_one_row_per_run(smoke, fig):
+    out, paths = smoke
+    rows = read(paths[fig]["csv"])
+    specs = figure_runs(fig, [0, 1])
+    assert len(rows) == len(specs)
+    assert {r["seed"] for r in rows} == {"0", "1"}
+    for r in rows:
+        assert r["figure"] == fig and r["profile"] == "smoke"
+        for col in METRICS:
+            assert math.isfinite(float(r[col])), (fig, col, r)
+        assert 0.0 <= float(r["sensing_ok_frac"]) <= 1.0
+        assert (out / r["run_dir"] / "eval.json").exists()
+    if fig in SWEEPS:
+        param, values = SWEEPS[fig]
+        assert {r["param"] for r in rows} == {param}
+        assert sorted({float(r["value"]) for r in rows}) == sorted(float(v) for v in values)
+    meta = json.loads(paths[fig]["json"].read_text())
+    assert meta["profile"] == "smoke" and meta["seeds"] == [0, 1]
+    assert "torch" in meta["versions"] and len(meta["runs"]) == len(specs)
+    assert paths[fig]["png"].stat().st_size > 10_000
+
+
+def test_training_curves_have_every_epoch(smoke):
+    out, paths = smoke
+    for fig, key, names in (
+        ("fig2", "scheme", {"proposed", "scheme1", "scheme2", "scheme3", "scheme4"}),
+        ("fig5", "algo", {"sac", "ddpg", "ppo", "cmaes"}),
+    ):
+        rows = read(paths[fig]["curves"])
+        assert {r[key] for r in rows} == names
+        for name in names:
+            for seed in ("0", "1"):
+                epochs = [int(r["epoch"]) for r in rows if r[key] == name and r["seed"] == seed]
+                assert epochs == [1, 2]
+        assert all(math.isfinite(float(r["cumulative_reward"])) for r in rows)
+
+
+def test_fig4_trajectory_has_every_slot_and_entity(smoke):
+    out, paths = smoke
+    rows = read(paths["fig4"]["trajectory"])
+    seed0 = [r for r in rows if r["seed"] == "0"]
+    slots = sorted({int(r["slot"]) for r in seed0})
+    assert slots == list(range(7))  # slots 0..T with T = 6 at the smoke profile
+    kinds = {(r["kind"], r["id"]) for r in seed0}
+    assert {("uav", "0"), ("uav", "2"), ("user", "8"), ("target", "2")} <= kinds
+
+
+def test_plot_reads_only_the_files(smoke, tmp_path):
+    """The PNG is drawn from the CSV files alone: copy them elsewhere and redraw."""
+    out, paths = smoke
+    for name in ("fig7.csv", "fig2.csv", "fig2_curves.csv"):
+        (tmp_path / name).write_bytes((out / name).read_bytes())
+    assert plot_figure("fig7", tmp_path).stat().st_size > 10_000
+    assert plot_figure("fig2", tmp_path).stat().st_size > 10_000
+
+
+def test_interrupted_reproduce_resumes_without_redoing_finished_runs(smoke, capfd):
+    out, paths = smoke
+    runs = out / "runs" / "smoke"
+    finished = {p: p.stat().st_mtime_ns for p in runs.glob("*/eval.json")}
+    # Interrupt one run after training (its checkpoint stays, its done-marker is lost).
+    victim = runs / "sac-proposed-seed0" / "eval.json"
+    before = json.loads(victim.read_text())
+    victim.unlink()
+    reproduce("fig4", "smoke", [0, 1], out, jobs=1)
+    err = capfd.readouterr().err
+    assert "2 runs, 1 already done" in err
+    after = json.loads(victim.read_text())
+    assert after["mean_sum_rate_mbps"] == before["mean_sum_rate_mbps"]
+    for p, mtime in finished.items():
+        if p != victim:
+            assert p.stat().st_mtime_ns == mtime, p
+
+
+def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):
+    out, _ = smoke
+    paths = reproduce("fig7", "smoke", [0, 1], tmp_path, jobs=2)
+    a = {(r["algo"], r["scheme"], r["value"], r["seed"]): r for r in read(paths["csv"])}
+    b = {(r["algo"], r["scheme"], r["value"], r["seed"]): r for r in read(out / "fig7.csv")}
+    assert a.keys() == b.keys()
+    for k in a:
+        assert float(a[k]["mean_sum_rate_mbps"]) == pytest.approx(
+            float(b[k]["mean_sum_rate_mbps"]), rel=1e-9
+        )
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="figure"):
+        reproduce("fig9", "smoke", [0], tmp_path)
+    with pytest.raises(ValueError, match="profile"):
+        reproduce("fig2", "huge", [0], tmp_path)
+    with pytest.raises(ValueError, match="seeds"):
+        reproduce("fig2", "smoke", [], tmp_path)

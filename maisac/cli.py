@@ -23,14 +23,13 @@ from typing import Any
 
 from maisac.train import (
     ALGORITHMS,
-    CHECKPOINT_NAME,
     MAISAC_ENV_ID,
     CheckpointError,
     RunConfig,
     TrainingDiverged,
     agent_policy,
     evaluate,
-    load_checkpoint,
+    load_agent,
     make_env,
     train,
 )
@@ -154,9 +153,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
-    path = Path(args.run)
-    ckpt_path = path / CHECKPOINT_NAME if path.is_dir() else path
-    state = load_checkpoint(ckpt_path)
+    agent, state, ckpt_path = load_agent(args.run)
     meta = state["meta"]
     env_spec = dict(meta["env"])
     overrides = parse_overrides(args.set, "--set")
@@ -165,13 +162,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError("--set applies only to the maisac environment")
         env_spec["scenario"] = {**env_spec["scenario"], **overrides}
     env = make_env(env_spec)
-    config_cls, agent_cls = ALGORITHMS[meta["algorithm"]]
-    cfg = config_cls.from_dict(meta["hyperparameters"])
-    agent = agent_cls(meta["obs_dim"], meta["act_dim"], cfg, seed=meta["seed"])
-    try:
-        agent.load_state_dict(state["agent"])
-    except (RuntimeError, KeyError) as exc:
-        raise CheckpointError(f"{ckpt_path}: the agent does not load: {exc}") from exc
 
     policies = {meta["algorithm"]: agent_policy(agent, env.action_space)}
     if args.heuristic:

@@ -80,8 +80,9 @@ PROFILES: dict[str, Profile] = {
             ("minibatch_size", 6),
         ),
     ),
-    # Minutes per run on a 2-core CPU: 30 episodes of the default scenario.
-    "quick": Profile(epochs=30, eval_episodes=3),
+    # Minutes per run on a 2-core CPU: 30 episodes of the default scenario. CMA-ES gets 10
+    # candidates per generation (3 generations) instead of cma's default 40 (not one generation).
+    "quick": Profile(epochs=30, eval_episodes=3, hyperparameters=(("popsize", 10),)),
     # The paper: 1200 epochs (hours per run on a CPU).
     "paper": Profile(epochs=1200, eval_episodes=10),
 }

@@ -72,6 +72,7 @@ __all__ = [
     "episode_seed",
     "save_checkpoint",
     "load_checkpoint",
+    "load_agent",
     "MetricsWriter",
     "Progress",
     "MAISAC_ENV_ID",
@@ -750,6 +751,27 @@ def _note_resume(out: Path, start_epoch: int, command: list[str] | None) -> None
         {"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "from_epoch": start_epoch, "command": command}
     )
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
+def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
+    """The trained agent of a run folder (its checkpoint.pt) or of a checkpoint file.
+
+    Returns (agent, checkpoint state, checkpoint path); the environment to use is
+    ``make_env(state["meta"]["env"])``. A damaged checkpoint or an agent that does not load
+    raises `CheckpointError`.
+    """
+    path = Path(run)
+    ckpt_path = path / CHECKPOINT_NAME if path.is_dir() else path
+    state = load_checkpoint(ckpt_path)
+    meta = state["meta"]
+    config_cls, agent_cls = ALGORITHMS[meta["algorithm"]]
+    cfg = config_cls.from_dict(meta["hyperparameters"])
+    agent = agent_cls(meta["obs_dim"], meta["act_dim"], cfg, seed=meta["seed"])
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError) as exc:
+        raise CheckpointError(f"{ckpt_path}: the agent does not load: {exc}") from exc
+    return agent, state, ckpt_path
 
 
 # ----------------------------------------------------------------------------- evaluation

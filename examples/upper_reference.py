@@ -1,0 +1,52 @@
+"""How far a policy is from the per-slot optimum at its own UAV positions (beyond the paper).
+
+Replays one episode of a trained run (or the heuristic) with its flight unchanged and the beams,
+power split and antenna positions of every slot replaced by `maisac.optimise.optimise_slot`'s
+gradient ascent through the differentiable physics; prints both and their ratio.
+
+    python examples/upper_reference.py results/runs/quick/sac-proposed-seed0 --slots 20
+    python examples/upper_reference.py heuristic --slots 20
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from maisac.config import ScenarioConfig
+from maisac.optimise import OptimiserSettings, upper_reference
+from maisac.train import agent_policy, load_agent, make_env
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("run", help="a run folder / checkpoint, or 'heuristic'")
+    p.add_argument("--slots", type=int, default=20, help="slots of the episode (default 20)")
+    p.add_argument("--seed", type=int, default=10_000, help="episode seed (default 10000)")
+    p.add_argument("--restarts", type=int, default=2)
+    p.add_argument("--iters", type=int, default=100)
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    if args.run == "heuristic":
+        config, policy, name = ScenarioConfig(), "heuristic", "heuristic"
+    else:
+        agent, state, _ = load_agent(args.run)
+        spec = state["meta"]["env"]
+        env = make_env(spec)
+        config = ScenarioConfig.from_dict(spec["scenario"])
+        act = agent_policy(agent, env.action_space)
+        policy, name = (lambda obs: act(obs, env)), state["meta"]["algorithm"]
+    settings = OptimiserSettings(restarts=args.restarts, iters=args.iters)
+    res = upper_reference(config, policy, args.seed, settings, slots=args.slots)
+    pol, opt = res["policy_sum_rate_mbps"].mean(), res["optimised_sum_rate_mbps"].mean()
+    ok_p, ok_o = res["policy_sensing_ok"].mean(), res["optimised_sensing_ok"].mean()
+    rew_p, rew_o = res["policy_reward"].mean(), res["optimised_reward"].mean()
+    print(f"{args.slots} slots, seed {args.seed}, scheme {config.scheme}")
+    print(f"  {name:<10} sum rate {pol:8.1f} Mbit/s, sensing met {ok_p:.0%}, reward {rew_p:7.2f}")
+    print(f"  optimised  sum rate {opt:8.1f} Mbit/s, sensing met {ok_o:.0%}, reward {rew_o:7.2f}")
+    print(f"  ratio optimised / {name}: sum rate {opt / pol:.2f}x")
+
+
+if __name__ == "__main__":
+    main()

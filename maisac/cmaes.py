@@ -43,7 +43,7 @@ import torch
 from torch import Tensor
 
 from maisac.ddpg import DeterministicActor
-from maisac.sac import HyperparameterDict, check_field_types, check_hidden
+from maisac.sac import HyperparameterDict, check_common_fields
 
 if TYPE_CHECKING:
     from maisac.train import RolloutBuffer
@@ -74,10 +74,7 @@ class CMAESConfig(HyperparameterDict):
     memory, for small networks only."""
 
     def __post_init__(self) -> None:
-        check_hidden(self)
-        check_field_types(self, skip=("hidden",))
-        if self.epochs < 1:
-            raise ValueError(f"epochs: must be >= 1 (got {self.epochs!r})")
+        check_common_fields(self)
         if self.popsize is not None and self.popsize < 2:
             raise ValueError(f"popsize: must be None or >= 2 (got {self.popsize!r})")
         if not self.sigma0 > 0:

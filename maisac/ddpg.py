@@ -32,10 +32,10 @@ from torch import Tensor, nn
 from maisac.sac import (
     Batch,
     HyperparameterDict,
-    check_field_types,
+    check_common_fields,
     check_finite,
-    check_hidden,
     mlp,
+    need,
     polyak_update,
 )
 
@@ -85,31 +85,8 @@ class DDPGConfig(HyperparameterDict):
     each action, i.e. on the agent's [-1, 1] scale (TD3 paper, CleanRL: 0.1)."""
 
     def __post_init__(self) -> None:
-        check_hidden(self)
-        check_field_types(self, skip=("hidden",))
-
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
-                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
-
-        need(self.lr > 0, "lr", "must be > 0")
-        need(self.batch_size >= 1, "batch_size", "must be >= 1")
-        need(self.epochs >= 1, "epochs", "must be >= 1")
-        need(
-            self.steps_per_epoch is None or self.steps_per_epoch >= 1,
-            "steps_per_epoch",
-            "must be None or >= 1",
-        )
-        need(
-            self.updates_per_epoch is None or self.updates_per_epoch >= 0,
-            "updates_per_epoch",
-            "must be None or >= 0",
-        )
-        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
-        need(0.0 < self.tau <= 1.0, "tau", "must be in (0, 1]")
-        need(self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size")
-        need(self.learning_starts >= 0, "learning_starts", "must be >= 0")
-        need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
+        check_common_fields(self)
+        need(self, self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
 
 
 # ----------------------------------------------------------------------------- networks

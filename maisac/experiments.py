@@ -467,6 +467,8 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
         ax.set_ylabel("mean sum rate per slot (Mbit/s)")
         ax.legend()
     seeds = sorted({r["seed"] for r in _read_csv(root / f"{fig}.csv")})
+    if fig == "fig4":
+        seeds = [seed]  # one episode is drawn: the first seed's
     profile = _read_csv(root / f"{fig}.csv")[0]["profile"]
     title = FIGURES[fig].split(":")[0]
     ax.set_title(f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)})", fontsize=9)

@@ -46,10 +46,10 @@ from torch import Tensor, nn
 from maisac.sac import (
     Batch,
     HyperparameterDict,
-    check_field_types,
+    check_common_fields,
     check_finite,
-    check_hidden,
     mlp,
+    need,
 )
 
 if TYPE_CHECKING:
@@ -109,28 +109,13 @@ class PPOConfig(HyperparameterDict):
     """Initial log sigma of the Gaussian (SB3, CleanRL: 0, i.e. sigma = 1 on the [-1, 1] box)."""
 
     def __post_init__(self) -> None:
-        check_hidden(self)
-        check_field_types(self, skip=("hidden",))
-
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
-                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
-
-        need(self.lr > 0, "lr", "must be > 0")
-        need(self.minibatch_size >= 1, "minibatch_size", "must be >= 1")
-        need(self.epochs >= 1, "epochs", "must be >= 1")
-        need(
-            self.rollout_steps is None or self.rollout_steps >= 1,
-            "rollout_steps",
-            "must be None or >= 1",
-        )
-        need(self.update_epochs >= 1, "update_epochs", "must be >= 1")
-        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
-        need(0.0 <= self.gae_lambda <= 1.0, "gae_lambda", "must be in [0, 1]")
-        need(self.clip_coef > 0, "clip_coef", "must be > 0")
-        need(self.ent_coef >= 0, "ent_coef", "must be >= 0")
-        need(self.vf_coef >= 0, "vf_coef", "must be >= 0")
-        need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
+        check_common_fields(self)
+        need(self, self.update_epochs >= 1, "update_epochs", "must be >= 1")
+        need(self, 0.0 <= self.gae_lambda <= 1.0, "gae_lambda", "must be in [0, 1]")
+        need(self, self.clip_coef > 0, "clip_coef", "must be > 0")
+        need(self, self.ent_coef >= 0, "ent_coef", "must be >= 0")
+        need(self, self.vf_coef >= 0, "vf_coef", "must be >= 0")
+        need(self, self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
 
 
 # ----------------------------------------------------------------------------- networks

@@ -117,6 +117,39 @@ class HyperparameterDict:
         return cls(**data)
 
 
+_COMMON_RULES = (
+    ("lr", lambda v: v > 0, "must be > 0"),
+    ("batch_size", lambda v: v >= 1, "must be >= 1"),
+    ("minibatch_size", lambda v: v >= 1, "must be >= 1"),
+    ("epochs", lambda v: v >= 1, "must be >= 1"),
+    ("steps_per_epoch", lambda v: v is None or v >= 1, "must be None or >= 1"),
+    ("rollout_steps", lambda v: v is None or v >= 1, "must be None or >= 1"),
+    ("updates_per_epoch", lambda v: v is None or v >= 0, "must be None or >= 0"),
+    ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
+    ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
+    ("learning_starts", lambda v: v >= 0, "must be >= 0"),
+)
+
+
+def need(cfg: Any, ok: bool, name: str, rule: str) -> None:
+    """Raise ``ValueError`` naming field ``name`` of ``cfg`` and its ``rule`` unless ``ok``."""
+    if not ok:
+        raise ValueError(f"{name}: {rule} (got {getattr(cfg, name)!r})")
+
+
+def check_common_fields(cfg: Any) -> None:
+    """The checks every learner's config shares (hidden sizes, field types, and the loop fields
+    lr, batch sizes, epochs, steps, gamma, tau, warm-up, buffer), applied to the fields that
+    ``cfg`` has. Each learner adds the checks of its own fields."""
+    check_hidden(cfg)
+    check_field_types(cfg, skip=("hidden",))
+    for name, ok, rule in _COMMON_RULES:
+        if hasattr(cfg, name):
+            need(cfg, ok(getattr(cfg, name)), name, rule)
+    if hasattr(cfg, "buffer_size") and hasattr(cfg, "batch_size"):
+        need(cfg, cfg.buffer_size >= cfg.batch_size, "buffer_size", "must be >= batch_size")
+
+
 @dataclass(frozen=True)
 class SACConfig(HyperparameterDict):
     """SAC hyperparameters. Paper values (Section IV) where it gives them, the usual ones elsewhere.
@@ -172,32 +205,9 @@ class SACConfig(HyperparameterDict):
     slow on CPUs without bf16 units, and not yet compared with float32 on the maisac task."""
 
     def __post_init__(self) -> None:
-        check_hidden(self)
-        check_field_types(self, skip=("hidden",))
-
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
-                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
-
-        need(self.lr > 0, "lr", "must be > 0")
-        need(self.batch_size >= 1, "batch_size", "must be >= 1")
-        need(self.epochs >= 1, "epochs", "must be >= 1")
-        need(
-            self.steps_per_epoch is None or self.steps_per_epoch >= 1,
-            "steps_per_epoch",
-            "must be None or >= 1",
-        )
-        need(
-            self.updates_per_epoch is None or self.updates_per_epoch >= 0,
-            "updates_per_epoch",
-            "must be None or >= 0",
-        )
-        need(0.0 <= self.gamma <= 1.0, "gamma", "must be in [0, 1]")
-        need(0.0 < self.tau <= 1.0, "tau", "must be in (0, 1]")
-        need(self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size")
-        need(self.learning_starts >= 0, "learning_starts", "must be >= 0")
-        need(self.alpha_init > 0, "alpha_init", "must be > 0")
-        need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
+        check_common_fields(self)
+        need(self, self.alpha_init > 0, "alpha_init", "must be > 0")
+        need(self, self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
 
 
 # ----------------------------------------------------------------------------- building blocks

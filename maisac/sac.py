@@ -201,7 +201,8 @@ class SACConfig(HyperparameterDict):
     amp_bf16: bool = False
     """Run the networks' forward passes under bfloat16 autocast (weights, optimiser states, targets
     and losses stay float32). Up to 1.6x faster per update on CPUs with AMX/AVX512-BF16, and its
-    Pendulum-v1 curve matches float32 (benchmarks/pendulum_sac.py --amp-bf16). Off by default:
+    Pendulum-v1 curve matches float32 (benchmarks/pendulum.py --algo sac --hp amp_bf16=true).
+    Off by default:
     slow on CPUs without bf16 units, and not yet compared with float32 on the maisac task."""
 
     def __post_init__(self) -> None:

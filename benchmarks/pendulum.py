@@ -1,18 +1,20 @@
-"""Learning check of the baselines on gymnasium's Pendulum-v1: DDPG and PPO (issue 6).
+"""Learning check on gymnasium's Pendulum-v1, a task nobody here wrote: SAC, DDPG, PPO (CMA-ES).
 
-The same check as benchmarks/pendulum_sac.py: the mean return of 10 evaluation episodes of the
-deterministic policy (DDPG: mu(s); PPO: clip(mu(s))), episode i reset with seed 10000 + i, must
-reach -200 or more. DDPG's budget is 20,000 environment steps (as SAC's); PPO usually needs more,
-so ``--steps`` sets it. Training goes through `maisac.train.train` (one epoch = one rollout of T
-steps: 200 = one Pendulum episode unless ``--hp rollout_steps=...``); the evaluation runs every
-``--eval-every`` epochs on its own environment and draws nothing from the training RNGs.
+The mean return of 10 evaluation episodes of the deterministic policy (SAC: tanh(mu(s)); DDPG:
+mu(s); PPO: clip(mu(s))), episode i reset with seed 10000 + i, must reach -200 or more. SAC's and
+DDPG's budget is 20,000 environment steps (issue 5); PPO usually needs more, so ``--steps`` sets
+it. Training goes through `maisac.train.train` (one epoch = one rollout of T steps: 200 = one
+Pendulum episode unless ``--hp rollout_steps=...``); the evaluation runs every ``--eval-every``
+epochs on its own environment and draws nothing from the training RNGs.
 
 Hyperparameters are the configs' defaults (the paper's common settings: [256, 256], lr 1e-4,
 batch / minibatch 256) unless ``--hp`` overrides them.
 
-    python benchmarks/pendulum_baselines.py --algo ddpg --seeds 0 1 2
-    python benchmarks/pendulum_baselines.py --algo ppo --seeds 0 --steps 200000 --eval-every 25
-    python benchmarks/pendulum_baselines.py --algo ppo --hp lr=3e-4 --hp gamma=0.9 --out ...
+    python benchmarks/pendulum.py --algo sac --seeds 0 1 2
+    python benchmarks/pendulum.py --algo sac --seeds 0 1 2 --hp amp_bf16=true \
+        --out benchmarks/results/pendulum_sac-bf16
+    python benchmarks/pendulum.py --algo ddpg --seeds 0 1 2
+    python benchmarks/pendulum.py --algo ppo --seeds 0 --steps 200000 --eval-every 25
 
 Writes benchmarks/results/pendulum_<algo>.json and .csv (one row per evaluation) unless --out.
 """
@@ -35,7 +37,7 @@ from maisac.cli import parse_overrides
 from maisac.train import ALGORITHMS, RunConfig, agent_policy, epoch_steps, evaluate, train
 
 THRESHOLD = -200.0
-BUDGETS = {"ddpg": 20_000, "ppo": 200_000}
+BUDGETS = {"sac": 20_000, "ddpg": 20_000, "ppo": 200_000}
 """Default environment steps per seed."""
 
 
@@ -56,6 +58,7 @@ def run_seed(algo: str, seed: int, cfg, eval_every: int, eval_episodes: int) -> 
             "eval_mean_return": res["mean_return"],
             "eval_std_return": res["std_return"],
             "train_return": row["cumulative_reward"],
+            "alpha": row.get("alpha"),
             "actor_loss": row.get("actor_loss"),
             "critic_loss": row.get("critic_loss"),
             "wall_s": time.perf_counter() - t0,

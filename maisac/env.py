@@ -162,7 +162,7 @@ class ScenarioCore:
             else np.zeros((T + 1, Kc)),
         }
 
-    def reset(self, rngs: list[np.random.Generator], which: np.ndarray | None = None) -> None:
+    def reset(self, rngs: list[np.random.Generator]) -> None:
         """Reset every copy (all copies share the slot counter, so a reset is always global)."""
         if len(rngs) != self.B:
             raise ValueError(f"rngs: need {self.B} generators, got {len(rngs)}")
@@ -177,7 +177,6 @@ class ScenarioCore:
         self.clutter_rcs = t("clutter_rcs")
         self.ground_vel = self._velocity(0)
         self.r = self.fa_r.expand(self.B, self.cfg.n_uav, -1).clone()
-        self.trail_start = self.uav_pos.clone()
         self.t = 0
         self.associator.reset()
         self._ready = True
@@ -410,22 +409,11 @@ class ScenarioCore:
         if self.t % cfg.user_resample_slots == 0 and self.t < cfg.episode_slots:
             self.ground_vel = self._velocity(self.t)
         truncated = self.t >= cfg.episode_slots
-        if not truncated:
-            self._update_slot()
-        else:
-            self._ready = False
-            # Keep a valid observation of the final state (same slot's attitude and association).
-            self.t = cfg.episode_slots
-            self._update_final()
+        # After the last slot this gives the final observation (attitude T was drawn for it).
+        self._update_slot()
+        self._ready = not truncated
         obs = self.observation()
         return obs, reward.numpy(), np.full(self.B, truncated), info
-
-    def _update_final(self) -> None:
-        """Final observation after the last slot: attitude T and a fresh association."""
-        att = self.attitude[:, self.t]
-        self.R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
-        self.axis = array_axis(self.R, self.cfg.iota_rad, self.cfg.array_compensation)
-        self.assoc = self.associator.step(self.t, self.uav_pos, self.user_pos, self.target_pos)
 
     # ------------------------------------------------------------------ reference policies
     def heuristic_action(self) -> Tensor:

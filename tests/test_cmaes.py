@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from helpers import CrashAt
 
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.config import ScenarioConfig
@@ -23,18 +24,6 @@ TINY = CMAESConfig(hidden=(4,), popsize=3)
 
 def pendulum():
     return gym.make("Pendulum-v1")
-
-
-class CrashAt(gym.Wrapper):
-    def __init__(self, env, n):
-        super().__init__(env)
-        self.n, self.k = n, 0
-
-    def step(self, action):
-        self.k += 1
-        if self.k == self.n:
-            raise KeyboardInterrupt("stopped by the test")
-        return self.env.step(action)
 
 
 def weights(net):

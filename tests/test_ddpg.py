@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from helpers import CrashAt
 
 from maisac.config import ScenarioConfig
 from maisac.ddpg import (
@@ -46,18 +47,6 @@ def tiny_batch(obs_dim=3, act_dim=2, n=4, seed=0) -> Batch:
         next_obs=torch.randn(n, obs_dim, generator=g),
         terminated=torch.tensor([0.0, 1.0, 0.0, 0.0])[:n],
     )
-
-
-class CrashAt(gym.Wrapper):
-    def __init__(self, env, n):
-        super().__init__(env)
-        self.n, self.k = n, 0
-
-    def step(self, action):
-        self.k += 1
-        if self.k == self.n:
-            raise KeyboardInterrupt("stopped by the test")
-        return self.env.step(action)
 
 
 # ----------------------------------------------------------------------------- losses by hand

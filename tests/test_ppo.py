@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from helpers import CrashAt
 
 import maisac.ppo
 from maisac.config import ScenarioConfig
@@ -42,18 +43,6 @@ def rollout(n=6, obs_dim=3, act_dim=2, seed=0) -> Batch:
         next_obs=torch.randn(n, obs_dim, generator=g),
         terminated=torch.zeros(n),
     )
-
-
-class CrashAt(gym.Wrapper):
-    def __init__(self, env, n):
-        super().__init__(env)
-        self.n, self.k = n, 0
-
-    def step(self, action):
-        self.k += 1
-        if self.k == self.n:
-            raise KeyboardInterrupt("stopped by the test")
-        return self.env.step(action)
 
 
 # ----------------------------------------------------------------------------- GAE, losses

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from helpers import CrashAt
 
 import maisac.sac
 from maisac.sac import SACConfig
@@ -68,20 +69,6 @@ class InfoEnv(gym.Env):
             "sensing_ok": np.array([action[1] > 0, True]),
         }
         return obs, -float(np.sum(action**2)), False, self.t >= 6, info
-
-
-class CrashAt(gym.Wrapper):
-    """Raises after ``n`` environment steps: a run stopped in the middle of an epoch."""
-
-    def __init__(self, env, n):
-        super().__init__(env)
-        self.n, self.k = n, 0
-
-    def step(self, action):
-        self.k += 1
-        if self.k == self.n:
-            raise KeyboardInterrupt("stopped by the test")
-        return self.env.step(action)
 
 
 def params(result):

@@ -30,6 +30,9 @@ SCHEMES = ("proposed", "scheme1", "scheme2", "scheme3", "scheme4")
 
 USER_LAYOUTS = ("hotspots", "uniform")
 
+BEAM_ACTIONS = ("absolute", "mr_residual")
+"""Meanings of the action's beam entries (`ScenarioConfig.beam_action`)."""
+
 
 def db_to_lin(x_db):
     """Decibels to a linear power ratio, 10^(x/10). Works on floats, numpy arrays and tensors."""
@@ -71,7 +74,7 @@ _INT_FIELDS = {
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
-_STR_FIELDS = {"scheme", "user_layout", "array_compensation"}
+_STR_FIELDS = {"scheme", "user_layout", "array_compensation", "beam_action"}
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,12 @@ class ScenarioConfig:
     array_compensation: str = "body_normal"
     """'body_normal' (SPEC §3: rotate by mu about the body normal) or 'level' (project R v on the
     ground; an alternative Reading that keeps the azimuth near iota), see `antenna.array_axis`."""
+    beam_action: str = "absolute"
+    """How the action's 2M reals per service slot give the beam (eq. 19). 'absolute' (SPEC §7):
+    they are the beam, normalised to unit norm. 'mr_residual' (beyond the paper): the beam is the
+    maximum-ratio beam toward the slot's entity at the action's antenna positions plus the
+    action / sqrt(M), then normalised, so a zero beam action is maximum ratio and a full one still
+    reaches any direction. See `ScenarioCore.slot_beams`."""
 
     # --- ground entities and mobility (Table I; Readings) ---
     k_users: int = 9
@@ -238,6 +247,11 @@ class ScenarioConfig:
             self.array_compensation in ("body_normal", "level"),
             "array_compensation",
             "must be 'body_normal' or 'level'",
+        )
+        need(
+            self.beam_action in BEAM_ACTIONS,
+            "beam_action",
+            f"must be one of {BEAM_ACTIONS}",
         )
         need(self.area_m > 0, "area_m", "must be > 0")
         need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")

@@ -328,6 +328,28 @@ class ScenarioCore:
             "beams": w,
         }
 
+    def mr_slot_beams(self, r: Tensor) -> Tensor:
+        """Maximum-ratio beam a / sqrt(M) of each service slot toward its entity, at antenna
+        positions r [B, N, M]: [B, N, xi, M] complex, zero in unoccupied slots."""
+        xi, M, N = self.cfg.xi, self.cfg.n_antennas, self.cfg.n_uav
+        a_u, a_t = self.steering(r)
+        a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
+        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
+        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()
+        idx = torch.where(alpha.bool(), slot, torch.full_like(slot, xi))  # unserved -> dropped
+        ext = torch.zeros(self.B, N, xi + 1, M, dtype=a_all.dtype)
+        ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
+        return ext[..., :xi, :]
+
+    def slot_beams(self, r: Tensor, beams: Tensor) -> Tensor:
+        """The beam of each service slot [B, N, xi, M] for the action's beam part `beams` (same
+        shape) and antenna positions r, by ``cfg.beam_action``: 'absolute' returns `beams`
+        (SPEC §7); 'mr_residual' returns MR + beams / sqrt(M) (`mr_slot_beams`). `evaluate`
+        normalises each beam to unit norm."""
+        if self.cfg.beam_action == "absolute":
+            return beams
+        return self.mr_slot_beams(r) + beams / math.sqrt(self.cfg.n_antennas)
+
     def ma_or_fixed(self, ant: Tensor) -> Tensor:
         """Antenna positions for an antenna action [B, N, M]: `ma_positions` (17c, 17d) for MA
         schemes; FA schemes keep their fixed layout and ignore the action."""
@@ -359,7 +381,7 @@ class ScenarioCore:
         cfg = self.cfg
         vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
         r = self.ma_or_fixed(ant)
-        out = self.evaluate(r, beams, logits)
+        out = self.evaluate(r, self.slot_beams(r, beams), logits)
         self.r = r
 
         se, sense_pen = self.slot_objective(out)
@@ -421,18 +443,16 @@ class ScenarioCore:
 
         Antennas stay at the fixed-array layout; UAVs descend toward z_min and fly along the
         clustering guidance F_n (or, without clustering, toward the mean of their served users,
-        through the same force law). Returns [B, size] in [-1, 1].
+        through the same force law). Returns [B, size] in [-1, 1]. Under
+        ``beam_action='mr_residual'`` its beam part is zero (maximum ratio by construction).
         """
         cfg = self.cfg
         M, xi, N = cfg.n_antennas, cfg.xi, cfg.n_uav
-        a_u, a_t = self.steering(self.fa_r.expand(self.B, N, -1))
-        a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
-        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
-        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()
-        idx = torch.where(alpha.bool(), slot, torch.full_like(slot, xi))  # unserved -> dropped
-        beams_ext = torch.zeros(self.B, N, xi + 1, M, dtype=a_all.dtype)
-        beams_ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
-        beams = beams_ext[..., :xi, :]
+        if cfg.beam_action == "absolute":
+            beams = self.mr_slot_beams(self.fa_r.expand(self.B, N, -1))
+        else:  # 'mr_residual': a zero residual is maximum ratio
+            zero = torch.zeros(self.B, N, xi, M, dtype=self.dtype)
+            beams = torch.complex(zero, zero)
         logits = torch.zeros(self.B, N, xi, dtype=self.dtype)
         # Antennas: the inverse of ma_positions at the fixed-array layout.
         span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
@@ -506,9 +526,13 @@ _DOC_TABLE = """
     |---|---|---|
     | velocity | 3 | displacement = clip_norm(V (g F_n + a), V), then clipped to the box |
     | antenna positions | M | `ma_positions` (17c, 17d); ignored by FA schemes |
-    | slot i beam | 2M | Re then Im, normalised to unit norm; slot i serves the UAV's i-th entity |
+    | slot i beam | 2M | Re then Im; slot i serves the UAV's i-th entity (see below) |
     | slot i power logit | 1 | power = P_max softmax over occupied slots (`split_power`) |
 
+    The beam is the slot's 2M reals normalised to unit norm (``beam_action='absolute'``, SPEC
+    §7), or, with ``beam_action='mr_residual'`` (beyond the paper), the maximum-ratio beam
+    toward the slot's entity at the action's antenna positions plus the reals / sqrt(M),
+    normalised: a zero beam action is maximum ratio (`ScenarioCore.slot_beams`).
     Fixed-trajectory schemes ignore the velocity. A wrong shape, NaN or inf raises
     ``ValueError``; finite values outside [-1, 1] are clipped.
 

@@ -69,22 +69,30 @@ def optimise_slot(
     gen = torch.Generator().manual_seed(settings.seed)
     _, ant0, beams0, logits0 = lay.split(core.heuristic_action())
 
+    residual = core.cfg.beam_action == "mr_residual"
+
     def to_action(ant_u, br, bi, lg_u):
-        beams = torch.complex(br, bi)
-        scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
-        beams = beams / scale.clamp_min(1e-12)  # same direction, entries in [-1, 1]
+        if residual:  # the residual's entries are bounded, so squash each one
+            beams = torch.complex(torch.tanh(br), torch.tanh(bi))
+        else:  # only the direction matters: scale the entries into [-1, 1]
+            beams = torch.complex(br, bi)
+            scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
+            beams = beams / scale.clamp_min(1e-12)
         return torch.tanh(ant_u), beams, torch.tanh(lg_u)
 
     def objective(ant, beams, logits):
         r = core.ma_or_fixed(ant)
-        se, pen = core.slot_objective(core.evaluate(r, beams, logits))
+        se, pen = core.slot_objective(core.evaluate(r, core.slot_beams(r, beams), logits))
         return se - pen
 
     best_obj = torch.full((B,), -math.inf, dtype=dtype)
     best = [None, None, None]
     for restart in range(settings.restarts + 1):
         if restart == 0:
-            params = [_atanh(ant0), beams0.real.clone(), beams0.imag.clone(), _atanh(logits0)]
+            br, bi = beams0.real, beams0.imag
+            if residual:
+                br, bi = _atanh(br), _atanh(bi)
+            params = [_atanh(ant0), br.clone(), bi.clone(), _atanh(logits0)]
         else:
             params = [
                 torch.randn(B, N, M, generator=gen, dtype=dtype),
@@ -163,7 +171,8 @@ def upper_reference(
         vel, _, _, _ = core.layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
         heur = core.heuristic_action()
         _, ant, beams, logits = core.layout.split(heur)
-        se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
+        r = core.ma_or_fixed(ant)
+        se, pen = core.slot_objective(core.evaluate(r, core.slot_beams(r, beams), logits))
         act, obj = optimise_slot(core, vel, settings)
         _, r, _, _, info = env.step(act[0].numpy())
         out["reward"].append(r)

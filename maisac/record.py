@@ -208,7 +208,8 @@ def _slot_beams(base: MAISACEnv, action) -> tuple[torch.Tensor, torch.Tensor]:
     """
     core = base.core
     a = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))[None]
-    _, _, beams, logits = core.layout.split(a.to(core.dtype))
+    _, ant, beams, logits = core.layout.split(a.to(core.dtype))
+    beams = core.slot_beams(core.ma_or_fixed(ant), beams)  # the beams `step` will use
     w, _, alpha = core.entity_beams(beams, logits)  # [1, N, E, M], alpha [1, N, E]
     return w[0], alpha[0].argmax(0)
 

@@ -347,6 +347,13 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
     assert ScenarioConfig.from_json(cfg.to_json()) == cfg
 
 
+def test_beam_action_is_validated():
+    assert ScenarioConfig().beam_action == "absolute"
+    assert ScenarioConfig(beam_action="mr_residual").beam_action == "mr_residual"
+    with pytest.raises(ValueError, match="beam_action"):
+        ScenarioConfig(beam_action="relative")
+
+
 def test_array_compensation_reading_is_validated():
     assert ScenarioConfig().array_compensation == "body_normal"
     assert ScenarioConfig(array_compensation="level").array_compensation == "level"

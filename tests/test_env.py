@@ -147,9 +147,10 @@ def test_constraints_hold_along_rollouts(seed, scheme, policy):
         assert info["speed_violations"] == 0
 
 
-def test_info_agrees_with_physics_called_directly():
+@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
+def test_info_agrees_with_physics_called_directly(beam_action):
     """Recompute one slot from the state with the physics functions and a plain slot loop."""
-    cfg = ScenarioConfig(**SMALL)
+    cfg = ScenarioConfig(beam_action=beam_action, **SMALL)
     env = MAISACEnv(cfg)
     env.reset(seed=5)
     for _ in range(3):
@@ -168,6 +169,11 @@ def test_info_agrees_with_physics_called_directly():
     M, N = cfg.n_antennas, cfg.n_uav
     r = ma_positions(A[:, 3 : 3 + M], cfg.d_off_m, cfg.d_min_m)
     E = cfg.k_targets + cfg.k_users
+    from maisac.antenna import cos_steering, steering_vector
+
+    a_t = steering_vector(r, cos_steering(axis, uav, targets), cfg.wavelength_m)
+    a_u = steering_vector(r, cos_steering(axis, uav, users), cfg.wavelength_m)
+    a_e = torch.cat([a_t, a_u], dim=-2)  # [N, E, M], targets first
     alpha = torch.cat([res.alpha_targets[0], res.alpha_users[0]], dim=-1)
     w = torch.zeros(N, E, M, dtype=torch.complex128)
     logits = torch.zeros(N, E, dtype=torch.float64)
@@ -176,6 +182,8 @@ def test_info_agrees_with_physics_called_directly():
         for i, e in enumerate(served):
             block = A[n, 3 + M + i * (2 * M + 1) : 3 + M + (i + 1) * (2 * M + 1)]
             v = torch.complex(block[:M], block[M : 2 * M])
+            if beam_action == "mr_residual":  # MR toward entity e, plus the action / sqrt(M)
+                v = (a_e[n, e] + v) / math.sqrt(M)
             w[n, e] = v / torch.linalg.vector_norm(v)
             logits[n, e] = block[2 * M]
     p = split_power(logits, alpha, cfg.p_max_w)
@@ -186,10 +194,6 @@ def test_info_agrees_with_physics_called_directly():
     rate = cfg.bandwidth_hz * np.log2(1 + gamma.numpy()).sum() / 1e6
     np.testing.assert_allclose(info["sum_rate_mbps"], rate, rtol=1e-6)
 
-    from maisac.antenna import cos_steering, steering_vector
-
-    a_t = steering_vector(r, cos_steering(axis, uav, targets), cfg.wavelength_m)
-    a_u = steering_vector(r, cos_steering(axis, uav, users), cfg.wavelength_m)
     tx = res.serving_target[0]
     rx = select_receiver(tx, uav, targets, res.cluster_load[0], res.shared[0])
     w_t = w[tx, torch.arange(Ks)]
@@ -349,3 +353,54 @@ def test_heuristic_beam_is_maximum_ratio():
     _, _, _, _, info = env.step(env.heuristic_action())
     want = cfg.n_antennas * cfg.beta0 * cfg.p_max_w / (d[n] ** 2 * cfg.noise_w)
     np.testing.assert_allclose(info["user_sinr"][0], want.item(), rtol=1e-9)
+
+
+# ------------------------------------------------------------------ beam_action="mr_residual"
+def test_check_env_passes_with_mr_residual_beams():
+    env = MAISACEnv(beam_action="mr_residual", **SMALL)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+
+
+def test_heuristic_is_the_same_policy_under_both_beam_actions():
+    """Zero residual = the absolute-mode heuristic's MR beams: same episode, same rewards (up to
+    the float32 rounding of the absolute beams in the action)."""
+    runs = {}
+    for mode in ("absolute", "mr_residual"):
+        env = MAISACEnv(beam_action=mode, episode_slots=15)
+        runs[mode] = rollout(env, "heuristic", 7)
+    for a, b in zip(runs["absolute"], runs["mr_residual"], strict=True):
+        np.testing.assert_allclose(a[2], b[2], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(a[5]["sum_rate_mbps"], b[5]["sum_rate_mbps"], rtol=1e-5)
+        np.testing.assert_allclose(a[5]["sensing_sinr"], b[5]["sensing_sinr"], rtol=1e-5)
+        np.testing.assert_array_equal(a[5]["serving_user"], b[5]["serving_user"])
+    # and its beam part is zero
+    env = MAISACEnv(beam_action="mr_residual", **SMALL)
+    env.reset(seed=0)
+    _, _, beams, _ = env.core.layout.split(torch.as_tensor(env.heuristic_action())[None])
+    assert torch.count_nonzero(beams) == 0
+
+
+def test_mr_residual_single_link_is_maximum_ratio_at_zero_and_worse_otherwise():
+    """One UAV-user pair: a zero residual gives M beta_0 P / (d^2 sigma^2) whatever the antenna
+    action; a non-zero residual gives less (MR is optimal for one user, no sensing)."""
+    cfg = ScenarioConfig(
+        n_uav=2, k_users=1, k_targets=0, attitude_std_deg=0.0, beam_action="mr_residual", **SMALL
+    )
+    env = MAISACEnv(cfg)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        env.reset(seed=2)
+        core = env.core
+        d = torch.linalg.vector_norm(core.uav_pos[0] - core.user_pos[0, 0], dim=-1)
+        n = int(core.assoc.serving_user[0, 0])
+        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        vel, ant, beams, logits = core.layout.split(torch.as_tensor(a, dtype=torch.float64)[None])
+        zero = core.layout.join(vel, ant, torch.zeros_like(beams), logits)[0].numpy()
+        _, _, _, _, info0 = env.step(zero)
+        want = cfg.n_antennas * cfg.beta0 * cfg.p_max_w / (d[n] ** 2 * cfg.noise_w)
+        np.testing.assert_allclose(info0["user_sinr"][0], want.item(), rtol=1e-6)
+        env.reset(seed=2)
+        _, _, _, _, info1 = env.step(a)
+        assert info1["user_sinr"][0] < info0["user_sinr"][0]

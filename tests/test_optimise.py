@@ -13,9 +13,17 @@ from maisac.optimise import OptimiserSettings, optimise_slot, upper_reference
 FAST = OptimiserSettings(restarts=1, iters=25)
 
 
-@pytest.mark.parametrize("scheme,seed", [("proposed", 0), ("scheme2", 1), ("scheme3", 2)])
-def test_never_below_heuristic_on_fixed_seeds(scheme, seed):
-    cfg = ScenarioConfig(scheme=scheme, episode_slots=20)
+@pytest.mark.parametrize(
+    "scheme,seed,beam_action",
+    [
+        ("proposed", 0, "absolute"),
+        ("scheme2", 1, "absolute"),
+        ("scheme3", 2, "absolute"),
+        ("proposed", 3, "mr_residual"),
+    ],
+)
+def test_never_below_heuristic_on_fixed_seeds(scheme, seed, beam_action):
+    cfg = ScenarioConfig(scheme=scheme, episode_slots=20, beam_action=beam_action)
     res = upper_reference(cfg, "heuristic", seed, FAST, slots=3)
     assert np.all(res["optimised_objective"] >= res["heuristic_objective"] - 1e-9)
     # The heuristic policy's own reward is the heuristic objective minus position penalties.
@@ -41,13 +49,16 @@ def test_replay_keeps_the_trajectory():
         torch.testing.assert_close(env.core.uav_pos[0], path[t])
 
 
-def test_optimised_action_is_a_valid_action():
-    env = MAISACEnv(episode_slots=5)
+@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
+def test_optimised_action_is_a_valid_action(beam_action):
+    env = MAISACEnv(episode_slots=5, beam_action=beam_action)
     env.reset(seed=0)
     act, obj = optimise_slot(env.core, settings=FAST)
     assert env.action_space.contains(act[0].numpy().astype(np.float32))
     _, r, _, _, info = env.step(act[0].numpy())
     assert torch.isfinite(obj).all() and np.isfinite(r)
+    # stepping the returned action earns the objective the optimiser reported
+    np.testing.assert_allclose(r, obj[0].item() - 5.0 * info["collisions"], rtol=1e-5, atol=1e-5)
 
 
 def test_bad_policy_is_refused():

@@ -126,10 +126,11 @@ def test_values_match_the_episode(heuristic_recording):
     assert len(series["/world/users"][SLOTS - 1]["Points3D:positions"]) == cfg.k_users
 
 
-def test_beam_gains_match_core_evaluate(tmp_path):
+@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
+def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     # Random beams and antenna positions: the logged gain |a^H w|^2 / M of each entity's beam
     # equals the one built from ScenarioCore.evaluate's beams and steering on the slot's state.
-    cfg = dict(episode_slots=4, k_users=5, k_targets=2)
+    cfg = dict(episode_slots=4, k_users=5, k_targets=2, beam_action=beam_action)
     path = tmp_path / "random.rrd"
     record_episode(MAISACEnv(**cfg), "random", path, seed=SEED)
     _, series = read_rrd(path)
@@ -141,7 +142,7 @@ def test_beam_gains_match_core_evaluate(tmp_path):
         action = env.action_space.sample()
         _, ant, beams, logits = core.layout.split(torch.as_tensor(action[None], dtype=core.dtype))
         r = ma_positions(ant, c.d_off_m, c.d_min_m)
-        w = core.evaluate(r, beams, logits)["beams"][0]  # [N, E, M]
+        w = core.evaluate(r, core.slot_beams(r, beams), logits)["beams"][0]  # [N, E, M]
         a_u, a_t = core.steering(r)
         a = torch.cat([a_t, a_u], dim=-2)[0]
         alpha = torch.cat([core.assoc.alpha_targets, core.assoc.alpha_users], dim=-1)[0]

@@ -162,7 +162,11 @@ class SACConfig(HyperparameterDict):
     hidden: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the policy and of each Q-network (paper: [256, 256])."""
     lr: float = 1e-4
-    """Adam learning rate of the policy, the Q-networks and log alpha (paper: 1e-4 for all)."""
+    """Adam learning rate of the policy and the Q-networks (paper: 1e-4)."""
+    alpha_lr: float | None = None
+    """Adam learning rate of log alpha (25). None: ``lr`` (the paper gives one learning rate;
+    CleanRL uses 1e-3 for alpha). Adam moves log alpha by about alpha_lr per update, so at 1e-4
+    alpha falls from 1 to about e^-2 = 0.14 in 20 000 updates at the earliest."""
     batch_size: int = 256
     """Transitions per gradient step (paper: 256)."""
     epochs: int = 1200
@@ -208,6 +212,7 @@ class SACConfig(HyperparameterDict):
     def __post_init__(self) -> None:
         check_common_fields(self)
         need(self, self.alpha_init > 0, "alpha_init", "must be > 0")
+        need(self, self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self, self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
 
 
@@ -618,7 +623,8 @@ class SAC:
         fused = self.device.type in ("cpu", "cuda")
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=fused)
         self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=fused)
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.lr, fused=fused)
+        alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
+        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=alpha_lr, fused=fused)
 
     @property
     def alpha(self) -> float:

@@ -225,6 +225,18 @@ def test_fixed_alpha_does_not_move():
     assert out["alpha_loss"].item() == 0.0
 
 
+def test_alpha_lr_sets_the_step_of_log_alpha():
+    """Adam's first step moves a parameter by its learning rate (sign of the gradient)."""
+    steps = {}
+    for alpha_lr in (None, 1e-3):
+        agent = SAC(3, 2, SACConfig(lr=1e-4, alpha_lr=alpha_lr, **_no("lr", "alpha_lr")))
+        before = agent.log_alpha.item()
+        agent.update(tiny_batch())
+        steps[alpha_lr] = abs(agent.log_alpha.item() - before)
+    assert steps[None] == pytest.approx(1e-4, rel=1e-3)  # None: the networks' lr
+    assert steps[1e-3] == pytest.approx(1e-3, rel=1e-3)
+
+
 def test_bf16_autocast_update_keeps_fp32_master_weights():
     agent = SAC(3, 2, SACConfig(amp_bf16=True, **_no("amp_bf16")))
     before = agent.parameters_vector()
@@ -340,6 +352,7 @@ def test_config_defaults_are_the_papers():
         ("learning_starts", -1),
         ("amp_bf16", 1),
         ("log_std_min", 3.0),
+        ("alpha_lr", 0.0),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):

@@ -16,6 +16,9 @@ For each figure it writes, under ``OUT/``:
 - ``FIG.json``: profile, seeds, the scenario and hyperparameters of every run, package versions;
 - ``FIG.png``: drawn by `plot_figure` from the CSV files alone (mean over seeds, with the spread).
 
+A variant of a figure (``--set beam_action=mr_residual``, ``--hp alpha_lr=1e-3``) applies its
+overrides to every run and keeps its runs apart, under ``OUT/runs/PROFILE+OVERRIDES/``.
+
 Every trained policy is evaluated deterministically on the same episodes (reset seeds 10 000 +
 i); the heuristic policy of the environment is evaluated alongside as a reference where a figure
 sweeps a parameter.
@@ -172,6 +175,47 @@ def _hyperparameters(algo: str, profile: Profile):
     return config_cls(**hp)
 
 
+def _check_overrides(
+    fig: str, scenario: dict[str, Any], hyperparameters: dict[str, Any], algos: Iterable[str]
+) -> None:
+    """Refuse overrides a figure cannot take, naming them: scenario overrides apply to every run
+    but cannot name ``scheme`` or the figure's swept field; each hyperparameter must be a field of
+    at least one of the figure's learners (else it would be silently ignored)."""
+    from maisac.train import ALGORITHMS
+
+    bad = set(scenario) & ({"scheme"} | ({SWEEPS[fig][0]} if fig in SWEEPS else set()))
+    if bad:
+        raise ValueError(
+            f"scenario override {sorted(bad)}: {fig} chooses this field itself; drop the override"
+        )
+    ScenarioConfig().replace(**scenario)  # unknown fields and invalid values fail here
+    known = set().union(*({f.name for f in fields(ALGORITHMS[a][0])} for a in algos))
+    unknown = set(hyperparameters) - known
+    if unknown:
+        raise ValueError(
+            f"hyperparameter override {sorted(unknown)}: not a field of any learner of {fig} "
+            f"({', '.join(sorted(algos))})"
+        )
+
+
+def _variant_name(scenario: dict[str, Any], hyperparameters: dict[str, Any]) -> str:
+    """Name of the folder that runs with these overrides live in ("" for none): readable when
+    short and safe for a file system (``beam_action=mr_residual``), else a hash."""
+    import hashlib
+
+    items = sorted({**scenario, **hyperparameters}.items())
+    if not items:
+        return ""
+    text = ",".join(f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in items)
+    if len(text) <= 80 and all(c.isalnum() or c in "_.=,+-" for c in text):
+        return text
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _run_root(root: Path, profile: str, variant: str) -> Path:
+    return root / "runs" / (f"{profile}+{variant}" if variant else profile)
+
+
 def _trajectory(env, policy) -> list[dict[str, Any]]:
     """Positions of every UAV, user and target at each slot of one episode (seed EVAL_SEED)."""
     rows = []
@@ -211,10 +255,17 @@ def _write_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
-def run_one(spec: RunSpec, profile_name: str, root: str | os.PathLike) -> dict[str, Any]:
+def run_one(
+    spec: RunSpec,
+    profile_name: str,
+    root: str | os.PathLike,
+    scenario_overrides: dict[str, Any] | None = None,
+    hp_overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Train (or resume) and evaluate one run; writes ``eval.json`` last, as its done-marker.
 
-    Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
+    ``scenario_overrides`` and ``hp_overrides`` are the user's overrides on top of the profile (see
+    `reproduce`). Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
     """
     import torch
 
@@ -222,8 +273,15 @@ def run_one(spec: RunSpec, profile_name: str, root: str | os.PathLike) -> dict[s
     from maisac.train import RunConfig, agent_policy, evaluate, train
 
     torch.set_num_threads(1)
-    profile = PROFILES[profile_name]
-    out = Path(root) / "runs" / profile_name / spec.name
+    s_over, hp_over = dict(scenario_overrides or {}), dict(hp_overrides or {})
+    base = PROFILES[profile_name]
+    profile = Profile(
+        base.epochs,
+        base.eval_episodes,
+        scenario=base.scenario + tuple(s_over.items()),
+        hyperparameters=base.hyperparameters + tuple(hp_over.items()),
+    )
+    out = _run_root(Path(root), profile_name, _variant_name(s_over, hp_over)) / spec.name
     done = out / "eval.json"
     if done.exists():
         return json.loads(done.read_text(encoding="utf-8"))
@@ -246,7 +304,9 @@ def run_one(spec: RunSpec, profile_name: str, root: str | os.PathLike) -> dict[s
             env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
             resume=resume,
             overwrite=not resume,
-            command=["maisac", "reproduce", f"--profile={profile_name}"],
+            command=["maisac", "reproduce", f"--profile={profile_name}"]
+            + [f"--set={k}={v}" for k, v in s_over.items()]
+            + [f"--hp={k}={v}" for k, v in hp_over.items()],
         )
         policy = agent_policy(result.agent, env.action_space)
         epochs = hp.epochs
@@ -261,6 +321,7 @@ def run_one(spec: RunSpec, profile_name: str, root: str | os.PathLike) -> dict[s
         "value": spec.value,
         "seed": spec.seed,
         "profile": profile_name,
+        "overrides": {"scenario": s_over, "hyperparameters": hp_over},
         "epochs": epochs,
         **{k: v for k, v in ev.items() if k != "returns"},
         "returns": ev["returns"],
@@ -283,48 +344,65 @@ def reproduce(
     seeds: Iterable[int] = (0,),
     out: str | os.PathLike = "results",
     jobs: int | None = None,
+    scenario: dict[str, Any] | None = None,
+    hyperparameters: dict[str, Any] | None = None,
 ) -> dict[str, Path]:
     """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
 
     Returns the paths written. ``jobs`` worker processes (default: the CPU count) run the
     independent runs; finished runs are skipped and interrupted ones resume.
+
+    ``scenario`` (ScenarioConfig fields) and ``hyperparameters`` (fields of the figure's
+    learners; each learner takes those it has) override the profile for every run of a variant
+    of the figure, e.g. ``scenario={"beam_action": "mr_residual"}``. A variant's runs live in
+    their own folder, ``OUT/runs/PROFILE+NAME``; its figure files replace those in ``OUT``, so
+    give each variant its own ``out`` to keep both.
     """
+    scenario, hyperparameters = dict(scenario or {}), dict(hyperparameters or {})
     if profile not in PROFILES:
         raise ValueError(f"profile: must be one of {sorted(PROFILES)}, got {profile!r}")
     seeds = list(seeds)
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
     specs = figure_runs(fig, seeds)
-    for algo in {s.algo for s in specs} - {"heuristic"}:
+    algos = sorted({s.algo for s in specs} - {"heuristic"})
+    for algo in algos:
         _hyperparameters(algo, PROFILES[profile])  # fail before any work if a learner is missing
+    _check_overrides(fig, scenario, hyperparameters, algos)
+    variant = _variant_name(scenario, hyperparameters)
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
+    runs = _run_root(root, profile, variant)
     jobs = jobs or os.cpu_count() or 1
-    todo = [s for s in specs if not (root / "runs" / profile / s.name / "eval.json").exists()]
+    todo = [s for s in specs if not (runs / s.name / "eval.json").exists()]
+    extra = (scenario, hyperparameters)
     _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
     t0 = time.perf_counter()
     if todo and jobs > 1:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(run_one, s, profile, str(root)): s for s in todo}
+            futures = {pool.submit(run_one, s, profile, str(root), *extra): s for s in todo}
             for i, fut in enumerate(as_completed(futures), 1):
                 rec = fut.result()
                 _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
                      f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
     else:
         for i, s in enumerate(todo, 1):
-            rec = run_one(s, profile, root)
+            rec = run_one(s, profile, root, *extra)
             _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
                  f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
-    return collect(fig, specs, profile, seeds, root)
+    return collect(fig, specs, profile, seeds, root, variant)
 
 
-def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root: Path):
+def collect(
+    fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root: Path, variant: str = ""
+):
     """Gather the runs' files into the figure's CSV/JSON files and draw its PNG."""
     rows, curves, configs = [], [], []
+    overrides: dict[str, Any] = {}
     for s in specs:
-        run_dir = root / "runs" / profile / s.name
+        run_dir = _run_root(root, profile, variant) / s.name
         rec = json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
         param, value = s.param, s.value
         if fig in SWEEPS and param is None:
@@ -338,6 +416,7 @@ def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root
                 "value": value if value is not None else "",
                 "seed": s.seed,
                 "profile": profile,
+                "variant": variant,
                 "epochs": rec["epochs"],
                 "mean_sum_rate_mbps": rec["mean_sum_rate_mbps"],
                 "sensing_ok_frac": rec["sensing_ok_frac"],
@@ -348,6 +427,7 @@ def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root
             }
         )
         configs.append({k: rec[k] for k in ("run", "scenario", "hyperparameters", "versions")})
+        overrides = rec.get("overrides", overrides)
         if fig in ("fig2", "fig5"):
             with open(run_dir / "metrics.csv", newline="", encoding="utf-8") as fh:
                 for m in csv.DictReader(fh):
@@ -371,7 +451,8 @@ def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root
     if fig == "fig4":
         traj = []
         for s in specs:
-            with open(root / "runs" / profile / s.name / "trajectory.csv", encoding="utf-8") as fh:
+            traj_csv = _run_root(root, profile, variant) / s.name / "trajectory.csv"
+            with open(traj_csv, encoding="utf-8") as fh:
                 traj += [{"seed": s.seed, **r} for r in csv.DictReader(fh)]
         paths["trajectory"] = root / f"{fig}_trajectory.csv"
         _write_csv(paths["trajectory"], traj)
@@ -381,6 +462,7 @@ def collect(fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root
             "figure": fig,
             "title": FIGURES[fig],
             "profile": profile,
+            "overrides": overrides,
             "seeds": seeds,
             "eval_seed": EVAL_SEED,
             "runs": configs,
@@ -469,7 +551,8 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     seeds = sorted({r["seed"] for r in _read_csv(root / f"{fig}.csv")})
     if fig == "fig4":
         seeds = [seed]  # one episode is drawn: the first seed's
-    profile = _read_csv(root / f"{fig}.csv")[0]["profile"]
+    first = _read_csv(root / f"{fig}.csv")[0]
+    profile = first["profile"] + (f", {first['variant']}" if first.get("variant") else "")
     title = FIGURES[fig].split(":")[0]
     ax.set_title(f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)})", fontsize=9)
     f.tight_layout()

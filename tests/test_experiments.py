@@ -120,3 +120,50 @@ def test_bad_arguments_are_refused(tmp_path):
         reproduce("fig2", "huge", [0], tmp_path)
     with pytest.raises(ValueError, match="seeds"):
         reproduce("fig2", "smoke", [], tmp_path)
+
+
+def test_a_variant_runs_in_its_own_folder_with_its_overrides(smoke, tmp_path):
+    """--set/--hp: every run gets the overrides, lives under runs/PROFILE+NAME, and the figure
+    files say which variant they are; the plain runs are not touched."""
+    out, _ = smoke
+    paths = reproduce(
+        "fig4",
+        "smoke",
+        [0],
+        tmp_path,
+        jobs=1,
+        scenario={"beam_action": "mr_residual"},
+        hyperparameters={"alpha_lr": 0.001},
+    )
+    run = tmp_path / "runs" / "smoke+alpha_lr=0.001,beam_action=mr_residual" / "sac-proposed-seed0"
+    rec = json.loads((run / "eval.json").read_text())
+    assert rec["scenario"]["beam_action"] == "mr_residual"
+    assert rec["hyperparameters"]["alpha_lr"] == 0.001
+    assert rec["overrides"] == {
+        "scenario": {"beam_action": "mr_residual"},
+        "hyperparameters": {"alpha_lr": 0.001},
+    }
+    rows = read(paths["csv"])
+    assert [r["variant"] for r in rows] == ["alpha_lr=0.001,beam_action=mr_residual"]
+    assert json.loads(paths["json"].read_text())["overrides"]["scenario"] == {
+        "beam_action": "mr_residual"
+    }
+    assert not (tmp_path / "runs" / "smoke").exists()
+    # the same policy seed on another action meaning: a different evaluation
+    plain = json.loads((out / "runs" / "smoke" / "sac-proposed-seed0" / "eval.json").read_text())
+    assert plain["scenario"]["beam_action"] == "absolute"
+    assert rec["mean_sum_rate_mbps"] != plain["mean_sum_rate_mbps"]
+
+
+def test_bad_overrides_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="k_users"):
+        reproduce("fig6", "smoke", [0], tmp_path, scenario={"k_users": 5})
+    with pytest.raises(ValueError, match="scheme"):
+        reproduce("fig2", "smoke", [0], tmp_path, scenario={"scheme": "scheme1"})
+    with pytest.raises(ValueError, match="beem_action"):
+        reproduce("fig2", "smoke", [0], tmp_path, scenario={"beem_action": "mr_residual"})
+    with pytest.raises(ValueError, match="beam_action"):
+        reproduce("fig2", "smoke", [0], tmp_path, scenario={"beam_action": "sideways"})
+    with pytest.raises(ValueError, match="alpha_lrr"):
+        reproduce("fig5", "smoke", [0], tmp_path, hyperparameters={"alpha_lrr": 1e-3})
+    assert not (tmp_path / "runs").exists()

@@ -4,6 +4,7 @@ Examples::
 
     maisac demo --out runs/demo                                 # the main job, a few minutes
     maisac reproduce fig2 --profile quick --seeds 0 1 2 --out results
+    maisac reproduce fig5 --profile quick --set beam_action=mr_residual --out results-mr
 
     maisac train --profile quick --seed 0 --out runs/quick-proposed-s0
     maisac train --scheme scheme2 --set gamma_thr_db=15 --epochs 300
@@ -104,20 +105,53 @@ def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any]):
     return config_cls(**hp)
 
 
+def _saved_settings(args: argparse.Namespace) -> dict[str, Any] | None:
+    """For --resume: the run.json of --out, whose settings are the defaults of this call."""
+    if not args.resume:
+        return None
+    if args.out is None:
+        raise ValueError("--resume needs --out, the folder of the run to continue")
+    path = Path(args.out) / "run.json"
+    if not path.exists():
+        return None  # train() reports the missing checkpoint
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
-    profile = PROFILES[args.profile]
+    # Defaults: the saved run's settings when resuming (so `--out DIR --resume` is enough, and
+    # an option given now that contradicts the checkpoint is reported by train()), else these.
+    saved = _saved_settings(args)
+    if saved is not None:
+        args.algo = args.algo or saved["algorithm"]
+        args.seed = saved["seed"] if args.seed is None else args.seed
+        args.env = args.env or saved["env"]["id"]
+    args.algo, args.env = args.algo or "sac", args.env or MAISAC_ENV_ID
+    args.seed = 0 if args.seed is None else args.seed
+    profile = PROFILES[args.profile or "paper"]
+    if saved is not None and args.profile is None:
+        profile = {"hyperparameters": dict(saved["hyperparameters"]), "scenario": {}}
     is_maisac = args.env == MAISAC_ENV_ID
     if not is_maisac and (args.scheme or args.scenario or args.set):
         raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
     cfg = _hyperparameters(args, profile["hyperparameters"])
     if is_maisac:
-        scenario = build_scenario(args, profile["scenario"])
+        if saved is not None and not args.scenario and "scenario" in saved["env"]:
+            from maisac.config import ScenarioConfig
+
+            base = ScenarioConfig.from_dict(saved["env"]["scenario"])
+            if args.scheme is not None:
+                base = base.replace(scheme=args.scheme)
+            overrides = parse_overrides(args.set, "--set")
+            scenario = base.replace(**overrides) if overrides else base
+        else:
+            scenario = build_scenario(args, profile["scenario"])
         env_spec = {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}
         label = scenario.scheme
     else:
         env_spec = {"id": args.env}
         label = args.env.replace("/", "-")
-    out = args.out or str(Path("runs") / f"{label}-{args.algo}-{args.profile}-seed{args.seed}")
+    name = f"{label}-{args.algo}-{args.profile or 'paper'}-seed{args.seed}"
+    out = args.out or str(Path("runs") / name)
     run = RunConfig(
         seed=args.seed,
         out_dir=out,
@@ -214,7 +248,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     figs = sorted(FIGURES) if args.figure == "all" else [args.figure]
     for fig in figs:
-        paths = reproduce(fig, args.profile, args.seeds, args.out, jobs=args.jobs)
+        paths = reproduce(
+            fig,
+            args.profile,
+            args.seeds,
+            args.out,
+            jobs=args.jobs,
+            scenario=parse_overrides(args.set, "--set"),
+            hyperparameters=parse_overrides(args.hp, "--hp"),
+        )
         print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
     return 0
 
@@ -285,6 +327,22 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument(
         "--jobs", type=int, help="worker processes (default: the number of CPUs; 1: in-process)"
     )
+    r.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a variant of the figure: override one ScenarioConfig field in every run, e.g. "
+        "--set beam_action=mr_residual (repeatable; not scheme or the swept field). A variant's "
+        "runs go to OUT/runs/PROFILE+OVERRIDES; its figure files replace OUT's, so give each "
+        "variant its own --out",
+    )
+    r.add_argument(
+        "--hp",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override one hyperparameter in every run whose learner has the field, e.g. --hp "
+        "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
+    )
     r.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser(
@@ -297,9 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--env",
-        default=MAISAC_ENV_ID,
         help=f"environment id: {MAISAC_ENV_ID} (default) or any gymnasium id with a bounded Box "
-        "action space, e.g. Pendulum-v1",
+        "action space, e.g. Pendulum-v1 (with --resume, the run's)",
     )
     p.add_argument(
         "--scheme",
@@ -318,7 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="override one ScenarioConfig field, e.g. --set gamma_thr_db=15 (repeatable)",
     )
     p.add_argument(
-        "--algo", default="sac", choices=sorted(ALGORITHMS), help="learner (default: sac)"
+        "--algo",
+        choices=sorted(ALGORITHMS),
+        help="learner (default: sac; with --resume, the run's)",
     )
     p.add_argument(
         "--hp",
@@ -330,13 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--profile",
-        default="paper",
         choices=sorted(PROFILES),
         help="preset: smoke (seconds: 2 epochs of 5 slots, small nets), quick (100 epochs), "
-        "paper (1200 epochs, the default)",
+        "paper (1200 epochs, the default; with --resume, the run's saved settings)",
     )
     p.add_argument("--epochs", type=int, help="number of epochs (overrides the profile)")
-    p.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    p.add_argument("--seed", type=int, help="run seed (default: 0; with --resume, the run's)")
     p.add_argument(
         "--out",
         metavar="DIR",
@@ -345,8 +403,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in --out from its checkpoint; the result is identical to an "
-        "uninterrupted run. A missing, damaged or mismatched checkpoint is an error",
+        help="continue the run in --out from its checkpoint with the settings saved in its "
+        "run.json (options given now change them: --epochs may grow, any other change is an "
+        "error); the result is identical to an uninterrupted run. A missing, damaged or "
+        "mismatched checkpoint is an error",
     )
     p.add_argument(
         "--force", action="store_true", help="start afresh in a folder that already holds a run"

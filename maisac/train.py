@@ -404,17 +404,18 @@ def _tuplify(x):
 
 def _compare_meta(saved: dict[str, Any], current: dict[str, Any], path: Path) -> None:
     """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow)."""
-    diffs = []
-    for key in sorted(set(saved) | set(current)):
-        a, b = saved.get(key), current.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
+    diffs: list[str] = []
+
+    def compare(a: Any, b: Any, where: str) -> None:
+        if isinstance(a, dict) and isinstance(b, dict):  # name the differing leaves only
             for sub in sorted(set(a) | set(b)):
-                if sub == "epochs":
+                if where == "hyperparameters" and sub == "epochs":
                     continue
-                if a.get(sub) != b.get(sub):
-                    diffs.append(f"{key}.{sub}: checkpoint {a.get(sub)!r}, now {b.get(sub)!r}")
+                compare(a.get(sub), b.get(sub), f"{where}.{sub}" if where else sub)
         elif a != b:
-            diffs.append(f"{key}: checkpoint {a!r}, now {b!r}")
+            diffs.append(f"{where}: checkpoint {a!r}, now {b!r}")
+
+    compare(saved, current, "")
     if diffs:
         raise CheckpointError(
             f"{path} belongs to another configuration; refusing to resume:\n  " + "\n  ".join(diffs)

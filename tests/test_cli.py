@@ -78,6 +78,29 @@ def test_resume_through_the_cli_extends_a_run(tmp_path, capsys):
     assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
 
 
+def test_resume_takes_the_runs_own_settings(tmp_path, capsys):
+    """`--out DIR --resume` alone continues a run made with non-default options (scenario,
+    algorithm, seed, hyperparameters); an option that contradicts the checkpoint is named."""
+    out = str(tmp_path / "run")
+    first = ["train", "--profile", "smoke", "--algo", "ddpg", "--seed", "3", "--out", out]
+    first += ["--set", "beam_action=mr_residual", "--hp", "lr=3e-4", "--quiet"]
+    assert main(first) == 0
+    capsys.readouterr()
+    assert main(["train", "--out", out, "--resume", "--epochs", "3", "--quiet"]) == 0
+    assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
+    run = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run["algorithm"] == "ddpg" and run["seed"] == 3
+    assert run["env"]["scenario"]["beam_action"] == "mr_residual"
+    capsys.readouterr()
+    bad = ["train", "--out", out, "--resume", "--epochs", "4", "--set", "beam_action=absolute"]
+    assert main(bad) == 2
+    err = capsys.readouterr().err
+    assert "env.scenario.beam_action: checkpoint 'mr_residual', now 'absolute'" in err
+    assert "area_m" not in err  # only the differing field is listed
+    assert main(["train", "--resume"]) == 2
+    assert "--resume needs --out" in capsys.readouterr().err
+
+
 def test_errors_are_reported_not_raised(tmp_path, capsys):
     out = str(tmp_path / "none")
     assert main(["train", *PENDULUM_SMOKE, "--out", out, "--resume"]) == 2

@@ -76,11 +76,16 @@ def parse_overrides(pairs: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
-def build_scenario(args: argparse.Namespace, profile_scenario: dict[str, Any]):
-    """ScenarioConfig from: defaults < --profile < --scenario FILE < --scheme < --set."""
+def build_scenario(
+    args: argparse.Namespace, profile_scenario: dict[str, Any], saved: dict[str, Any] | None = None
+):
+    """ScenarioConfig from: defaults < --profile (or a resumed run's ``saved`` scenario) <
+    --scenario FILE < --scheme < --set."""
     from maisac.config import ScenarioConfig
 
     config = ScenarioConfig.from_json(args.scenario) if args.scenario else None
+    if config is None and saved is not None:
+        config = ScenarioConfig.from_dict(saved)
     if config is None:
         config = ScenarioConfig().replace(**profile_scenario)
     if args.scheme is not None:
@@ -135,16 +140,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
     cfg = _hyperparameters(args, profile["hyperparameters"])
     if is_maisac:
-        if saved is not None and not args.scenario and "scenario" in saved["env"]:
-            from maisac.config import ScenarioConfig
-
-            base = ScenarioConfig.from_dict(saved["env"]["scenario"])
-            if args.scheme is not None:
-                base = base.replace(scheme=args.scheme)
-            overrides = parse_overrides(args.set, "--set")
-            scenario = base.replace(**overrides) if overrides else base
-        else:
-            scenario = build_scenario(args, profile["scenario"])
+        saved_scenario = None if saved is None else saved["env"].get("scenario")
+        scenario = build_scenario(args, profile["scenario"], saved_scenario)
         env_spec = {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}
         label = scenario.scheme
     else:

@@ -161,3 +161,15 @@ def test_scheme_and_set_reach_the_scenario(tmp_path, capsys):
     args = ["train", "--profile", "smoke", "--scenario", str(scenario_file), "--epochs", "1"]
     assert main([*args, "--out", str(out2), "--quiet"]) == 0
     assert json.loads((out2 / "scenario.json").read_text())["k_users"] == 6
+
+
+def test_reproduce_a_variant_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "res"
+    args = ["reproduce", "fig4", "--profile", "smoke", "--out", str(out), "--jobs", "1"]
+    assert main([*args, "--set", "beam_action=mr_residual", "--hp", "alpha_lr=0.001"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert set(printed["fig4"]) >= {"csv", "json", "png", "trajectory"}
+    run = out / "runs" / "smoke+alpha_lr=0.001,beam_action=mr_residual" / "sac-proposed-seed0"
+    assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "mr_residual"
+    assert main([*args, "--hp", "alpha_lrr=0.001"]) == 2
+    assert "alpha_lrr" in capsys.readouterr().err

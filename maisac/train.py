@@ -402,8 +402,33 @@ def _tuplify(x):
     return tuple(_tuplify(v) for v in x) if isinstance(x, (list, tuple)) else x
 
 
+def _with_defaults(meta: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's settings with every field the code knows now: a field added to
+    `ScenarioConfig` or a learner's config after the checkpoint was written takes its default,
+    so an older checkpoint of the same configuration still resumes."""
+    meta = dict(meta)
+    if meta.get("algorithm") in ALGORITHMS and isinstance(meta.get("hyperparameters"), dict):
+        try:
+            cls = ALGORITHMS[meta["algorithm"]][0]
+            meta["hyperparameters"] = cls.from_dict(meta["hyperparameters"]).to_dict()
+        except (ValueError, TypeError):
+            pass  # compared as saved: the difference is then reported field by field
+    env = meta.get("env")
+    if isinstance(env, dict) and env.get("id") == MAISAC_ENV_ID and env.get("scenario"):
+        from maisac.config import ScenarioConfig
+
+        try:
+            scenario = ScenarioConfig.from_dict(env["scenario"]).to_dict()
+            meta["env"] = {**env, "scenario": scenario}
+        except (ValueError, TypeError):
+            pass
+    return meta
+
+
 def _compare_meta(saved: dict[str, Any], current: dict[str, Any], path: Path) -> None:
-    """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow)."""
+    """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow); fields
+    the checkpoint predates count at their defaults (`_with_defaults`)."""
+    saved = _with_defaults(saved)
     diffs: list[str] = []
 
     def compare(a: Any, b: Any, where: str) -> None:

@@ -274,6 +274,31 @@ def test_mismatched_configuration_is_refused_naming_the_difference(finished_run)
         train(InfoEnv(), SACConfig(**SMALL), run, resume=True, env_spec={"id": "Pendulum-v1"})
 
 
+def test_a_checkpoint_older_than_a_new_field_still_resumes(tmp_path):
+    """Fields added later (here beam_action, alpha_lr) count at their defaults when the
+    checkpoint predates them; a real difference is still refused."""
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+
+    scenario = ScenarioConfig(episode_slots=4)
+    spec = {"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()}
+    cfg = SACConfig(**{**SMALL, "epochs": 1})
+    run = RunConfig(seed=0, out_dir=str(tmp_path))
+    train(MAISACEnv(scenario), cfg, run, env_spec=spec)
+    path = tmp_path / "checkpoint.pt"
+    state = load_checkpoint(path)
+    del state["meta"]["env"]["scenario"]["beam_action"]
+    del state["meta"]["hyperparameters"]["alpha_lr"]
+    save_checkpoint(path, state)
+    longer = SACConfig(**{**SMALL, "epochs": 2})
+    res = train(MAISACEnv(scenario), longer, run, env_spec=spec, resume=True)
+    assert res.epochs_done == 2
+    other = scenario.replace(beam_action="mr_residual")
+    spec2 = {"id": "maisac/MAISAC-v0", "scenario": other.to_dict()}
+    with pytest.raises(CheckpointError, match="env.scenario.beam_action"):
+        train(MAISACEnv(other), longer, run, env_spec=spec2, resume=True)
+
+
 def test_a_crash_while_writing_keeps_the_previous_checkpoint(finished_run, monkeypatch):
     _, path = finished_run
     before = path.read_bytes()

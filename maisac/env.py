@@ -287,12 +287,19 @@ class ScenarioCore:
         p = split_power(lg, alpha, self.cfg.p_max_w)
         return w, p, alpha
 
-    def evaluate(self, r: Tensor, beams: Tensor, logits: Tensor) -> dict[str, Tensor]:
-        """SINRs, rates and sensing of the current slot for antenna positions r and slot beams."""
+    def evaluate(
+        self,
+        r: Tensor,
+        beams: Tensor,
+        logits: Tensor,
+        steering: tuple[Tensor, Tensor] | None = None,
+    ) -> dict[str, Tensor]:
+        """SINRs, rates and sensing of the current slot for antenna positions r and slot beams.
+        ``steering``: `steering(r)` if the caller has it already."""
         cfg = self.cfg
         Ks = cfg.k_targets
         w, p, alpha = self.entity_beams(beams, logits)
-        a_u, a_t = self.steering(r)
+        a_u, a_t = self.steering(r) if steering is None else steering
         h = self.user_channels(r)
         gamma = comm_sinr(h, w[..., Ks:, :], p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
         tx = self.assoc.serving_target
@@ -328,11 +335,12 @@ class ScenarioCore:
             "beams": w,
         }
 
-    def mr_slot_beams(self, r: Tensor) -> Tensor:
+    def mr_slot_beams(self, r: Tensor, steering: tuple[Tensor, Tensor] | None = None) -> Tensor:
         """Maximum-ratio beam a / sqrt(M) of each service slot toward its entity, at antenna
-        positions r [B, N, M]: [B, N, xi, M] complex, zero in unoccupied slots."""
+        positions r [B, N, M]: [B, N, xi, M] complex, zero in unoccupied slots. ``steering``:
+        `steering(r)` if the caller has it already."""
         xi, M, N = self.cfg.xi, self.cfg.n_antennas, self.cfg.n_uav
-        a_u, a_t = self.steering(r)
+        a_u, a_t = self.steering(r) if steering is None else steering
         a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
         alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
         slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()
@@ -341,14 +349,16 @@ class ScenarioCore:
         ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
         return ext[..., :xi, :]
 
-    def slot_beams(self, r: Tensor, beams: Tensor) -> Tensor:
+    def slot_beams(
+        self, r: Tensor, beams: Tensor, steering: tuple[Tensor, Tensor] | None = None
+    ) -> Tensor:
         """The beam of each service slot [B, N, xi, M] for the action's beam part `beams` (same
         shape) and antenna positions r, by ``cfg.beam_action``: 'absolute' returns `beams`
         (SPEC §7); 'mr_residual' returns MR + beams / sqrt(M) (`mr_slot_beams`). `evaluate`
-        normalises each beam to unit norm."""
+        normalises each beam to unit norm. ``steering``: `steering(r)` if the caller has it."""
         if self.cfg.beam_action == "absolute":
             return beams
-        return self.mr_slot_beams(r) + beams / math.sqrt(self.cfg.n_antennas)
+        return self.mr_slot_beams(r, steering) + beams / math.sqrt(self.cfg.n_antennas)
 
     def ma_or_fixed(self, ant: Tensor) -> Tensor:
         """Antenna positions for an antenna action [B, N, M]: `ma_positions` (17c, 17d) for MA
@@ -381,7 +391,8 @@ class ScenarioCore:
         cfg = self.cfg
         vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
         r = self.ma_or_fixed(ant)
-        out = self.evaluate(r, self.slot_beams(r, beams), logits)
+        steer = self.steering(r)  # once per slot, for the MR reference and the SINRs
+        out = self.evaluate(r, self.slot_beams(r, beams, steer), logits, steer)
         self.r = r
 
         se, sense_pen = self.slot_objective(out)

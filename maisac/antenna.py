@@ -74,29 +74,32 @@ def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
     return torch.where(level, torch.zeros_like(P), torch.atan2(P, Q))
 
 
-COMPENSATIONS = ("body_normal", "level")
-"""How `array_axis` levels the array: SPEC §3's rotation about the body normal, or projection."""
+COMPENSATIONS = ("level", "body_normal")
+"""How `array_axis` levels the array (eq. 5; docs/model.md, array compensation): "level" (the
+default Reading, the ground projection of R v) or "body_normal" (the literal rotation by mu about
+the body normal). The single list of the names; `ScenarioConfig.array_compensation` checks it."""
 
 
-def array_axis(R: Tensor, iota: Tensor | float = 0.0, mode: str = "body_normal") -> Tensor:
-    """Compensated array direction u' after the rotation mu of eq. (5) (SPEC §3, Reading).
+def array_axis(R: Tensor, iota: Tensor | float = 0.0, mode: str = "level") -> Tensor:
+    """Compensated array direction u' after the rotation mu of eq. (5) (docs/model.md, Reading).
 
-    mode "body_normal" (SPEC §3, the default):
+    mode "level" (the default Reading):
+        u' = (u_x, u_y, 0) / |(u_x, u_y)|   with u = R v  (R v projected on the ground plane)
+    mode "body_normal" (eq. 5 read literally):
         u = R v,  a = R l,  u' = u cos mu + (a x u) sin mu   (Rodrigues, u perpendicular to a)
-    mode "level" (an alternative Reading, not SPEC's):
-        u' = (u_x, u_y, 0) / |(u_x, u_y)|   (R v projected on the ground plane)
 
     Both give a unit u' with u'_z = 0 for any attitude within +-60 deg: the array lies in a plane
-    parallel to the ground, which is what (5) is for. Rotating about the body normal a can only
-    reach the level line of the tilted body plane, so under small random attitude the azimuth of
-    the "body_normal" axis follows the tilt (about atan2(pitch, roll) for iota = 0) rather than
-    iota: the array points in an almost uniformly random horizontal direction each slot. "level"
-    keeps it within a few degrees of iota.
+    parallel to the ground, which is what (5) is for. "level" keeps the azimuth within a few
+    degrees of iota (plus the attitude's yaw), as the paper's "does not require large rotations"
+    asks. Rotating about the body normal a can only reach the level line of the tilted body
+    plane, so under small random attitude the azimuth of the "body_normal" axis follows the tilt
+    (about atan2(pitch, roll) for iota = 0) rather than iota: the array points in an almost
+    uniformly random horizontal direction each slot.
 
     Inputs
         R : [..., 3, 3], real
         iota : [...] or float, radians
-        mode : "body_normal" or "level"
+        mode : "level" or "body_normal"
     Returns
         axis : [..., 3], unit, horizontal
     """

@@ -22,6 +22,8 @@ import os
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from maisac.antenna import COMPENSATIONS
+
 SPEED_OF_LIGHT = 3.0e8
 """Speed of light, m/s, rounded as Table I rounds it (lambda = c / 2.4 GHz = 0.125 m exactly)."""
 
@@ -139,9 +141,11 @@ class ScenarioConfig:
     """Standard deviation of roll, pitch and yaw, each drawn N(0, std^2) every slot (Reading)."""
     iota_rad: float = 0.0
     """iota_n, array azimuth when hovering (eq. 5) (Reading)."""
-    array_compensation: str = "body_normal"
-    """'body_normal' (SPEC §3: rotate by mu about the body normal) or 'level' (project R v on the
-    ground; an alternative Reading that keeps the azimuth near iota), see `antenna.array_axis`."""
+    array_compensation: str = "level"
+    """How eq. (5) levels the array, one of `antenna.COMPENSATIONS`: 'level' (the default Reading:
+    R v projected on the ground, so the azimuth stays near iota) or 'body_normal' (eq. 5 read
+    literally: rotate by mu about the body normal; the azimuth then follows the tilt and is
+    nearly random each slot). See `antenna.array_axis`."""
     beam_action: str = "absolute"
     """How the action's 2M reals per service slot give the beam (eq. 19). 'absolute' (SPEC §7):
     they are the beam, normalised to unit norm. 'mr_residual' (beyond the paper): the beam is the
@@ -244,9 +248,9 @@ class ScenarioConfig:
         need(self.scheme in SCHEMES, "scheme", f"must be one of {SCHEMES}")
         need(self.user_layout in USER_LAYOUTS, "user_layout", f"must be one of {USER_LAYOUTS}")
         need(
-            self.array_compensation in ("body_normal", "level"),
+            self.array_compensation in COMPENSATIONS,
             "array_compensation",
-            "must be 'body_normal' or 'level'",
+            f"must be one of {COMPENSATIONS}",
         )
         need(
             self.beam_action in BEAM_ACTIONS,

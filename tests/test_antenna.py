@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from maisac.antenna import (
+    COMPENSATIONS,
     array_axis,
     compensation_angle,
     cos_steering,
@@ -132,21 +133,23 @@ def test_compensation_angle_matches_paper_five_cases():
         assert mu == pytest.approx(paper_f(P, Q), abs=1e-12)
 
 
+@pytest.mark.parametrize("mode", COMPENSATIONS)
 @pytest.mark.parametrize("iota", [0.0, 0.5, 1.5, 2.0, 3.0, math.pi, -2.5, 4.0])
-def test_zero_attitude_no_compensation(iota):
+def test_zero_attitude_no_compensation(iota, mode):
     R = rotation_matrix(t64(0.0), t64(0.0), t64(0.0))
     assert compensation_angle(R, iota).item() == 0.0
     np.testing.assert_allclose(
-        array_axis(R, iota).numpy(), [math.cos(iota), math.sin(iota), 0.0], atol=1e-15
+        array_axis(R, iota, mode).numpy(), [math.cos(iota), math.sin(iota), 0.0], atol=1e-15
     )
 
 
+@pytest.mark.parametrize("mode", COMPENSATIONS)
 @pytest.mark.parametrize("iota", [-0.5, -1.5, 2 * math.pi - 0.5])
-def test_zero_attitude_no_compensation_iota_in_fourth_quadrant(iota):
+def test_zero_attitude_no_compensation_iota_in_fourth_quadrant(iota, mode):
     R = rotation_matrix(t64(0.0), t64(0.0), t64(0.0))
     assert compensation_angle(R, iota).item() == 0.0
     np.testing.assert_allclose(
-        array_axis(R, iota).numpy(), [math.cos(iota), math.sin(iota), 0.0], atol=1e-15
+        array_axis(R, iota, mode).numpy(), [math.cos(iota), math.sin(iota), 0.0], atol=1e-15
     )
 
 
@@ -160,12 +163,13 @@ def test_zero_attitude_no_compensation_iota_in_fourth_quadrant(iota):
         (-2.0, 2.5),
     ],
 )
-def test_yaw_only_keeps_the_array_level_and_turns_it(yaw, iota):
+@pytest.mark.parametrize("mode", COMPENSATIONS)
+def test_yaw_only_keeps_the_array_level_and_turns_it(yaw, iota, mode):
     # Pure yaw leaves the body plane horizontal: P = Q = 0, no compensation, axis = R_z(yaw) v.
     R = rotation_matrix(t64(0.0), t64(0.0), t64(yaw))
     assert compensation_angle(R, iota).item() == 0.0
     np.testing.assert_allclose(
-        array_axis(R, iota).numpy(),
+        array_axis(R, iota, mode).numpy(),
         [math.cos(iota + yaw), math.sin(iota + yaw), 0.0],
         atol=1e-15,
     )
@@ -177,21 +181,26 @@ def test_pitch_only_hand_case():
     psi = 0.2
     R = rotation_matrix(t64(0.0), t64(psi), t64(0.0))
     assert compensation_angle(R, 0.0).item() == pytest.approx(math.pi / 2, abs=1e-15)
-    np.testing.assert_allclose(array_axis(R, 0.0).numpy(), [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(
+        array_axis(R, 0.0, "body_normal").numpy(), [0.0, 1.0, 0.0], atol=1e-15
+    )
+    # The level Reading (the default) projects u on the ground instead: e_x, the hovering axis.
+    np.testing.assert_allclose(array_axis(R, 0.0).numpy(), [1.0, 0.0, 0.0], atol=1e-15)
 
 
 def test_roll_only_hand_case():
     # Roll about x with iota = 0: the array along x stays level, mu = 0, axis = e_x.
     R = rotation_matrix(t64(0.2), t64(0.0), t64(0.0))
     assert compensation_angle(R, 0.0).item() == pytest.approx(0.0, abs=1e-15)
-    np.testing.assert_allclose(array_axis(R, 0.0).numpy(), [1.0, 0.0, 0.0], atol=1e-15)
+    for mode in COMPENSATIONS:
+        np.testing.assert_allclose(array_axis(R, 0.0, mode).numpy(), [1.0, 0.0, 0.0], atol=1e-15)
 
 
 @settings(max_examples=60)
 @given(roll=angles60, pitch=angles60, yaw=angles60, iota=any_iota)
 def test_axis_is_unit_level_and_r_v_rotated_about_body_normal(roll, pitch, yaw, iota):
     R = rotation_matrix(t64(roll), t64(pitch), t64(yaw))
-    axis = array_axis(R, iota).numpy()
+    axis = array_axis(R, iota, "body_normal").numpy()
     mu = compensation_angle(R, iota).item()
     assert np.linalg.norm(axis) == pytest.approx(1.0, abs=1e-12)
     assert abs(axis[2]) < 1e-12
@@ -202,17 +211,18 @@ def test_axis_is_unit_level_and_r_v_rotated_about_body_normal(roll, pitch, yaw, 
     np.testing.assert_allclose(axis, Rotation.from_rotvec(mu * a).apply(u), atol=1e-12)
 
 
-def test_axis_batched_equals_looped():
+@pytest.mark.parametrize("mode", COMPENSATIONS)
+def test_axis_batched_equals_looped(mode):
     g = torch.Generator().manual_seed(3)
     att = torch.randn(4, 3, 3, generator=g, dtype=F64) * 0.1  # [B, N, (roll, pitch, yaw)]
     iota = torch.tensor([0.0, 0.4, -2.0], dtype=F64)  # [N]
     R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
-    axis = array_axis(R, iota)
+    axis = array_axis(R, iota, mode)
     mu = compensation_angle(R, iota)
     assert axis.shape == (4, 3, 3) and mu.shape == (4, 3)
     for b in range(4):
         for n in range(3):
-            torch.testing.assert_close(axis[b, n], array_axis(R[b, n], iota[n]))
+            torch.testing.assert_close(axis[b, n], array_axis(R[b, n], iota[n], mode))
             torch.testing.assert_close(mu[b, n], compensation_angle(R[b, n], iota[n]))
 
 
@@ -401,6 +411,13 @@ def test_level_compensation_is_the_ground_projection_of_R_v(roll, pitch, yaw, io
     u = Rotation.from_euler("ZYX", [yaw, pitch, roll]).apply([math.cos(iota), math.sin(iota), 0])
     want = np.array([u[0], u[1], 0.0]) / np.hypot(u[0], u[1])
     np.testing.assert_allclose(ax, want, atol=1e-12)
+
+
+def test_default_compensation_is_level():
+    """SPEC §3 (revised 2026-12-15): the default reading is the ground projection of R v."""
+    R = rotation_matrix(t64(0.05), t64(-0.04), t64(0.02))
+    torch.testing.assert_close(array_axis(R, 0.3), array_axis(R, 0.3, mode="level"))
+    assert not torch.allclose(array_axis(R, 0.3), array_axis(R, 0.3, mode="body_normal"))
 
 
 def test_unknown_compensation_mode_is_refused():

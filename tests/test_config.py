@@ -355,7 +355,7 @@ def test_beam_action_is_validated():
 
 
 def test_array_compensation_reading_is_validated():
-    assert ScenarioConfig().array_compensation == "body_normal"
-    assert ScenarioConfig(array_compensation="level").array_compensation == "level"
+    assert ScenarioConfig().array_compensation == "level"  # SPEC §3, revised 2026-12-15
+    assert ScenarioConfig(array_compensation="body_normal").array_compensation == "body_normal"
     with pytest.raises(ValueError, match="array_compensation"):
         ScenarioConfig(array_compensation="gimbal")

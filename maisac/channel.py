@@ -13,7 +13,7 @@ from torch import Tensor
 
 from maisac.antenna import cos_steering, steering_vector
 
-__all__ = ["distance", "channel", "comm_sinr", "rate", "split_power"]
+__all__ = ["distance", "los_channel", "channel", "comm_sinr", "rate", "split_power", "slnr_beams"]
 
 
 def distance(uav_pos: Tensor, point_pos: Tensor) -> Tensor:
@@ -30,6 +30,21 @@ def distance(uav_pos: Tensor, point_pos: Tensor) -> Tensor:
     return torch.linalg.vector_norm(point_pos.unsqueeze(-3) - uav_pos.unsqueeze(-2), dim=-1)
 
 
+def los_channel(a: Tensor, d: Tensor, beta0: float) -> Tensor:
+    """Line-of-sight free-space channel from a steering vector and a distance, eq. (7).
+
+    h_{n,k} = sqrt(beta_0 / d_{n,k}^2) a_{n,k}
+
+    Inputs
+        a : [..., N, K, M], complex, steering vectors (eq. 6)
+        d : [..., N, K], metres
+        beta0 : float, linear gain at 1 m
+    Returns
+        h : [..., N, K, M], complex
+    """
+    return a * (math.sqrt(beta0) / d).unsqueeze(-1)
+
+
 def channel(
     uav_pos: Tensor,
     point_pos: Tensor,
@@ -38,7 +53,8 @@ def channel(
     wavelength: float,
     beta0: float,
 ) -> Tensor:
-    """Line-of-sight free-space channel from each UAV's array to each ground point, eq. (7).
+    """Line-of-sight free-space channel from each UAV's array to each ground point, eq. (7), from
+    positions: `distance`, `cos_steering` and `steering_vector`, then `los_channel`.
 
     h_{n,k} = sqrt(beta_0 / d_{n,k}^2) a_{n,k}
 
@@ -52,9 +68,8 @@ def channel(
     Returns
         h : [..., N, K, M], complex
     """
-    d = distance(uav_pos, point_pos)
     a = steering_vector(r, cos_steering(axis, uav_pos, point_pos), wavelength)
-    return a * (math.sqrt(beta0) / d).unsqueeze(-1)
+    return los_channel(a, distance(uav_pos, point_pos), beta0)
 
 
 def comm_sinr(h: Tensor, w: Tensor, power: Tensor, assoc: Tensor, noise: float) -> Tensor:
@@ -116,3 +131,36 @@ def split_power(logits: Tensor, assoc: Tensor, p_max: float) -> Tensor:
     served = assoc.bool()
     masked = logits.masked_fill(~served, torch.finfo(logits.dtype).min)
     return p_max * torch.softmax(masked, dim=-1) * served.to(logits.dtype)
+
+
+def slnr_beams(h: Tensor, power: Tensor, noise: float) -> Tensor:
+    """Signal-to-leakage-and-noise-ratio (SLNR) beam of every UAV toward every user (beyond the
+    paper: the beam of ``beam_action='slnr'``, docs/model.md).
+
+    w_{n,k} = A_{n,k}^{-1} h_{n,k} / |A_{n,k}^{-1} h_{n,k}|,
+    A_{n,k} = sum_{j != k} h_{n,j} h_{n,j}^H + (sigma^2 / p_{n,k}) I
+
+    maximises SLNR_{n,k}(w) = p |h_{n,k}^H w|^2 / (p sum_{j != k} |h_{n,j}^H w|^2 + sigma^2) over
+    unit w (Sadek, Tarighat and Sayed, IEEE Trans. Wireless Commun. 6(5), 2007): the power beam
+    (n, k) delivers to its user against the power it leaks to every other user, of any UAV,
+    through their own channels h_{n,j} (the interference of eq. 11). It needs only UAV n's own
+    channels. The result does not depend on the scale of h (the solve runs on h divided by its
+    largest entry per UAV) and is differentiable in h.
+
+    Inputs
+        h : [..., N, K, M], complex, channels (eq. 7)
+        power : [..., N, K], watts the beam is assumed to carry (> 0)
+        noise : float, watts, sigma_c^2
+    Returns
+        w : [..., N, K, M], complex, unit norm
+    """
+    M = h.shape[-1]
+    scale = h.abs().amax(dim=(-1, -2), keepdim=True).clamp_min(torch.finfo(h.real.dtype).tiny)
+    hs = h / scale  # [..., N, K, M]
+    outer = hs.unsqueeze(-1) * hs.conj().unsqueeze(-2)  # h_{n,k} h_{n,k}^H  [..., N, K, M, M]
+    gram = outer.sum(-3, keepdim=True)  # sum over every user j
+    reg = noise / (power * scale.squeeze(-1).square())  # sigma^2 / p in the scaled units
+    eye = torch.eye(M, dtype=h.dtype, device=h.device)
+    A = gram - outer + reg[..., None, None] * eye
+    v = torch.linalg.solve(A, hs.unsqueeze(-1)).squeeze(-1)
+    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)

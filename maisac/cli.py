@@ -156,6 +156,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         device=args.device,
         threads=args.threads,
         progress=not args.quiet,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
     )
     env = make_env(env_spec)
     command = ["maisac", *sys.argv[1:]] if args.argv is None else ["maisac", *args.argv]
@@ -422,6 +424,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="torch CPU threads (default: 1, the fastest at these network sizes on a shared "
         "CPU, see benchmarks/bench_sac.py; resume with the same number for bit-identical "
         "results)",
+    )
+    p.add_argument(
+        "--eval-every",
+        type=int,
+        default=10,
+        metavar="N",
+        help="evaluate the deterministic policy every N epochs and after the last, on "
+        "--eval-episodes episodes seeded 10000+i (the eval_* columns of metrics.csv; it draws "
+        "no training randomness); 0: never (default: 10)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=5,
+        metavar="K",
+        help="episodes per periodic evaluation (default: 5)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")

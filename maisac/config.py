@@ -32,8 +32,11 @@ SCHEMES = ("proposed", "scheme1", "scheme2", "scheme3", "scheme4")
 
 USER_LAYOUTS = ("hotspots", "uniform")
 
-BEAM_ACTIONS = ("absolute", "mr_residual")
+BEAM_ACTIONS = ("slnr", "absolute", "mr_residual")
 """Meanings of the action's beam entries (`ScenarioConfig.beam_action`)."""
+
+POWER_ACTIONS = ("entity", "slot")
+"""Where the action's power logits live (`ScenarioConfig.power_action`)."""
 
 
 def db_to_lin(x_db):
@@ -76,7 +79,7 @@ _INT_FIELDS = {
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
-_STR_FIELDS = {"scheme", "user_layout", "array_compensation", "beam_action"}
+_STR_FIELDS = {"scheme", "user_layout", "array_compensation", "beam_action", "power_action"}
 
 
 @dataclass(frozen=True)
@@ -146,12 +149,21 @@ class ScenarioConfig:
     R v projected on the ground, so the azimuth stays near iota) or 'body_normal' (eq. 5 read
     literally: rotate by mu about the body normal; the azimuth then follows the tilt and is
     nearly random each slot). See `antenna.array_axis`."""
-    beam_action: str = "absolute"
-    """How the action's 2M reals per service slot give the beam (eq. 19). 'absolute' (SPEC §7):
-    they are the beam, normalised to unit norm. 'mr_residual' (beyond the paper): the beam is the
-    maximum-ratio beam toward the slot's entity at the action's antenna positions plus the
-    action / sqrt(M), then normalised, so a zero beam action is maximum ratio and a full one still
-    reaches any direction. See `ScenarioCore.slot_beams`."""
+    beam_action: str = "slnr"
+    """Where the beams come from (eq. 19; docs/model.md), one of `BEAM_ACTIONS`. 'slnr' (the
+    default, beyond the paper): the action has no beam entries; each user gets its UAV's
+    signal-to-leakage-and-noise beam (`channel.slnr_beams`) and each target the transmit beam
+    that maximises its sensing SINR against the expected clutter (`sensing.clutter_aware_beam`),
+    so the agent flies, places antennas and splits power. 'absolute' (the paper's action, SPEC
+    §7): 2M reals per service slot are the beam, normalised to unit norm. 'mr_residual': the beam
+    is the maximum-ratio beam toward the slot's entity plus the 2M reals / sqrt(M), normalised.
+    See `ScenarioCore.service_beams`."""
+    power_action: str = "entity"
+    """Where the power logits of (19) live, one of `POWER_ACTIONS`. 'entity' (the default,
+    beyond the paper): one logit per ground entity, used by whichever UAV serves it. 'slot' (SPEC
+    §7): one logit per service slot of each UAV, slot i being the UAV's i-th served entity, so a
+    logit's entity changes whenever the association does. Either way each UAV's P_max is split by
+    a softmax over the entities it serves. See `ScenarioCore.entity_power`."""
 
     # --- ground entities and mobility (Table I; Readings) ---
     k_users: int = 9
@@ -256,6 +268,11 @@ class ScenarioConfig:
             self.beam_action in BEAM_ACTIONS,
             "beam_action",
             f"must be one of {BEAM_ACTIONS}",
+        )
+        need(
+            self.power_action in POWER_ACTIONS,
+            "power_action",
+            f"must be one of {POWER_ACTIONS}",
         )
         need(self.area_m > 0, "area_m", "must be > 0")
         need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -31,11 +31,25 @@ from maisac.antenna import (
     steering_vector,
 )
 from maisac.assoc import AssocResult, guidance_forces, make_associator
-from maisac.channel import channel, comm_sinr, distance, rate, split_power
+from maisac.channel import (
+    channel,
+    comm_sinr,
+    distance,
+    los_channel,
+    rate,
+    slnr_beams,
+    split_power,
+)
 from maisac.config import ScenarioConfig
-from maisac.sensing import select_receiver, target_sensing_sinr
+from maisac.sensing import (
+    BistaticScene,
+    bistatic_scene,
+    clutter_aware_beam,
+    select_receiver,
+    target_sensing_sinr,
+)
 
-__all__ = ["MAISACEnv", "MAISACVectorEnv", "ScenarioCore", "ActionLayout", "ENV_ID"]
+__all__ = ["MAISACEnv", "MAISACVectorEnv", "ScenarioCore", "ActionLayout", "ActionParts", "ENV_ID"]
 
 ENV_ID = "maisac/MAISAC-v0"
 
@@ -43,44 +57,96 @@ ENV_ID = "maisac/MAISAC-v0"
 # ---------------------------------------------------------------------------------------------
 # Action layout (19)
 # ---------------------------------------------------------------------------------------------
+class ActionParts(NamedTuple):
+    """An action split into its parts (eq. 19; `ActionLayout.split`)."""
+
+    velocity: Tensor
+    """[..., N, 3] in [-1, 1]"""
+    antennas: Tensor
+    """[..., N, M] in [-1, 1], through `ma_positions` (17c, 17d)"""
+    beams: Tensor | None
+    """[..., N, xi, M] complex (not yet normalised), or None when the beam reading has none in the
+    action (``beam_action='slnr'``)"""
+    logits: Tensor
+    """power logits: [..., N, xi] per service slot (``power_action='slot'``) or [..., E] per
+    ground entity, targets then users (``power_action='entity'``)"""
+
+
 @dataclass(frozen=True)
 class ActionLayout:
-    """Where each part of the flat action vector lives (eq. 19, SPEC §7).
+    """Where each part of the flat action vector lives (eq. 19, docs/model.md).
 
     Per UAV, in this order: velocity (3), antenna positions (M), then xi service slots, each a
-    beam (2M reals: M real parts then M imaginary parts) and a power logit (1). UAV blocks follow
-    each other: the action has N * (3 + M + xi (2M + 1)) entries.
+    beam (2M reals: M real parts then M imaginary parts; absent when ``beam_reals`` is False) and
+    a power logit (1; absent when ``entity_power`` is True). UAV blocks follow each other. With
+    ``entity_power`` the action ends with one power logit per ground entity (``n_entities``,
+    targets then users). Build it from a config with `ActionLayout.of`.
     """
 
     n_uav: int
     n_antennas: int
     xi: int
+    beam_reals: bool = True
+    """True: 2M beam reals per slot (``beam_action`` 'absolute' or 'mr_residual')."""
+    entity_power: bool = False
+    """True: power logits per entity at the end (``power_action='entity'``), none per slot."""
+    n_entities: int = 0
+    """K_s + K_c, the number of entity power logits (used only with ``entity_power``)."""
+
+    @classmethod
+    def of(cls, cfg: ScenarioConfig) -> ActionLayout:
+        """The layout of ``cfg``'s readings (``beam_action``, ``power_action``)."""
+        return cls(
+            cfg.n_uav,
+            cfg.n_antennas,
+            cfg.xi,
+            beam_reals=cfg.beam_action != "slnr",
+            entity_power=cfg.power_action == "entity",
+            n_entities=cfg.k_targets + cfg.k_users,
+        )
+
+    @property
+    def per_slot(self) -> int:
+        return (2 * self.n_antennas if self.beam_reals else 0) + (0 if self.entity_power else 1)
 
     @property
     def per_uav(self) -> int:
-        return 3 + self.n_antennas + self.xi * (2 * self.n_antennas + 1)
+        return 3 + self.n_antennas + self.xi * self.per_slot
 
     @property
     def size(self) -> int:
-        return self.n_uav * self.per_uav
+        return self.n_uav * self.per_uav + (self.n_entities if self.entity_power else 0)
 
-    def split(self, action: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-        """[..., size] -> velocity [..., N, 3], antennas [..., N, M], beams complex
-        [..., N, xi, M] (not yet normalised), logits [..., N, xi]."""
-        M, xi = self.n_antennas, self.xi
-        a = action.reshape(*action.shape[:-1], self.n_uav, self.per_uav)
+    def split(self, action: Tensor) -> ActionParts:
+        """[..., size] -> `ActionParts` (velocity, antennas, beams or None, logits)."""
+        M, xi, N = self.n_antennas, self.xi, self.n_uav
+        lead = action.shape[:-1]
+        a = action[..., : N * self.per_uav].reshape(*lead, N, self.per_uav)
         vel = a[..., :3]
         ant = a[..., 3 : 3 + M]
-        slots = a[..., 3 + M :].reshape(*a.shape[:-1], xi, 2 * M + 1)
-        beams = torch.complex(slots[..., :M], slots[..., M : 2 * M])
-        logits = slots[..., 2 * M]
-        return vel, ant, beams, logits
+        slots = a[..., 3 + M :].reshape(*lead, N, xi, self.per_slot)
+        beams = None
+        if self.beam_reals:
+            beams = torch.complex(slots[..., :M], slots[..., M : 2 * M])
+        if self.entity_power:
+            logits = action[..., N * self.per_uav :]
+        else:
+            logits = slots[..., -1]
+        return ActionParts(vel, ant, beams, logits)
 
-    def join(self, vel: Tensor, ant: Tensor, beams: Tensor, logits: Tensor) -> Tensor:
-        """Inverse of `split`: beams complex [..., N, xi, M] -> flat [..., size]."""
-        slots = torch.cat([beams.real, beams.imag, logits.unsqueeze(-1)], dim=-1)
-        flat = torch.cat([vel, ant, slots.flatten(-2)], dim=-1)
-        return flat.flatten(-2)
+    def join(self, vel: Tensor, ant: Tensor, beams: Tensor | None, logits: Tensor) -> Tensor:
+        """Inverse of `split`: the parts (as `split` returns them) -> flat [..., size]."""
+        lead = vel.shape[:-2]
+        per: list[Tensor] = []
+        if self.beam_reals:
+            per += [beams.real, beams.imag]
+        if not self.entity_power:
+            per.append(logits.unsqueeze(-1))
+        slots = torch.cat(per, dim=-1) if per else vel.new_zeros(*lead, self.n_uav, self.xi, 0)
+        flat = torch.cat([vel, ant, slots.flatten(-2)], dim=-1).flatten(-2)
+        if self.entity_power:
+            flat = torch.cat([flat, logits], dim=-1)
+        return flat
 
 
 # ---------------------------------------------------------------------------------------------
@@ -102,7 +168,7 @@ class ScenarioCore:
         self.cfg = config
         self.B = num_envs
         self.dtype = dtype
-        self.layout = ActionLayout(config.n_uav, config.n_antennas, config.xi)
+        self.layout = ActionLayout.of(config)
         self.associator = make_associator(config)
         self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
         # Observation size: see MAISACEnv's docstring table.
@@ -238,11 +304,14 @@ class ScenarioCore:
         a_t = steering_vector(r, cos_steering(self.axis, self.uav_pos, self.target_pos), lam)
         return a_u, a_t
 
-    def user_channels(self, r: Tensor | None = None) -> Tensor:
-        """h of eq. (7) for every UAV and user: [B, N, K_c, M]."""
+    def user_channels(self, r: Tensor | None = None, a_u: Tensor | None = None) -> Tensor:
+        """h of eq. (7) for every UAV and user: [B, N, K_c, M]. ``a_u``: the users' steering
+        vectors at r (`steering`), if the caller has them already."""
         r = self.r if r is None else r
         cfg = self.cfg
-        return channel(self.uav_pos, self.user_pos, r, self.axis, cfg.wavelength_m, cfg.beta0)
+        if a_u is None:
+            return channel(self.uav_pos, self.user_pos, r, self.axis, cfg.wavelength_m, cfg.beta0)
+        return los_channel(a_u, distance(self.uav_pos, self.user_pos), cfg.beta0)
 
     def observation(self) -> np.ndarray:
         """The state (18), scaled to order one: [B, obs_size] float32 (table in MAISACEnv)."""
@@ -271,44 +340,93 @@ class ScenarioCore:
         return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).numpy()
 
     # ------------------------------------------------------------------ one slot
-    def entity_beams(self, beams: Tensor, logits: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Slot i of UAV n serves its i-th served entity (targets first, then users, by index).
+    def _alpha(self) -> Tensor:
+        """The entity association alpha [B, N, E], E = K_s + K_c (targets then users)."""
+        return torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
 
-        Returns unit beams [B, N, E, M], power in watts [B, N, E] (softmax over occupied slots,
-        `split_power`) and the entity association alpha [B, N, E], with E = K_s + K_c.
+    def _slot_of(self, alpha: Tensor) -> Tensor:
+        """Slot i of UAV n serves its i-th served entity (targets first, then users, by index):
+        the slot index of every (UAV, entity) pair [B, N, E] (< xi by the load cap; 0 where
+        unserved)."""
+        return (alpha.cumsum(-1) - 1).clamp(min=0).long()
+
+    def entity_power(self, logits: Tensor) -> tuple[Tensor, Tensor]:
+        """Watts of every (UAV, entity) pair [B, N, E] and alpha [B, N, E] for the action's power
+        logits: per slot [B, N, xi] (slot i's logit goes to UAV n's i-th entity) or per entity
+        [B, E] (entity e's logit goes to whichever UAV serves it), by the layout. Each UAV's
+        P_max is split by a softmax over the entities it serves (`split_power`, eqs. 8, 17a)."""
+        alpha = self._alpha()
+        if self.layout.entity_power:
+            lg = logits.unsqueeze(-2).expand(*alpha.shape)
+        else:
+            lg = torch.gather(logits, -1, self._slot_of(alpha))
+        return split_power(lg, alpha, self.cfg.p_max_w), alpha
+
+    def service_beams(
+        self,
+        r: Tensor,
+        beams: Tensor | None,
+        steering: tuple[Tensor, Tensor],
+        h: Tensor,
+        scene: BistaticScene,
+    ) -> tuple[Tensor, Tensor]:
+        """The unit beams of the slot by ``cfg.beam_action`` (eq. 19, docs/model.md).
+
+        'absolute' (SPEC's reading): slot i's 2M action reals are the beam of the UAV's i-th
+        entity; 'mr_residual': the maximum-ratio beam toward that entity plus the reals / sqrt(M)
+        (`mr_slot_beams`); both normalised to unit norm. 'slnr': no beam in the action; users get
+        the SLNR beam of their UAV (`channel.slnr_beams`) and targets the clutter-aware transmit
+        beam (`sensing.clutter_aware_beam`), both computed for an equal power split.
+
+        Inputs: antenna positions r [B, N, M], the action's beams [B, N, xi, M] (None for
+        'slnr'), ``steering(r)``, the user channels h [B, N, K_c, M] at r, the slot's
+        `BistaticScene`. Returns w_users [B, N, K_c, M] (UAV n's beam toward user k, used where
+        n serves k) and w_targets [B, K_s, M] (the transmitter's beam toward each target).
         """
-        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
-        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()  # [B, N, E], < xi by the load cap
+        cfg = self.cfg
+        Ks = cfg.k_targets
+        tx = self.assoc.serving_target
+        if cfg.beam_action == "slnr":
+            alpha = self._alpha()
+            p_eq = cfg.p_max_w / alpha.sum(-1).clamp_min(1)  # [B, N], equal split
+            p_u = p_eq.unsqueeze(-1).expand(*h.shape[:-1])
+            w_users = slnr_beams(h, p_u, cfg.noise_w)
+            p_t = torch.gather(p_eq, 1, tx)
+            w_t = clutter_aware_beam(
+                scene, p_t, cfg.target_rcs_m2, cfg.clutter_rcs_mean_m2, cfg.kappa2, cfg.noise_w
+            )
+            return w_users, w_t
+        if cfg.beam_action == "mr_residual":
+            beams = self.mr_slot_beams(r, steering) + beams / math.sqrt(cfg.n_antennas)
+        slot = self._slot_of(self._alpha())
         M = beams.shape[-1]
         w = torch.gather(beams, -2, slot.unsqueeze(-1).expand(*slot.shape, M))
-        norm = torch.sqrt(w.abs().square().sum(-1, keepdim=True) + 1e-12)
-        w = w / norm
-        lg = torch.gather(logits, -1, slot)
-        p = split_power(lg, alpha, self.cfg.p_max_w)
-        return w, p, alpha
+        w = w / torch.sqrt(w.abs().square().sum(-1, keepdim=True) + 1e-12)
+        w_t = torch.gather(w[..., :Ks, :], 1, tx[:, None, :, None].expand(-1, 1, -1, M)).squeeze(1)
+        return w[..., Ks:, :], w_t
 
     def evaluate(
         self,
         r: Tensor,
-        beams: Tensor,
+        beams: Tensor | None,
         logits: Tensor,
         steering: tuple[Tensor, Tensor] | None = None,
     ) -> dict[str, Tensor]:
-        """SINRs, rates and sensing of the current slot for antenna positions r and slot beams.
-        ``steering``: `steering(r)` if the caller has it already."""
+        """SINRs, rates and sensing of the current slot for antenna positions r and the action's
+        beam and power parts (as `ActionLayout.split` gives them). ``steering``: `steering(r)` if
+        the caller has it already."""
         cfg = self.cfg
         Ks = cfg.k_targets
-        w, p, alpha = self.entity_beams(beams, logits)
         a_u, a_t = self.steering(r) if steering is None else steering
-        h = self.user_channels(r)
-        gamma = comm_sinr(h, w[..., Ks:, :], p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
+        h = self.user_channels(r, a_u)
         tx = self.assoc.serving_target
         rx = select_receiver(
             tx, self.uav_pos, self.target_pos, self.assoc.cluster_load, self.assoc.shared
         )
-        w_t = torch.gather(
-            w[..., :Ks, :], 1, tx[:, None, :, None].expand(-1, 1, -1, w.shape[-1])
-        ).squeeze(1)
+        scene = bistatic_scene(a_t, a_u, self.uav_pos, self.target_pos, self.user_pos, tx, rx)
+        w_u, w_t = self.service_beams(r, beams, (a_u, a_t), h, scene)
+        p, alpha = self.entity_power(logits)
+        gamma = comm_sinr(h, w_u, p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
         p_t = torch.gather(p[..., :Ks], 1, tx[:, None, :]).squeeze(1)
         Gamma, clutter = target_sensing_sinr(
             a_t,
@@ -324,7 +442,11 @@ class ScenarioCore:
             self.clutter_rcs[:, self.t],
             cfg.kappa2,
             cfg.noise_w,
+            scene=scene,
         )
+        # every entity's beam from every UAV [B, N, E, M]; a target's row is its transmitter's
+        w_e = torch.zeros(*w_u.shape[:-2], Ks, w_u.shape[-1], dtype=w_u.dtype)
+        w_e = w_e.scatter(1, tx[:, None, :, None].expand(-1, 1, -1, w_u.shape[-1]), w_t[:, None])
         return {
             "user_sinr": gamma,
             "user_rate": rate(gamma, cfg.bandwidth_hz),
@@ -332,7 +454,7 @@ class ScenarioCore:
             "receiver": rx,
             "clutter": clutter,
             "power": p,
-            "beams": w,
+            "beams": torch.cat([w_e, w_u], dim=-2),
         }
 
     def mr_slot_beams(self, r: Tensor, steering: tuple[Tensor, Tensor] | None = None) -> Tensor:
@@ -342,23 +464,11 @@ class ScenarioCore:
         xi, M, N = self.cfg.xi, self.cfg.n_antennas, self.cfg.n_uav
         a_u, a_t = self.steering(r) if steering is None else steering
         a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
-        alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
-        slot = (alpha.cumsum(-1) - 1).clamp(min=0).long()
-        idx = torch.where(alpha.bool(), slot, torch.full_like(slot, xi))  # unserved -> dropped
+        alpha = self._alpha()
+        idx = torch.where(alpha.bool(), self._slot_of(alpha), torch.full_like(alpha.long(), xi))
         ext = torch.zeros(self.B, N, xi + 1, M, dtype=a_all.dtype)
         ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
         return ext[..., :xi, :]
-
-    def slot_beams(
-        self, r: Tensor, beams: Tensor, steering: tuple[Tensor, Tensor] | None = None
-    ) -> Tensor:
-        """The beam of each service slot [B, N, xi, M] for the action's beam part `beams` (same
-        shape) and antenna positions r, by ``cfg.beam_action``: 'absolute' returns `beams`
-        (SPEC §7); 'mr_residual' returns MR + beams / sqrt(M) (`mr_slot_beams`). `evaluate`
-        normalises each beam to unit norm. ``steering``: `steering(r)` if the caller has it."""
-        if self.cfg.beam_action == "absolute":
-            return beams
-        return self.mr_slot_beams(r, steering) + beams / math.sqrt(self.cfg.n_antennas)
 
     def ma_or_fixed(self, ant: Tensor) -> Tensor:
         """Antenna positions for an antenna action [B, N, M]: `ma_positions` (17c, 17d) for MA
@@ -391,8 +501,7 @@ class ScenarioCore:
         cfg = self.cfg
         vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
         r = self.ma_or_fixed(ant)
-        steer = self.steering(r)  # once per slot, for the MR reference and the SINRs
-        out = self.evaluate(r, self.slot_beams(r, beams, steer), logits, steer)
+        out = self.evaluate(r, beams, logits)
         self.r = r
 
         se, sense_pen = self.slot_objective(out)
@@ -450,21 +559,27 @@ class ScenarioCore:
 
     # ------------------------------------------------------------------ reference policies
     def heuristic_action(self) -> Tensor:
-        """Maximum-ratio beams toward each served entity, equal power, flight along guidance.
+        """The reading's own beams, equal power, the fixed-array layout, flight along guidance.
 
-        Antennas stay at the fixed-array layout; UAVs descend toward z_min and fly along the
-        clustering guidance F_n (or, without clustering, toward the mean of their served users,
-        through the same force law). Returns [B, size] in [-1, 1]. Under
-        ``beam_action='mr_residual'`` its beam part is zero (maximum ratio by construction).
+        Beams: maximum ratio toward each served entity under ``beam_action`` 'absolute' (in the
+        action) and 'mr_residual' (a zero residual); under 'slnr' the action has no beams, so the
+        heuristic has the reading's SLNR and clutter-aware beams. Power logits are zero (an equal
+        split). Antennas stay at the fixed-array layout; UAVs descend toward z_min and fly along
+        the clustering guidance F_n (or, without clustering, toward the mean of their served
+        users, through the same force law). Returns [B, size] in [-1, 1].
         """
         cfg = self.cfg
         M, xi, N = cfg.n_antennas, cfg.xi, cfg.n_uav
+        beams = None
         if cfg.beam_action == "absolute":
             beams = self.mr_slot_beams(self.fa_r.expand(self.B, N, -1))
-        else:  # 'mr_residual': a zero residual is maximum ratio
+        elif cfg.beam_action == "mr_residual":  # a zero residual is maximum ratio
             zero = torch.zeros(self.B, N, xi, M, dtype=self.dtype)
             beams = torch.complex(zero, zero)
-        logits = torch.zeros(self.B, N, xi, dtype=self.dtype)
+        if self.layout.entity_power:
+            logits = torch.zeros(self.B, self.layout.n_entities, dtype=self.dtype)
+        else:
+            logits = torch.zeros(self.B, N, xi, dtype=self.dtype)
         # Antennas: the inverse of ma_positions at the fixed-array layout.
         span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
         y = self.fa_r - torch.arange(M, dtype=self.dtype) * cfg.d_min_m
@@ -531,21 +646,27 @@ _DOC_TABLE = """
 
     ## Action Space (eq. 19)
 
-    ``Box(-1, 1, (N (3 + M + xi (2M + 1)),), float32)``; per UAV (see `ActionLayout`):
+    ``Box(-1, 1, (size,), float32)``, laid out by `ActionLayout` (defaults: 33 entries). Per UAV:
 
     | part | size | meaning |
     |---|---|---|
     | velocity | 3 | displacement = clip_norm(V (g F_n + a), V), then clipped to the box |
     | antenna positions | M | `ma_positions` (17c, 17d); ignored by FA schemes |
-    | slot i beam | 2M | Re then Im; slot i serves the UAV's i-th entity (see below) |
-    | slot i power logit | 1 | power = P_max softmax over occupied slots (`split_power`) |
+    | slot i beam | 2M | Re then Im, only with ``beam_action`` 'absolute' or 'mr_residual' |
+    | slot i power logit | 1 | only with ``power_action='slot'``: the UAV's i-th entity's |
 
-    The beam is the slot's 2M reals normalised to unit norm (``beam_action='absolute'``, SPEC
-    §7), or, with ``beam_action='mr_residual'`` (beyond the paper), the maximum-ratio beam
-    toward the slot's entity at the action's antenna positions plus the reals / sqrt(M),
-    normalised: a zero beam action is maximum ratio (`ScenarioCore.slot_beams`).
-    Fixed-trajectory schemes ignore the velocity. A wrong shape, NaN or inf raises
-    ``ValueError``; finite values outside [-1, 1] are clipped.
+    then, with ``power_action='entity'`` (the default), one power logit per ground entity
+    (K_s + K_c, targets then users), used by whichever UAV serves it. Slot i of a UAV serves its
+    i-th served entity (targets first, then users, by index). Power = P_max softmax of the logits
+    over the entities a UAV serves (`split_power`).
+
+    Beams (``beam_action``, `ScenarioCore.service_beams`): 'slnr' (the default, beyond the paper)
+    puts none in the action: users get their UAV's signal-to-leakage-and-noise beam and targets
+    the clutter-aware transmit beam. 'absolute' (the paper's action) normalises the slot's 2M
+    reals to a unit beam; 'mr_residual' adds them / sqrt(M) to the maximum-ratio beam toward the
+    slot's entity first, so a zero beam action is maximum ratio. Fixed-trajectory schemes ignore
+    the velocity. A wrong shape, NaN or inf raises ``ValueError``; finite values outside
+    [-1, 1] are clipped.
 
     ## Rewards (eq. 20)
 

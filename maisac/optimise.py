@@ -70,9 +70,12 @@ def optimise_slot(
     _, ant0, beams0, logits0 = lay.split(core.heuristic_action())
 
     residual = core.cfg.beam_action == "mr_residual"
+    has_beams = beams0 is not None  # 'slnr': the beams follow from the positions, none to search
 
     def to_action(ant_u, br, bi, lg_u):
-        if residual:  # the residual's entries are bounded, so squash each one
+        if not has_beams:
+            beams = None
+        elif residual:  # the residual's entries are bounded, so squash each one
             beams = torch.complex(torch.tanh(br), torch.tanh(bi))
         else:  # only the direction matters: scale the entries into [-1, 1]
             beams = torch.complex(br, bi)
@@ -81,24 +84,24 @@ def optimise_slot(
         return torch.tanh(ant_u), beams, torch.tanh(lg_u)
 
     def objective(ant, beams, logits):
-        r = core.ma_or_fixed(ant)
-        se, pen = core.slot_objective(core.evaluate(r, core.slot_beams(r, beams), logits))
+        se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
         return se - pen
 
     best_obj = torch.full((B,), -math.inf, dtype=dtype)
     best = [None, None, None]
     for restart in range(settings.restarts + 1):
         if restart == 0:
-            br, bi = beams0.real, beams0.imag
+            br, bi = (beams0.real, beams0.imag) if has_beams else (ant0[..., :0], ant0[..., :0])
             if residual:
                 br, bi = _atanh(br), _atanh(bi)
             params = [_atanh(ant0), br.clone(), bi.clone(), _atanh(logits0)]
         else:
+            n_b = M if has_beams else 0
             params = [
                 torch.randn(B, N, M, generator=gen, dtype=dtype),
-                torch.randn(B, N, xi, M, generator=gen, dtype=dtype),
-                torch.randn(B, N, xi, M, generator=gen, dtype=dtype),
-                0.5 * torch.randn(B, N, xi, generator=gen, dtype=dtype),
+                torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
+                torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
+                0.5 * torch.randn(logits0.shape, generator=gen, dtype=dtype),
             ]
         params = [p.detach().requires_grad_(True) for p in params]
         opt = torch.optim.Adam(params, lr=settings.lr)
@@ -109,6 +112,8 @@ def optimise_slot(
             if better.any():
                 best_obj = torch.where(better, obj.detach(), best_obj)
                 for i, x in enumerate((ant, beams, logits)):
+                    if x is None:
+                        continue
                     x = x.detach()
                     m = better.view(B, *([1] * (x.dim() - 1)))
                     best[i] = x if best[i] is None else torch.where(m, x, best[i])
@@ -171,8 +176,7 @@ def upper_reference(
         vel, _, _, _ = core.layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
         heur = core.heuristic_action()
         _, ant, beams, logits = core.layout.split(heur)
-        r = core.ma_or_fixed(ant)
-        se, pen = core.slot_objective(core.evaluate(r, core.slot_beams(r, beams), logits))
+        se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
         act, obj = optimise_slot(core, vel, settings)
         _, r, _, _, info = env.step(act[0].numpy())
         out["reward"].append(r)

@@ -201,16 +201,17 @@ def _log_static(rec: rr.RecordingStream, base: MAISACEnv) -> None:
 def _slot_beams(base: MAISACEnv, action) -> tuple[torch.Tensor, torch.Tensor]:
     """The unit beam each entity gets from ``action`` in the current slot, and its UAV.
 
-    Call before ``step``: the slot-to-entity map is the environment's own,
-    `ScenarioCore.entity_beams` (read-only), on the association of the slot the action is for.
-    The action is clipped to [-1, 1] first, as ``step`` does.
+    Call before ``step``: the beams are the environment's own (`ScenarioCore.evaluate`,
+    read-only), on the association of the slot the action is for. The action is clipped to
+    [-1, 1] first, as ``step`` does.
     Returns w [N, E, M] complex (E = K_s + K_c, targets then users) and serving [E] long.
     """
     core = base.core
     a = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))[None]
     _, ant, beams, logits = core.layout.split(a.to(core.dtype))
-    beams = core.slot_beams(core.ma_or_fixed(ant), beams)  # the beams `step` will use
-    w, _, alpha = core.entity_beams(beams, logits)  # [1, N, E, M], alpha [1, N, E]
+    with torch.no_grad():
+        w = core.evaluate(core.ma_or_fixed(ant), beams, logits)["beams"]  # [1, N, E, M]
+    alpha = torch.cat([core.assoc.alpha_targets, core.assoc.alpha_users], dim=-1)  # [1, N, E]
     return w[0], alpha[0].argmax(0)
 
 

@@ -189,10 +189,14 @@ class SACConfig(HyperparameterDict):
     """Warm-up: environment steps with uniform random actions and no gradient step before
     learning (not in Algorithm 2; SB3 uses 100, CleanRL 5000). 1000 = 5 epochs of T = 200, so the
     first batches are not 256 draws from the 200 transitions of one episode."""
-    alpha_init: float = 1.0
-    """Initial entropy coefficient lambda_e (SB3 'auto' and CleanRL start at 1.0)."""
+    alpha_init: float | None = None
+    """Initial entropy coefficient lambda_e. None: 1 / dim(A), so that the entropy bonus of the
+    first updates, alpha times an entropy that grows like dim(A), stays of the order of one
+    reward unit whatever the action's size. That is SB3's and CleanRL's 1.0 for a 1-D action
+    (Pendulum), and 0.03 for maisac's 33 (paper silent; docs/model.md, where 1.0 kept the soft
+    Q-values mostly entropy bonus for hundreds of epochs and nothing was learned)."""
     autotune_alpha: bool = True
-    """Learn alpha by (25). False keeps alpha = alpha_init."""
+    """Learn alpha by (25). False keeps alpha at its initial value."""
     target_entropy: float | None = None
     """H_target of (25). None: -dim(A) (the paper's choice)."""
     log_std_min: float = -20.0
@@ -211,7 +215,7 @@ class SACConfig(HyperparameterDict):
 
     def __post_init__(self) -> None:
         check_common_fields(self)
-        need(self, self.alpha_init > 0, "alpha_init", "must be > 0")
+        need(self, self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
         need(self, self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self, self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
 
@@ -616,8 +620,9 @@ class SAC:
         self.target_entropy = (
             -float(act_dim) if cfg.target_entropy is None else float(cfg.target_entropy)
         )
+        alpha_init = 1.0 / act_dim if cfg.alpha_init is None else cfg.alpha_init
         self.log_alpha = torch.tensor(
-            math.log(cfg.alpha_init), device=self.device, requires_grad=cfg.autotune_alpha
+            math.log(alpha_init), device=self.device, requires_grad=cfg.autotune_alpha
         )
         # fused Adam: the same update rule in one kernel per optimiser (faster on CPU and CUDA)
         fused = self.device.type in ("cpu", "cuda")

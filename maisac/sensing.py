@@ -9,6 +9,8 @@ beams, power and antenna positions. Letters: ``N`` UAVs, ``K`` ground entities, 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
@@ -20,7 +22,10 @@ __all__ = [
     "receive_beam",
     "clutter_mask",
     "sensing_sinr",
+    "BistaticScene",
+    "bistatic_scene",
     "target_sensing_sinr",
+    "clutter_aware_beam",
     "select_receiver",
 ]
 
@@ -135,6 +140,71 @@ def _gather_uav(x: Tensor, idx: Tensor, tail: int) -> Tensor:
     return torch.gather(x, x.dim() - 1 - tail, index).squeeze(x.dim() - 1 - tail)
 
 
+class BistaticScene(NamedTuple):
+    """What eqs. (14)-(16) need of one slot, per target s with transmitter n = tx_s and receiver
+    j = rx_s (`bistatic_scene`). Shapes: ``...`` batch, ``K_s`` targets, ``K_c`` users."""
+
+    a_tx_t: Tensor
+    """[..., K_s, M] a_{n,s}, the transmitter's steering vector toward the target"""
+    a_rx_t: Tensor
+    """[..., K_s, M] a_{j,s}, the receiver's"""
+    d_tx_t: Tensor
+    """[..., K_s] metres, transmitter to target"""
+    d_rx_t: Tensor
+    """[..., K_s] metres, target to receiver"""
+    a_tx_c: Tensor
+    """[..., K_s, K_c, M] a_{n,c}, the transmitter's steering vector toward each user"""
+    a_rx_c: Tensor
+    """[..., K_s, K_c, M] a_{j,c}"""
+    d_tx_c: Tensor
+    """[..., K_s, K_c] metres"""
+    d_rx_c: Tensor
+    """[..., K_s, K_c] metres"""
+    mask: Tensor
+    """[..., K_s, K_c] bool, users inside the target's bistatic ellipsoid (`clutter_mask`)"""
+
+
+def bistatic_scene(
+    a_t: Tensor,
+    a_u: Tensor,
+    uav_pos: Tensor,
+    target_pos: Tensor,
+    user_pos: Tensor,
+    tx: Tensor,
+    rx: Tensor,
+) -> BistaticScene:
+    """Pick, for every target, its transmitter's and receiver's steering vectors and distances
+    toward the target and every user, and the target's clutter users (SPEC §5 geometry).
+
+    Inputs
+        a_t : [..., N, K_s, M], complex, every UAV's steering vector toward every target
+        a_u : [..., N, K_c, M], complex, every UAV's steering vector toward every user
+        uav_pos : [..., N, 3]; target_pos : [..., K_s, 3]; user_pos : [..., K_c, 3], metres
+        tx, rx : [..., K_s], long, transmitter and receiver UAV of each target (tx != rx)
+    Returns
+        `BistaticScene`
+    """
+    K_s = target_pos.shape[-2]
+    d_t = distance(uav_pos, target_pos).transpose(-1, -2)  # [..., K_s, N]
+    d_u = distance(uav_pos, user_pos)  # [..., N, K_c]
+    a_t_s = a_t.transpose(-2, -3)  # [..., K_s, N, M]
+    a_u_s = a_u.unsqueeze(-4).expand(*a_u.shape[:-3], K_s, *a_u.shape[-3:])  # [..., K_s, N, K_c, M]
+    d_u_s = d_u.unsqueeze(-3).expand(*d_u.shape[:-2], K_s, *d_u.shape[-2:])  # [..., K_s, N, K_c]
+    pos_s = uav_pos.unsqueeze(-3).expand(*uav_pos.shape[:-2], K_s, *uav_pos.shape[-2:])
+    tx_pos, rx_pos = _gather_uav(pos_s, tx, 1), _gather_uav(pos_s, rx, 1)  # [..., K_s, 3]
+    return BistaticScene(
+        a_tx_t=_gather_uav(a_t_s, tx, 1),
+        a_rx_t=_gather_uav(a_t_s, rx, 1),
+        d_tx_t=_gather_uav(d_t, tx, 0),
+        d_rx_t=_gather_uav(d_t, rx, 0),
+        a_tx_c=_gather_uav(a_u_s, tx, 2),
+        a_rx_c=_gather_uav(a_u_s, rx, 2),
+        d_tx_c=_gather_uav(d_u_s, tx, 1),
+        d_rx_c=_gather_uav(d_u_s, rx, 1),
+        mask=clutter_mask(tx_pos, rx_pos, target_pos, user_pos.unsqueeze(-3)),
+    )
+
+
 def target_sensing_sinr(
     a_t: Tensor,
     a_u: Tensor,
@@ -149,6 +219,7 @@ def target_sensing_sinr(
     clutter_rcs: Tensor,
     kappa2: float,
     noise: float,
+    scene: BistaticScene | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Sensing SINR of every target from the scene, eqs. (14)-(16), SPEC §5.
 
@@ -167,30 +238,70 @@ def target_sensing_sinr(
         target_rcs : [..., K_s] or float, m^2
         clutter_rcs : [..., K_c], m^2, each user's RCS this slot
         kappa2 : float; noise : float, watts
+        scene : `bistatic_scene` of these inputs, if the caller has it already
     Returns
         Gamma : [..., K_s], linear SINR
         mask : [..., K_s, K_c], bool, clutter users of each target
     """
-    K_s = target_pos.shape[-2]
-    d_t = distance(uav_pos, target_pos).transpose(-1, -2)  # [..., K_s, N]
-    d_u = distance(uav_pos, user_pos)  # [..., N, K_c]
-    a_t_s = a_t.transpose(-2, -3)  # [..., K_s, N, M]
-    a_u_s = a_u.unsqueeze(-4).expand(*a_u.shape[:-3], K_s, *a_u.shape[-3:])  # [..., K_s, N, K_c, M]
-    d_u_s = d_u.unsqueeze(-3).expand(*d_u.shape[:-2], K_s, *d_u.shape[-2:])  # [..., K_s, N, K_c]
-    pos_s = uav_pos.unsqueeze(-3).expand(*uav_pos.shape[:-2], K_s, *uav_pos.shape[-2:])
-    a_tx_t, a_rx_t = _gather_uav(a_t_s, tx, 1), _gather_uav(a_t_s, rx, 1)  # [..., K_s, M]
-    d_tx_t, d_rx_t = _gather_uav(d_t, tx, 0), _gather_uav(d_t, rx, 0)  # [..., K_s]
-    a_tx_c, a_rx_c = _gather_uav(a_u_s, tx, 2), _gather_uav(a_u_s, rx, 2)  # [..., K_s, K_c, M]
-    d_tx_c, d_rx_c = _gather_uav(d_u_s, tx, 1), _gather_uav(d_u_s, rx, 1)  # [..., K_s, K_c]
-    tx_pos, rx_pos = _gather_uav(pos_s, tx, 1), _gather_uav(pos_s, rx, 1)  # [..., K_s, 3]
-
-    H_t = sensing_channel(bistatic_gain(d_tx_t, d_rx_t, target_rcs, kappa2), a_rx_t, a_tx_t)
-    H_c = sensing_channel(
-        bistatic_gain(d_tx_c, d_rx_c, clutter_rcs.unsqueeze(-2), kappa2), a_rx_c, a_tx_c
+    if scene is None:
+        scene = bistatic_scene(a_t, a_u, uav_pos, target_pos, user_pos, tx, rx)
+    H_t = sensing_channel(
+        bistatic_gain(scene.d_tx_t, scene.d_rx_t, target_rcs, kappa2), scene.a_rx_t, scene.a_tx_t
     )
-    mask = clutter_mask(tx_pos, rx_pos, target_pos, user_pos.unsqueeze(-3))
-    gamma = sensing_sinr(H_t, H_c, mask, receive_beam(a_rx_t), w, power, noise)
-    return gamma, mask
+    H_c = sensing_channel(
+        bistatic_gain(scene.d_tx_c, scene.d_rx_c, clutter_rcs.unsqueeze(-2), kappa2),
+        scene.a_rx_c,
+        scene.a_tx_c,
+    )
+    gamma = sensing_sinr(H_t, H_c, scene.mask, receive_beam(scene.a_rx_t), w, power, noise)
+    return gamma, scene.mask
+
+
+def clutter_aware_beam(
+    scene: BistaticScene,
+    power: Tensor,
+    target_rcs: Tensor | float,
+    clutter_rcs_mean: float,
+    kappa2: float,
+    noise: float,
+) -> Tensor:
+    """Transmit beam toward each target that maximises its sensing SINR (16) against the clutter
+    expected at the mean clutter RCS (beyond the paper: the target beam of ``beam_action='slnr'``,
+    docs/model.md).
+
+    With the matched receive beam u = a_{j,s} / |a_{j,s}| of (16), Gamma is a ratio of two
+    quadratic forms in w; its maximiser over unit w is
+
+        w = D^{-1} a_{n,s} / |D^{-1} a_{n,s}|,
+        D = sum_{c in clutter} (varrho_c^2 |u^H a_{j,c}|^2 / (varrho_s^2 M)) a_{n,c} a_{n,c}^H
+            + (sigma_s^2 / (p varrho_s^2 M)) I
+
+    with varrho from (14) at the target RCS and at the clutter RCS's mean (the transmitter knows
+    where its users are, not this slot's draw of their RCS); at that RCS it reaches
+    Gamma = a_{n,s}^H D^{-1} a_{n,s}. Without clutter it is maximum ratio, a_{n,s} / sqrt(M).
+
+    Inputs
+        scene : `BistaticScene` of the slot
+        power : [..., K_s], watts the beam is assumed to carry (> 0)
+        target_rcs : [..., K_s] or float, m^2
+        clutter_rcs_mean : float, m^2
+        kappa2 : float; noise : float, watts
+    Returns
+        w : [..., K_s, M], complex, unit norm
+    """
+    M = scene.a_tx_t.shape[-1]
+    g_t2 = bistatic_gain(scene.d_tx_t, scene.d_rx_t, target_rcs, kappa2).square()  # [..., K_s]
+    g_c2 = bistatic_gain(scene.d_tx_c, scene.d_rx_c, clutter_rcs_mean, kappa2).square()
+    u = receive_beam(scene.a_rx_t)
+    rx_gain = torch.einsum("...m,...cm->...c", u.conj(), scene.a_rx_c).abs().square()
+    weight = g_c2 * rx_gain * scene.mask.to(g_c2.dtype) / (M * g_t2).unsqueeze(-1)
+    a_c = scene.a_tx_c
+    D = torch.einsum("...c,...cm,...cl->...ml", weight.to(a_c.dtype), a_c, a_c.conj())
+    reg = noise / (power * M * g_t2)
+    eye = torch.eye(M, dtype=D.dtype, device=D.device)
+    D = D + reg[..., None, None] * eye
+    v = torch.linalg.solve(D, scene.a_tx_t.unsqueeze(-1)).squeeze(-1)
+    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
 
 
 def select_receiver(

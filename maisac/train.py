@@ -28,6 +28,7 @@ scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--sc
 
 from __future__ import annotations
 
+import copy
 import csv
 import hashlib
 import io
@@ -111,6 +112,17 @@ class RunConfig:
     the same thread count as the original run."""
     progress: bool = False
     """Print a progress line to stderr."""
+    eval_every: int = 0
+    """Evaluate the deterministic policy every this many epochs (and after the last one) on
+    ``eval_episodes`` episodes of a separate copy of the environment, reset with seeds
+    ``eval_seed + i`` (`evaluate`); metrics.csv gets eval_return, eval_sum_rate_mbps,
+    eval_sensing_ok_frac and eval_s. It draws from no training random state, so a run is the same
+    with or without it. 0: never."""
+    eval_episodes: int = 5
+    """Episodes per periodic evaluation (``eval_every``)."""
+    eval_seed: int = 10_000
+    """Reset seed of the first periodic-evaluation episode (the same as `evaluate`'s default, so
+    the curve ends on the episodes ``maisac evaluate`` plays)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
@@ -119,6 +131,10 @@ class RunConfig:
             raise ValueError(f"checkpoint_every: must be >= 0 (got {self.checkpoint_every!r})")
         if self.threads is not None and self.threads < 1:
             raise ValueError(f"threads: must be None or >= 1 (got {self.threads!r})")
+        if self.eval_every < 0:
+            raise ValueError(f"eval_every: must be >= 0 (got {self.eval_every!r})")
+        if self.eval_episodes < 1:
+            raise ValueError(f"eval_episodes: must be >= 1 (got {self.eval_episodes!r})")
 
 
 class TrainingDiverged(FloatingPointError):
@@ -694,6 +710,8 @@ def train(
 
     progress = Progress(cfg.epochs, start_epoch - 1, enabled=run.progress)
     metrics: list[dict[str, Any]] = []
+    eval_env = _eval_copy(env, env_spec) if run.eval_every else None
+    eval_s_total = 0.0  # evaluation time is not training time (wall_time_s leaves it out)
     t_start = time.perf_counter()
     for epoch in range(start_epoch, cfg.epochs + 1):
         t0 = time.perf_counter()
@@ -724,7 +742,10 @@ def train(
             row["alpha"] = float(agent.alpha)
         row["collect_s"] = t1 - t0
         row["update_s"] = t2 - t1
-        row["wall_time_s"] = wall_before + (time.perf_counter() - t_start)
+        row["wall_time_s"] = wall_before + (time.perf_counter() - t_start) - eval_s_total
+        if eval_env is not None:
+            row.update(_periodic_eval(agent, eval_env, run, epoch, epoch == cfg.epochs))
+            eval_s_total += row["eval_s"]
         metrics.append(row)
         if metrics_writer is not None:
             metrics_writer.write(row)
@@ -753,6 +774,33 @@ def train(
             callback(epoch, row, agent)
 
     return TrainResult(agent, buffer, metrics, out, cfg.epochs)
+
+
+def _eval_copy(env: gym.Env, env_spec: dict[str, Any]) -> gym.Env:
+    """A second environment like ``env`` for the periodic evaluation: rebuilt from ``env_spec``
+    where it names a registered environment, else a deep copy."""
+    if env_spec.get("id") == MAISAC_ENV_ID or env_spec.get("id") in gym.registry:
+        return make_env(env_spec)
+    return copy.deepcopy(env)
+
+
+def _periodic_eval(
+    agent: Any, env: gym.Env, run: RunConfig, epoch: int, last: bool
+) -> dict[str, float]:
+    """The eval_* columns of one epoch's row: `evaluate` of the deterministic policy when the
+    epoch is due (``run.eval_every``, and the last epoch), NaN otherwise."""
+    nan = float("nan")
+    if not (last or epoch % run.eval_every == 0):
+        keys = ("eval_return", "eval_sum_rate_mbps", "eval_sensing_ok_frac", "eval_s")
+        return {k: nan for k in keys[:-1]} | {"eval_s": 0.0}
+    t0 = time.perf_counter()
+    res = evaluate(env, agent_policy(agent, env.action_space), run.eval_episodes, run.eval_seed)
+    return {
+        "eval_return": res["mean_return"],
+        "eval_sum_rate_mbps": res["mean_sum_rate_mbps"],
+        "eval_sensing_ok_frac": res["sensing_ok_frac"],
+        "eval_s": time.perf_counter() - t0,
+    }
 
 
 def _write_run_json(out: Path, meta: dict, run: RunConfig, command: list[str] | None) -> None:

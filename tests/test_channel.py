@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maisac.antenna import cos_steering, fa_positions, steering_vector
-from maisac.channel import channel, comm_sinr, distance, rate, split_power
+from maisac.channel import channel, comm_sinr, distance, los_channel, rate, slnr_beams, split_power
 from maisac.config import ScenarioConfig
 
 F64 = torch.float64
@@ -333,3 +333,85 @@ def test_dtype_follows_input(real, cplx):
     assert gamma.dtype == real
     assert rate(gamma, 20e6).dtype == real
     assert split_power(p, alpha, 1.0).dtype == real
+
+
+# ------------------------------------------------------------------ SLNR beams (beam_action slnr)
+def slnr(h, w, p, noise):
+    """SLNR of unit beam w from one UAV whose channels are h [K, M] toward user 0:
+    p |h_0^H w|^2 / (p sum_{j != 0} |h_j^H w|^2 + noise)."""
+    g = np.abs(h.conj() @ w) ** 2
+    return p * g[0] / (p * g[1:].sum() + noise)
+
+
+def test_slnr_beam_of_a_lone_user_is_maximum_ratio():
+    # No one to leak to: A = (noise / p) I, w = h / |h| whatever the noise.
+    rng = np.random.default_rng(0)
+    h = crandn(rng, 2, 1, 4) * 1e-4
+    w = slnr_beams(torch.as_tensor(h), t64(np.full((2, 1), 0.3)), NOISE).numpy()
+    np.testing.assert_allclose(w, unit(h), atol=1e-12)
+
+
+def test_slnr_beam_without_noise_is_zero_forcing():
+    # M >= K and a vanishing noise: the beam nulls every other user (leakage -> 0).
+    rng = np.random.default_rng(1)
+    h = crandn(rng, 1, 3, 4) * 1e-4
+    w = slnr_beams(torch.as_tensor(h), t64(np.ones((1, 3))), 1e-30).numpy()
+    g = np.abs(np.einsum("nkm,nlm->nkl", h.conj(), w)) ** 2  # g[n, k, l] = |h_k^H w_l|^2
+    off = g[0][~np.eye(3, dtype=bool)]
+    assert off.max() < 1e-12 * g[0].diagonal().min()
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), K=st.integers(2, 8), M=st.integers(1, 6))
+def test_slnr_beam_beats_every_other_beam_on_its_ratio(seed, K, M):
+    """The closed form maximises the SLNR: no random unit beam, nor maximum ratio, does better."""
+    rng = np.random.default_rng(seed)
+    h = crandn(rng, 1, K, M) * rng.uniform(1e-6, 1e-3, size=(1, K, 1))
+    p, noise = 0.25, 1e-14
+    w = slnr_beams(torch.as_tensor(h), t64(np.full((1, K), p)), noise).numpy()
+    np.testing.assert_allclose(np.linalg.norm(w, axis=-1), 1.0, atol=1e-12)
+    best = slnr(h[0], w[0, 0], p, noise)
+    rivals = [unit(h[0, 0])] + [unit(crandn(rng, M)) for _ in range(20)]
+    assert all(slnr(h[0], v, p, noise) <= best * (1 + 1e-9) for v in rivals)
+
+
+def test_slnr_beams_batched_equals_looped_and_scale_free():
+    rng = np.random.default_rng(2)
+    h = torch.as_tensor(crandn(rng, 3, 2, 5, 4) * 1e-5)  # [B, N, K, M]
+    p = t64(rng.uniform(0.1, 1.0, size=(3, 2, 5)))
+    w = slnr_beams(h, p, NOISE)
+    for b in range(3):
+        for n in range(2):
+            torch.testing.assert_close(w[b, n], slnr_beams(h[b, n][None], p[b, n][None], NOISE)[0])
+    # scaling h by c is scaling the noise by 1 / c^2 (the beam depends on h only through SNRs)
+    torch.testing.assert_close(slnr_beams(1e3 * h, p, NOISE), slnr_beams(h, p, NOISE * 1e-6))
+
+
+def test_slnr_beams_gradcheck_and_float32():
+    rng = np.random.default_rng(3)
+    uav, users, axis, r, *_ = _small_scene(rng, N=2, K=3, M=3)
+    p = t64(np.full((2, 3), 0.3))
+    noise = BETA0 / 100.0**2 * 0.3  # SNRs of order one: well-conditioned finite differences
+
+    def f(r):
+        return slnr_beams(channel(uav, users, r, axis, LAMBDA, BETA0), p, noise)
+
+    assert torch.autograd.gradcheck(f, (r.clone().requires_grad_(),))
+    # float32 at the real magnitudes (|h| ~ 1e-4, noise 1e-14 W): finite and unit norm
+    h32 = channel(uav, users, r, axis, LAMBDA, BETA0).to(torch.complex64)
+    w32 = slnr_beams(h32, p.float(), NOISE)
+    assert w32.dtype == torch.complex64
+    torch.testing.assert_close(
+        torch.linalg.vector_norm(w32, dim=-1), torch.ones(2, 3), atol=1e-5, rtol=0
+    )
+
+
+def test_channel_is_los_channel_of_the_steering_vector_and_distance():
+    rng = np.random.default_rng(7)
+    uav, users, axis, r, *_ = _small_scene(rng)
+    a = steering_vector(r, cos_steering(axis, uav, users), LAMBDA)
+    want = los_channel(a, distance(uav, users), BETA0)
+    torch.testing.assert_close(channel(uav, users, r, axis, LAMBDA, BETA0), want)
+    d = distance(uav, users).numpy()
+    want_abs = np.broadcast_to(np.sqrt(BETA0) / d[..., None], want.shape)
+    np.testing.assert_allclose(np.abs(want.numpy()), want_abs, rtol=1e-12)

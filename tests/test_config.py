@@ -348,10 +348,18 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
 
 
 def test_beam_action_is_validated():
-    assert ScenarioConfig().beam_action == "absolute"
+    assert ScenarioConfig().beam_action == "slnr"  # the reading that learns (docs/model.md)
+    assert ScenarioConfig(beam_action="absolute").beam_action == "absolute"  # the paper's
     assert ScenarioConfig(beam_action="mr_residual").beam_action == "mr_residual"
     with pytest.raises(ValueError, match="beam_action"):
         ScenarioConfig(beam_action="relative")
+
+
+def test_power_action_is_validated():
+    assert ScenarioConfig().power_action == "entity"
+    assert ScenarioConfig(power_action="slot").power_action == "slot"  # SPEC §7
+    with pytest.raises(ValueError, match="power_action"):
+        ScenarioConfig(power_action="uav")
 
 
 def test_array_compensation_reading_is_validated():

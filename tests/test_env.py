@@ -40,8 +40,12 @@ def rollout(env, policy, seed, slots=None):
 
 
 # ------------------------------------------------------------------ Gymnasium API
-def test_check_env_passes_without_warnings():
-    env = MAISACEnv(**SMALL)
+@pytest.mark.parametrize(
+    "readings",
+    [{}, {"beam_action": "absolute", "power_action": "slot"}, {"power_action": "slot"}],
+)
+def test_check_env_passes_without_warnings(readings):
+    env = MAISACEnv(**SMALL, **readings)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env, skip_render_check=True)
@@ -147,10 +151,52 @@ def test_constraints_hold_along_rollouts(seed, scheme, policy):
         assert info["speed_violations"] == 0
 
 
-@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
-def test_info_agrees_with_physics_called_directly(beam_action):
-    """Recompute one slot from the state with the physics functions and a plain slot loop."""
-    cfg = ScenarioConfig(beam_action=beam_action, **SMALL)
+def _slnr_loop(h, p_n, noise):
+    """Plain-loop SLNR beams: for each UAV n and user k, solve (sum_{j!=k} h_j h_j^H +
+    noise / p_n I) w = h_k with numpy, normalise. h [N, K, M] complex numpy, p_n [N]."""
+    N, K, M = h.shape
+    w = np.zeros_like(h)
+    for n in range(N):
+        for k in range(K):
+            A = noise / p_n[n] * np.eye(M, dtype=complex)
+            for j in range(K):
+                if j != k:
+                    A += np.outer(h[n, j], h[n, j].conj())
+            v = np.linalg.solve(A, h[n, k])
+            w[n, k] = v / np.linalg.norm(v)
+    return w
+
+
+def _clutter_aware_loop(cfg, uav, targets, users, a_t, a_u, tx, rx, p_t):
+    """Plain-loop clutter-aware target beams: w = D^{-1} a_{n,s}, D = sum over clutter users of
+    varrho_c^2 |u^H a_{j,c}|^2 a_{n,c} a_{n,c}^H / (varrho_s^2 M) + noise / (p varrho_s^2 M) I."""
+    Ks, M = targets.shape[0], a_t.shape[-1]
+    w = np.zeros((Ks, M), dtype=complex)
+    for s in range(Ks):
+        n, j = int(tx[s]), int(rx[s])
+        d_nt = np.linalg.norm(targets[s] - uav[n])
+        d_jt = np.linalg.norm(targets[s] - uav[j])
+        g_t2 = cfg.kappa2 * cfg.target_rcs_m2 / (d_nt**2 * d_jt**2)
+        u = a_t[j, s] / np.linalg.norm(a_t[j, s])
+        D = cfg.noise_w / (p_t[s] * g_t2 * M) * np.eye(M, dtype=complex)
+        for c in range(users.shape[0]):
+            d_nc = np.linalg.norm(users[c] - uav[n])
+            d_jc = np.linalg.norm(users[c] - uav[j])
+            if d_nc + d_jc <= d_nt + d_jt:  # inside the bistatic ellipsoid
+                g_c2 = cfg.kappa2 * cfg.clutter_rcs_mean_m2 / (d_nc**2 * d_jc**2)
+                gain = abs(np.vdot(u, a_u[j, c])) ** 2
+                D += g_c2 * gain / (g_t2 * M) * np.outer(a_u[n, c], a_u[n, c].conj())
+        v = np.linalg.solve(D, a_t[n, s])
+        w[s] = v / np.linalg.norm(v)
+    return w
+
+
+@pytest.mark.parametrize("power_action", ["entity", "slot"])
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+def test_info_agrees_with_physics_called_directly(beam_action, power_action):
+    """Recompute one slot from the state with the physics functions and a plain loop that parses
+    the action and builds every beam by hand, for every beam and power reading."""
+    cfg = ScenarioConfig(beam_action=beam_action, power_action=power_action, **SMALL)
     env = MAISACEnv(cfg)
     env.reset(seed=5)
     for _ in range(3):
@@ -164,11 +210,15 @@ def test_info_agrees_with_physics_called_directly(beam_action):
     _, _, _, _, info = env.step(a)
 
     # Reference: parse the action by hand.
-    lay = ActionLayout(cfg.n_uav, cfg.n_antennas, cfg.xi)
-    A = torch.as_tensor(a, dtype=torch.float64).reshape(cfg.n_uav, lay.per_uav)
-    M, N = cfg.n_antennas, cfg.n_uav
+    M, N, xi = cfg.n_antennas, cfg.n_uav, cfg.xi
+    Ks, E = cfg.k_targets, cfg.k_targets + cfg.k_users
+    reals = 0 if beam_action == "slnr" else 2 * M
+    per_slot = reals + (1 if power_action == "slot" else 0)
+    per_uav = 3 + M + xi * per_slot
+    assert env.action_space.shape == (N * per_uav + (E if power_action == "entity" else 0),)
+    flat = torch.as_tensor(a, dtype=torch.float64)
+    A = flat[: N * per_uav].reshape(N, per_uav)
     r = ma_positions(A[:, 3 : 3 + M], cfg.d_off_m, cfg.d_min_m)
-    E = cfg.k_targets + cfg.k_users
     from maisac.antenna import cos_steering, steering_vector
 
     a_t = steering_vector(r, cos_steering(axis, uav, targets), cfg.wavelength_m)
@@ -180,22 +230,30 @@ def test_info_agrees_with_physics_called_directly(beam_action):
     for n in range(N):
         served = [e for e in range(E) if alpha[n, e] == 1]
         for i, e in enumerate(served):
-            block = A[n, 3 + M + i * (2 * M + 1) : 3 + M + (i + 1) * (2 * M + 1)]
-            v = torch.complex(block[:M], block[M : 2 * M])
-            if beam_action == "mr_residual":  # MR toward entity e, plus the action / sqrt(M)
-                v = (a_e[n, e] + v) / math.sqrt(M)
-            w[n, e] = v / torch.linalg.vector_norm(v)
-            logits[n, e] = block[2 * M]
+            block = A[n, 3 + M + i * per_slot : 3 + M + (i + 1) * per_slot]
+            if reals:
+                v = torch.complex(block[:M], block[M : 2 * M])
+                if beam_action == "mr_residual":  # MR toward entity e, plus the action / sqrt(M)
+                    v = (a_e[n, e] + v) / math.sqrt(M)
+                w[n, e] = v / torch.linalg.vector_norm(v)
+            logits[n, e] = block[-1] if power_action == "slot" else flat[N * per_uav + e]
     p = split_power(logits, alpha, cfg.p_max_w)
-    Ks = cfg.k_targets
     h = channel(uav, users, r, axis, cfg.wavelength_m, cfg.beta0)
+    tx = res.serving_target[0]
+    rx = select_receiver(tx, uav, targets, res.cluster_load[0], res.shared[0])
+    if beam_action == "slnr":  # beams for an equal split of each UAV's P_max
+        p_n = cfg.p_max_w / alpha.sum(-1).numpy()
+        w[:, Ks:] = torch.as_tensor(_slnr_loop(h.numpy(), p_n, cfg.noise_w))
+        w_t = _clutter_aware_loop(
+            cfg, uav.numpy(), targets.numpy(), users.numpy(), a_t.numpy(), a_u.numpy(),
+            tx.numpy(), rx.numpy(), p_n[tx.numpy()],
+        )  # fmt: skip
+        w[tx, torch.arange(Ks)] = torch.as_tensor(w_t)
     gamma = comm_sinr(h, w[:, Ks:], p[:, Ks:], alpha[:, Ks:], cfg.noise_w)
     np.testing.assert_allclose(info["user_sinr"], gamma.numpy(), rtol=1e-6)
     rate = cfg.bandwidth_hz * np.log2(1 + gamma.numpy()).sum() / 1e6
     np.testing.assert_allclose(info["sum_rate_mbps"], rate, rtol=1e-6)
 
-    tx = res.serving_target[0]
-    rx = select_receiver(tx, uav, targets, res.cluster_load[0], res.shared[0])
     w_t = w[tx, torch.arange(Ks)]
     p_t = p[tx, torch.arange(Ks)]
     G, _ = target_sensing_sinr(
@@ -207,6 +265,12 @@ def test_info_agrees_with_physics_called_directly(beam_action):
 
 
 # ------------------------------------------------------------------ schemes
+def _uav_blocks(action: np.ndarray, lay) -> np.ndarray:
+    """The per-UAV blocks of a flat action as a writable view [N, per_uav] (velocity first,
+    then the antennas); entity power logits, if any, follow them."""
+    return action[: lay.n_uav * lay.per_uav].reshape(lay.n_uav, lay.per_uav)
+
+
 def _first_step(env, action):
     env.reset(seed=11)
     before = env.core.uav_pos[0].clone()
@@ -219,10 +283,10 @@ def test_fa_schemes_ignore_antenna_action():
         env = MAISACEnv(scheme=scheme, **SMALL)
         lay = env.core.layout
         a1 = np.zeros(lay.size, np.float32)
-        a2 = a1.copy().reshape(lay.n_uav, lay.per_uav)
-        a2[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
+        a2 = a1.copy()
+        _uav_blocks(a2, lay)[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
         _, _, o1 = _first_step(env, a1)
-        _, _, o2 = _first_step(env, a2.ravel())
+        _, _, o2 = _first_step(env, a2)
         assert o1[1] == o2[1]
         np.testing.assert_array_equal(o1[4]["antenna_positions"], o2[4]["antenna_positions"])
         fa = env.core.fa_r.numpy()
@@ -232,9 +296,9 @@ def test_fa_schemes_ignore_antenna_action():
 def test_ma_scheme_uses_antenna_action():
     env = MAISACEnv(scheme="proposed", **SMALL)
     lay = env.core.layout
-    a = np.zeros((lay.n_uav, lay.per_uav), np.float32)
-    a[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
-    _, _, out = _first_step(env, a.ravel())
+    a = np.zeros(lay.size, np.float32)
+    _uav_blocks(a, lay)[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
+    _, _, out = _first_step(env, a)
     np.testing.assert_allclose(out[4]["antenna_positions"][0, [0, -1]], [-0.625, 0.625])
 
 
@@ -245,11 +309,11 @@ def test_fixed_trajectory_follows_circle_whatever_velocity():
     env_b.reset(seed=0)
     lay = env_a.core.layout
     for t in range(1, 6):
-        a = np.zeros((lay.n_uav, lay.per_uav), np.float32)
+        a = np.zeros(lay.size, np.float32)
         b = a.copy()
-        b[:, :3] = 1.0
-        env_a.step(a.ravel())
-        env_b.step(b.ravel())
+        _uav_blocks(b, lay)[:, :3] = 1.0
+        env_a.step(a)
+        env_b.step(b)
         pa = env_a.core.uav_pos[0].numpy()
         np.testing.assert_allclose(pa, env_b.core.uav_pos[0].numpy())
         c = cfg.area_m / 2
@@ -324,27 +388,39 @@ def test_config_errors_name_the_field():
 
 
 # ------------------------------------------------------------------ policies
-def test_heuristic_beats_random_on_sum_rate():
-    env = MAISACEnv(episode_slots=30)
+@pytest.mark.parametrize("beam_action, factor", [("absolute", 1.5), ("slnr", 1.0)])
+def test_heuristic_beats_random_on_sum_rate(beam_action, factor):
+    # With beams in the action, random beams are far from maximum ratio; with 'slnr' both
+    # policies have the same beams and random loses only by its antennas, power and flight.
+    env = MAISACEnv(episode_slots=30, beam_action=beam_action)
     env.action_space.seed(0)
     h = np.mean([s[5]["sum_rate_mbps"] for s in rollout(env, "heuristic", 1)])
     r = np.mean([s[5]["sum_rate_mbps"] for s in rollout(env, "random", 1)])
-    assert h > 1.5 * r
+    assert h > factor * r
 
 
-def test_heuristic_action_is_in_bounds_and_fixed_positions():
-    env = MAISACEnv(**SMALL)
+@pytest.mark.parametrize("power_action", ["entity", "slot"])
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+def test_heuristic_action_is_in_bounds_and_fixed_positions(beam_action, power_action):
+    env = MAISACEnv(beam_action=beam_action, power_action=power_action, **SMALL)
     env.reset(seed=0)
     a = env.heuristic_action()
     assert env.action_space.contains(a)
+    parts = env.core.layout.split(torch.as_tensor(a, dtype=torch.float64)[None])
+    assert torch.count_nonzero(parts.logits) == 0  # equal power
+    assert (parts.beams is None) == (beam_action == "slnr")
     _, _, _, _, info = env.step(a)
     fa = env.core.fa_r.numpy()
     np.testing.assert_allclose(info["antenna_positions"], np.broadcast_to(fa, (3, 4)), atol=1e-12)
 
 
-def test_heuristic_beam_is_maximum_ratio():
-    """A single UAV-user pair: the heuristic's SINR equals M beta_0 P / (d^2 sigma^2)."""
-    cfg = ScenarioConfig(n_uav=2, k_users=1, k_targets=0, attitude_std_deg=0.0, **SMALL)
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+def test_heuristic_beam_is_maximum_ratio(beam_action):
+    """A single UAV-user pair: the heuristic's SINR equals M beta_0 P / (d^2 sigma^2) under every
+    beam reading (a lone user's SLNR beam is maximum ratio: nobody to leak to)."""
+    cfg = ScenarioConfig(
+        n_uav=2, k_users=1, k_targets=0, attitude_std_deg=0.0, beam_action=beam_action, **SMALL
+    )
     env = MAISACEnv(cfg)
     env.reset(seed=2)
     core = env.core
@@ -353,6 +429,41 @@ def test_heuristic_beam_is_maximum_ratio():
     _, _, _, _, info = env.step(env.heuristic_action())
     want = cfg.n_antennas * cfg.beta0 * cfg.p_max_w / (d[n] ** 2 * cfg.noise_w)
     np.testing.assert_allclose(info["user_sinr"][0], want.item(), rtol=1e-9)
+
+
+@pytest.mark.parametrize("power_action", ["entity", "slot"])
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+def test_action_layout_split_join_round_trip(beam_action, power_action):
+    cfg = ScenarioConfig(beam_action=beam_action, power_action=power_action)
+    lay = ActionLayout.of(cfg)
+    N, M, xi, E = cfg.n_uav, cfg.n_antennas, cfg.xi, cfg.k_targets + cfg.k_users
+    beams = 0 if beam_action == "slnr" else 2 * M
+    slot_logits = 1 if power_action == "slot" else 0
+    assert lay.size == N * (3 + M + xi * (beams + slot_logits)) + (E - E * slot_logits)
+    x = torch.rand(5, lay.size, dtype=torch.float64) * 2 - 1
+    parts = lay.split(x)
+    assert parts.velocity.shape == (5, N, 3) and parts.antennas.shape == (5, N, M)
+    assert parts.logits.shape == ((5, N, xi) if power_action == "slot" else (5, E))
+    assert parts.beams is None if beam_action == "slnr" else parts.beams.shape == (5, N, xi, M)
+    torch.testing.assert_close(lay.join(*parts), x)
+    if power_action == "entity":  # the entity logits close the action, in entity order
+        torch.testing.assert_close(parts.logits, x[:, -E:])
+
+
+def test_entity_power_follows_the_entity_whatever_its_slot():
+    """power_action='entity': entity e's logit sets e's share at whichever UAV serves it."""
+    env = MAISACEnv(**SMALL)
+    env.reset(seed=3)
+    core = env.core
+    E = env.config.k_targets + env.config.k_users
+    logits = torch.linspace(-1, 1, E, dtype=torch.float64)[None]
+    p, alpha = core.entity_power(logits)
+    for n in range(env.config.n_uav):
+        served = alpha[0, n].bool()
+        if served.any():
+            want = env.config.p_max_w * torch.softmax(logits[0, served], dim=0)
+            torch.testing.assert_close(p[0, n, served], want)
+        assert torch.all(p[0, n, ~served] == 0)
 
 
 # ------------------------------------------------------------------ beam_action="mr_residual"
@@ -404,3 +515,74 @@ def test_mr_residual_single_link_is_maximum_ratio_at_zero_and_worse_otherwise():
         env.reset(seed=2)
         _, _, _, _, info1 = env.step(a)
         assert info1["user_sinr"][0] < info0["user_sinr"][0]
+
+
+# ------------------------------------------------------------------ reward (20), term by term
+def _hand_slot(**overrides):
+    """Two UAVs 15 m apart (< D_0 = 20 m), one user under UAV 0, one far target nearer UAV 1;
+    one antenna, no attitude, no clutter, nearest-UAV association (scheme1), no flight."""
+    cfg = ScenarioConfig(
+        scheme="scheme1", n_uav=2, k_users=1, k_targets=1, n_antennas=1, attitude_std_deg=0.0,
+        clutter_rcs_mean_m2=0.0, episode_slots=3, **overrides,
+    )  # fmt: skip
+    env = MAISACEnv(cfg)
+    env.reset(seed=0)
+    core = env.core
+    f64 = torch.float64
+    core.uav_pos = torch.tensor([[[100.0, 100.0, 100.0], [115.0, 100.0, 100.0]]], dtype=f64)
+    core.user_pos = torch.tensor([[[100.0, 100.0, 0.0]]], dtype=f64)
+    core.target_pos = torch.tensor([[[300.0, 250.0, 0.0]]], dtype=f64)
+    core._update_slot()  # the association of these positions
+    action = np.zeros(env.action_space.shape, np.float32)  # no velocity: the UAVs stay put
+    return env, cfg, action
+
+
+def _hand_reward(cfg):
+    """Reward (20) of `_hand_slot` from the closed forms: user served by UAV 0 at full power
+    (M = 1: SINR = P beta_0 / (d^2 sigma^2)), target sensed by UAV 1 (transmitter, the nearer)
+    and UAV 0 (receiver) at full power (Gamma = P varrho^2 / sigma^2), one UAV pair closer than
+    D_0. Returns the reward and its three terms."""
+    P, noise = cfg.p_max_w, cfg.noise_w
+    gamma = P * cfg.beta0 / (100.0**2 * noise)
+    d_tx = math.dist((115.0, 100.0, 100.0), (300.0, 250.0, 0.0))
+    d_rx = math.dist((100.0, 100.0, 100.0), (300.0, 250.0, 0.0))
+    Gamma = P * cfg.kappa2 * cfg.target_rcs_m2 / (d_tx**2 * d_rx**2) / noise
+    se = math.log2(1.0 + gamma)
+    sense = (
+        cfg.f1 * min(cfg.gamma_thr / Gamma, cfg.sensing_ratio_cap) if Gamma < cfg.gamma_thr else 0.0
+    )
+    col = cfg.f_col * 1
+    return se - sense - col, se, sense, col, Gamma
+
+
+@pytest.mark.parametrize(
+    "weights",
+    [{}, {"f1": 2.0, "f_col": 3.0}, {"f1": 0.5, "f_col": 0.0, "sensing_ratio_cap": 1e6}],
+)
+def test_reward_terms_signs_and_weights_on_a_hand_built_slot(weights):
+    env, cfg, action = _hand_slot(**weights)
+    assert env.core.assoc.serving_user[0].tolist() == [0]
+    assert env.core.assoc.serving_target[0].tolist() == [1]
+    _, reward, _, _, info = env.step(action)
+    want, se, sense, col, Gamma = _hand_reward(cfg)
+    assert Gamma < cfg.gamma_thr and sense > 0  # the sensing term is active, and below the cap
+    assert info["collisions"] == 1 and info["speed_violations"] == 0
+    assert info["spectral_efficiency"] == pytest.approx(se, rel=1e-9)
+    assert info["sensing_sinr"][0] == pytest.approx(Gamma, rel=1e-9)
+    assert info["sensing_penalty"] == pytest.approx(sense, rel=1e-9)
+    assert reward == pytest.approx(want, rel=1e-9)
+    # each term with its own sign: rate adds, the sensing and collision penalties subtract
+    assert reward == pytest.approx(se - sense - col, rel=1e-9)
+
+
+def test_reward_sensing_term_is_capped_and_vanishes_above_the_threshold():
+    env, cfg, action = _hand_slot(sensing_ratio_cap=2.0)
+    _, reward, _, _, info = env.step(action)
+    want, se, _, col, Gamma = _hand_reward(cfg)
+    assert cfg.gamma_thr / Gamma > 2.0  # the cap binds: the penalty is f_1 * cap
+    assert info["sensing_penalty"] == pytest.approx(cfg.f1 * 2.0)
+    env, cfg, action = _hand_slot(gamma_thr_db=-60.0)  # now the target is well above threshold
+    _, reward, _, _, info = env.step(action)
+    want, se, sense, col, Gamma = _hand_reward(cfg)
+    assert Gamma >= cfg.gamma_thr and sense == 0.0 and info["sensing_penalty"] == 0.0
+    assert reward == pytest.approx(se - col, rel=1e-9)

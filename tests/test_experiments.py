@@ -151,7 +151,7 @@ def test_a_variant_runs_in_its_own_folder_with_its_overrides(smoke, tmp_path):
     assert not (tmp_path / "runs" / "smoke").exists()
     # the same policy seed on another action meaning: a different evaluation
     plain = json.loads((out / "runs" / "smoke" / "sac-proposed-seed0" / "eval.json").read_text())
-    assert plain["scenario"]["beam_action"] == "absolute"
+    assert plain["scenario"]["beam_action"] == "slnr"  # the default
     assert rec["mean_sum_rate_mbps"] != plain["mean_sum_rate_mbps"]
 
 

@@ -112,8 +112,9 @@ def test_values_match_the_episode(heuristic_recording):
     for k in range(cfg.k_targets):
         want = np.maximum(lin_to_db(np.array([i["sensing_sinr"][k] for i in infos])), DB_FLOOR)
         np.testing.assert_allclose(scalar(series, f"/sinr/targets/t{k}"), want)
-        # Heuristic beams are maximum-ratio on the fixed layout: gain G/M = 1 (0 dB).
-        np.testing.assert_allclose(scalar(series, f"/beam_gain/targets/t{k}"), 0.0, atol=1e-6)
+        # The default 'slnr' reading's target beam gives up array gain toward the target to
+        # suppress clutter: G/M <= 1 (0 dB), and < 1 where there is clutter to avoid.
+        assert np.all(scalar(series, f"/beam_gain/targets/t{k}") <= 1e-9)
     np.testing.assert_allclose(scalar(series, "/sinr/targets/threshold"), cfg.gamma_thr_db)
     r = np.array([i["antenna_positions"] for i in infos])  # [T, N, M]
     np.testing.assert_allclose(scalar(series, "/antennas/uav1/m0"), r[:, 1, 0])
@@ -126,7 +127,18 @@ def test_values_match_the_episode(heuristic_recording):
     assert len(series["/world/users"][SLOTS - 1]["Points3D:positions"]) == cfg.k_users
 
 
-@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
+def test_heuristic_target_beam_is_maximum_ratio_under_absolute_beams(tmp_path):
+    # The heuristic's beams are maximum ratio on the fixed layout: gain G/M = 1 (0 dB).
+    cfg = dict(episode_slots=4, k_users=5, k_targets=2, beam_action="absolute")
+    path = tmp_path / "heuristic.rrd"
+    record_episode(MAISACEnv(**cfg), "heuristic", path, seed=SEED)
+    _, series = read_rrd(path)
+    for k in range(2):
+        np.testing.assert_allclose(scalar(series, f"/beam_gain/targets/t{k}"), 0.0, atol=1e-6)
+        np.testing.assert_allclose(scalar(series, f"/beam_gain/users/u{k}"), 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
 def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     # Random beams and antenna positions: the logged gain |a^H w|^2 / M of each entity's beam
     # equals the one built from ScenarioCore.evaluate's beams and steering on the slot's state.
@@ -142,7 +154,7 @@ def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
         action = env.action_space.sample()
         _, ant, beams, logits = core.layout.split(torch.as_tensor(action[None], dtype=core.dtype))
         r = ma_positions(ant, c.d_off_m, c.d_min_m)
-        w = core.evaluate(r, core.slot_beams(r, beams), logits)["beams"][0]  # [N, E, M]
+        w = core.evaluate(r, beams, logits)["beams"][0]  # [N, E, M]
         a_u, a_t = core.steering(r)
         a = torch.cat([a_t, a_u], dim=-2)[0]
         alpha = torch.cat([core.assoc.alpha_targets, core.assoc.alpha_users], dim=-1)[0]

@@ -201,9 +201,18 @@ def test_update_matches_an_independent_rederivation():
     assert out["critic_loss"].item() == pytest.approx(loss_q.item(), rel=1e-5)
     assert out["actor_loss"].item() == pytest.approx(loss_pi.item(), rel=1e-5, abs=1e-6)
     assert out["alpha_loss"].item() == pytest.approx(loss_alpha.item(), rel=1e-5)
-    assert out["alpha"].item() == pytest.approx(1.0)
+    assert out["alpha"].item() == pytest.approx(1.0 / 2)  # alpha_init None: 1 / dim(A)
     assert out["entropy"].item() == pytest.approx(-logp.mean().item(), rel=1e-5)
     torch.testing.assert_close(agent.parameters_vector(), ref.parameters_vector())
+
+
+def test_alpha_init_defaults_to_one_over_action_dim():
+    assert SAC(3, 1, TINY).alpha == pytest.approx(1.0)  # SB3 / CleanRL's 1.0 for a 1-D action
+    assert SAC(3, 33, TINY).alpha == pytest.approx(1 / 33)
+    cfg = SACConfig(alpha_init=0.2, **_no("alpha_init"))
+    assert SAC(3, 33, cfg).alpha == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="alpha_init"):
+        SACConfig(alpha_init=0.0)
 
 
 def test_target_entropy_defaults_to_minus_action_dim():

@@ -17,6 +17,8 @@ from maisac.antenna import cos_steering, fa_positions, steering_vector
 from maisac.config import ScenarioConfig
 from maisac.sensing import (
     bistatic_gain,
+    bistatic_scene,
+    clutter_aware_beam,
     clutter_mask,
     receive_beam,
     select_receiver,
@@ -499,3 +501,98 @@ def test_full_power_mr_sensing_snr_default_scenario():
     expected = CFG.p_max_w * KAPPA2 * CFG.target_rcs_m2 * M**2 / (150.0**4 * NOISE)
     assert gamma.item() == pytest.approx(expected, rel=1e-12)
     assert 10 * math.log10(gamma.item()) == pytest.approx(23.96, abs=0.01)
+
+
+# ---------------------------------------------------------------------------- clutter-aware beam
+def _scene_and_steering(rng, N=3, K_s=2, K_c=6, M=4, hi=80):
+    uav = t64(rng.uniform([0, 0, 80], [hi, hi, 100], size=(N, 3)))
+    targets, users = t64(ground(rng, K_s, hi=hi)), t64(ground(rng, K_c, hi=hi))
+    ang = rng.uniform(-math.pi, math.pi, size=N)
+    axis = t64(np.stack([np.cos(ang), np.sin(ang), np.zeros(N)], axis=1))
+    r = t64(np.sort(rng.uniform(-0.6, 0.6, size=(N, M)), axis=-1))
+    tx = torch.arange(K_s) % N
+    rx = (tx + 1) % N
+    a_t = steering_vector(r, cos_steering(axis, uav, targets), LAMBDA)
+    a_u = steering_vector(r, cos_steering(axis, uav, users), LAMBDA)
+    return uav, targets, users, tx, rx, a_t, a_u, r, axis
+
+
+def test_clutter_aware_beam_without_clutter_is_maximum_ratio():
+    rng = np.random.default_rng(20)
+    uav, targets, users, tx, rx, a_t, a_u, *_ = _scene_and_steering(rng)
+    scene = bistatic_scene(a_t, a_u, uav, targets, users, tx, rx)
+    scene = scene._replace(mask=torch.zeros_like(scene.mask))
+    w = clutter_aware_beam(scene, t64([0.2, 0.2]), 10.0, 1.0, KAPPA2, NOISE)
+    M = a_t.shape[-1]
+    torch.testing.assert_close(w, scene.a_tx_t / math.sqrt(M))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), M=st.integers(1, 6))
+def test_clutter_aware_beam_reaches_the_closed_form_and_beats_other_beams(seed, M):
+    """At the mean clutter RCS its sensing SINR (16) is a^H D^{-1} a, and neither maximum ratio
+    nor any random unit beam does better."""
+    rng = np.random.default_rng(seed)
+    uav, targets, users, tx, rx, a_t, a_u, *_ = _scene_and_steering(rng, M=M)
+    scene = bistatic_scene(a_t, a_u, uav, targets, users, tx, rx)
+    p, mean_rcs, noise = t64([0.3, 0.1]), 1.0, NOISE * 1e4  # clutter and noise both matter
+    w = clutter_aware_beam(scene, p, 10.0, mean_rcs, KAPPA2, noise)
+    rcs = torch.full((users.shape[0],), mean_rcs, dtype=F64)
+
+    def gamma(beam):
+        g, _ = target_sensing_sinr(
+            a_t, a_u, uav, targets, users, tx, rx, beam, p, 10.0, rcs, KAPPA2, noise, scene=scene
+        )
+        return g.numpy()
+
+    best = gamma(w)
+    for s in range(2):  # the closed form, from the definitions of (14) and (16) with numpy
+        n, j = int(tx[s]), int(rx[s])
+        d = lambda a, b: np.linalg.norm(a - b)  # noqa: E731
+        g_t2 = KAPPA2 * 10.0 / (d(uav[n], targets[s]) * d(uav[j], targets[s])) ** 2
+        u = a_t[j, s].numpy() / math.sqrt(M)
+        D = noise / (p[s].item() * g_t2 * M) * np.eye(M, dtype=complex)
+        for c in np.flatnonzero(scene.mask[s].numpy()):
+            g_c2 = KAPPA2 * mean_rcs / (d(uav[n], users[c]) * d(uav[j], users[c])) ** 2
+            a_nc = a_u[n, c].numpy()
+            D += (
+                g_c2
+                * abs(np.vdot(u, a_u[j, c].numpy())) ** 2
+                / (g_t2 * M)
+                * np.outer(a_nc, a_nc.conj())
+            )
+        a = a_t[n, s].numpy()
+        assert best[s] == pytest.approx(np.real(a.conj() @ np.linalg.solve(D, a)), rel=1e-9)
+    rivals = [scene.a_tx_t / math.sqrt(M)] + [
+        torch.as_tensor(unit(crandn(rng, 2, M))) for _ in range(10)
+    ]
+    for v in rivals:
+        assert np.all(gamma(v) <= best * (1 + 1e-9))
+
+
+def test_clutter_aware_beam_gradcheck_positions():
+    rng = np.random.default_rng(21)
+    uav, targets, users, tx, rx, a_t, a_u, r, axis = _scene_and_steering(rng, M=3, hi=60)
+    noise = KAPPA2 * 10.0 / 100.0**4
+
+    def f(r):
+        a_t = steering_vector(r, cos_steering(axis, uav, targets), LAMBDA)
+        a_u = steering_vector(r, cos_steering(axis, uav, users), LAMBDA)
+        scene = bistatic_scene(a_t, a_u, uav, targets, users, tx, rx)
+        assert scene.mask.any()
+        return clutter_aware_beam(scene, t64([0.3, 0.3]), 10.0, 1.0, KAPPA2, noise)
+
+    assert torch.autograd.gradcheck(f, (r.clone().requires_grad_(),))
+
+
+def test_target_sensing_sinr_takes_a_precomputed_scene():
+    rng = np.random.default_rng(22)
+    uav, targets, users, tx, rx, a_t, a_u, *_ = _scene_and_steering(rng)
+    w = torch.as_tensor(unit(crandn(rng, 2, 4)))
+    p, rcs = t64([0.2, 0.4]), t64(rng.exponential(1.0, size=6))
+    args = (a_t, a_u, uav, targets, users, tx, rx, w, p, 10.0, rcs, KAPPA2, NOISE)
+    scene = bistatic_scene(a_t, a_u, uav, targets, users, tx, rx)
+    g0, m0 = target_sensing_sinr(*args)
+    g1, m1 = target_sensing_sinr(*args, scene=scene)
+    torch.testing.assert_close(g0, g1)
+    assert torch.equal(m0, m1) and torch.equal(m1, scene.mask)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import subprocess
@@ -394,3 +395,33 @@ def test_the_loop_runs_any_registered_learner(tmp_path, monkeypatch):
         algorithm="counting",
     )
     assert more.agent.learned == 5
+
+
+def test_periodic_evaluation_is_logged_and_changes_nothing(tmp_path):
+    """eval_every: eval_* columns at the due epochs and the last (NaN elsewhere), equal to
+    `evaluate` of the agent then; the trained parameters are bit-identical to a run without it."""
+    seen = {}
+
+    def keep(epoch, row, agent):
+        if not math.isnan(row["eval_return"]):
+            env = gym.make("Pendulum-v1")
+            seen[epoch] = evaluate(env, agent_policy(agent, env.action_space), 2, 10_000)
+
+    cfg = SACConfig(**SMALL)
+    run = RunConfig(seed=3, out_dir=str(tmp_path / "e"), eval_every=2, eval_episodes=2)
+    res = train(pendulum(), cfg, run, callback=keep)
+    plain = train(pendulum(), cfg, RunConfig(seed=3))
+    torch.testing.assert_close(res.agent.parameters_vector(), plain.agent.parameters_vector(),
+                               rtol=0, atol=0)  # fmt: skip
+    assert sorted(seen) == [2, 4, 5]
+    for row in res.metrics:
+        if row["epoch"] in seen:
+            assert row["eval_return"] == pytest.approx(seen[row["epoch"]]["mean_return"])
+            assert row["eval_s"] > 0
+        else:
+            assert math.isnan(row["eval_return"]) and row["eval_s"] == 0.0
+    with open(tmp_path / "e" / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["eval_return"] != "" for r in rows] == [False, True, False, True, True]
+    with pytest.raises(ValueError, match="eval_episodes"):
+        RunConfig(eval_every=1, eval_episodes=0)

@@ -1,4 +1,4 @@
-"""Time the association of maisac.assoc (SPEC §6, Algorithm 1).
+"""Time the association of maisac.assoc (model.md §6, Algorithm 1).
 
 Prints the median time of one re-clustering (HDBSCAN, centroids, Hungarian assignment, targets;
 `HDBSCANAssociator.recluster`) and of one per-slot association (`step` on a slot that does not

@@ -1,6 +1,6 @@
 """Reference points for every learner: the heuristic and the random policy on each scheme.
 
-Prints, for the default scenario and each scheme of SPEC §8, the mean sum rate (Mbit/s), the
+Prints, for the default scenario and each scheme of model.md §8, the mean sum rate (Mbit/s), the
 fraction of (slot, target) pairs that meet the sensing threshold, and the mean reward per slot,
 averaged over a few seeds (one full episode of T = 200 slots each).
 

@@ -1,4 +1,4 @@
-"""Link budget of the default scenario (SPEC §1), computed with maisac's own equation functions.
+"""Link budget of the default scenario (model.md §1), computed with maisac's own equation functions.
 
 Prints three numbers that fix the scale of every later result:
 
@@ -82,7 +82,7 @@ def sensing_snr(cfg: ScenarioConfig, distance_m: float, height_m: float) -> floa
 
 def main() -> None:
     cfg = ScenarioConfig()
-    print("maisac link budget, default scenario (SPEC §1)")
+    print("maisac link budget, default scenario (model.md §1)")
     print(f"  carrier {cfg.carrier_hz / 1e9:.1f} GHz, wavelength {cfg.wavelength_m:.4f} m")
     print(f"  P_max {cfg.p_max_dbm:.1f} dBm, noise {watt_to_dbm(cfg.noise_w):.1f} dBm total")
     print(f"  beta_0 {lin_to_db(cfg.beta0):.2f} dB, kappa^2 {lin_to_db(cfg.kappa2):.2f} dB")

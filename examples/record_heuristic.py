@@ -27,7 +27,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument(
         "--slots", type=int, default=None, help="slots to record (default: the whole episode, T)"
     )
-    parser.add_argument("--scheme", choices=SCHEMES, default="proposed", help="SPEC §8 scheme")
+    parser.add_argument("--scheme", choices=SCHEMES, default="proposed", help="model.md §8 scheme")
     parser.add_argument("--seed", type=int, default=0, help="reset seed (default: %(default)s)")
     parser.add_argument("--spawn", action="store_true", help="also open a Rerun viewer")
     args = parser.parse_args(argv)

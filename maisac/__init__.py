@@ -1,7 +1,8 @@
 """maisac: movable-antenna ISAC in low-altitude multi-UAV networks, a reference implementation.
 
 Implements the system model of "Movable Antenna-Enabled Integrated Sensing and Communication in
-Low-Altitude UAV Networks" (Li, Rao, Zhang, Wang), as fixed by ``SPEC.md``.
+Low-Altitude UAV Networks" (Li, Rao, Zhang, Wang), as stated in ``docs/model.md``: every equation,
+every default, Reading and departure. Docstrings cite its sections as "model.md §N".
 
 Letters used in every shape, fixed once here and never reused:
 

@@ -1,4 +1,4 @@
-"""Antenna model, paper Section II-B and SPEC §3: attitude, compensation, steering, MA positions.
+"""Antenna model, paper Section II-B and model.md §3: attitude, compensation, steering, positions.
 
 Every function is PyTorch, broadcasts over leading batch axes ``...``, follows the dtype and device
 of its inputs and is differentiable where the maths is. Letters: ``N`` UAVs, ``K`` ground
@@ -57,7 +57,7 @@ def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
 
     P = -(R v)_z,  Q = ((R l) x (R v))_z,  mu = f(P, Q) = atan2(P, Q)
     with v = (cos iota, sin iota, 0) the hovering array direction and l = e_z its rotation axis.
-    The five cases of (5) are exactly atan2 (SPEC §3); P = Q = 0 (zero attitude) gives mu = 0.
+    The five cases of (5) are exactly atan2 (model.md §3); P = Q = 0 (zero attitude) gives mu = 0.
 
     Inputs
         R : [..., 3, 3], real, attitude rotation from `rotation_matrix`
@@ -116,7 +116,7 @@ def array_axis(R: Tensor, iota: Tensor | float = 0.0, mode: str = "level") -> Te
 
 
 def cos_steering(axis: Tensor, uav_pos: Tensor, point_pos: Tensor) -> Tensor:
-    """cos of the steering angle between each UAV's array axis and each ground point (SPEC §3).
+    """cos of the steering angle between each UAV's array axis and each ground point (model.md §3).
 
     cos theta_{n,k} = u'_n . (L_k - L_n) / |L_k - L_n|
 
@@ -151,7 +151,7 @@ def steering_vector(r: Tensor, cos_theta: Tensor, wavelength: float) -> Tensor:
 def fa_positions(
     M: int, spacing: float, *, dtype: torch.dtype | None = None, device=None
 ) -> Tensor:
-    """Fixed uniform linear array centred on 0 (schemes 2 and 4; SPEC §3).
+    """Fixed uniform linear array centred on 0 (schemes 2 and 4; model.md §3).
 
     r_m = (m - (M - 1) / 2) * spacing,  m = 0 .. M-1
 
@@ -172,7 +172,7 @@ def ma_positions(action: Tensor, d_off: float, d_min: float) -> Tensor:
 
     y = sort(-D_off + (a + 1) / 2 * (2 D_off - (M - 1) D_min)),  r_m = y_m + (m - 1) D_min
 
-    so that -D_off <= r_1 < ... < r_M <= D_off and r_{m+1} - r_m >= D_min (SPEC §3). The action
+    so that -D_off <= r_1 < ... < r_M <= D_off and r_{m+1} - r_m >= D_min (model.md §3). The action
     is clamped to [-1, 1] first, so any finite input gives feasible positions.
 
     Inputs

@@ -1,4 +1,4 @@
-"""User and target association: Algorithm 1 of the paper and the nearest-UAV baseline (SPEC §6).
+"""User and target association: Algorithm 1 of the paper and the nearest-UAV baseline (model.md §6).
 
 Two associators share one interface, ``reset()`` and ``step(t, uav_pos, user_pos, target_pos)``,
 and return an `AssocResult`; `make_associator` picks one by ``cfg.uses_clustering``:
@@ -12,7 +12,7 @@ and return an `AssocResult`; `make_associator` picks one by ``cfg.uses_clusterin
 - `NearestAssociator` (schemes 1 and 2): every slot, targets and then users each to the nearest
   UAV with spare load; no clustering, F = 0.
 
-Processing order (deterministic; SPEC says only "nearest UAV with spare load"). Every
+Processing order (deterministic; the paper says only "nearest UAV with spare load"). Every
 load-capped association step is *closest pair first* (`closest_pair_first`): among the entities
 still unserved and the (entity, UAV) pairs still allowed whose UAV has spare load (fewer than xi
 entities), the pair with the smallest 3-D distance |L_n - L_k| is fixed next; exact ties go to
@@ -21,7 +21,7 @@ which order the same way and need no square root). When no cap binds this is sim
 nearest allowed UAV; when one binds, the entities farthest from a full UAV move on to their next
 nearest. The steps, in order, each starting from the loads the previous ones left:
 
-1. Targets (counted in the load first, SPEC §6): any UAV. `HDBSCANAssociator` decides them at
+1. Targets (counted in the load first, model.md §6): any UAV. `HDBSCANAssociator` decides them at
    each clustering and keeps them until the next one; `NearestAssociator` every slot.
 2. `HDBSCANAssociator` only: cluster members, each allowed only the UAVs holding its cluster;
    so a member goes to the nearest UAV of those sharing its cluster, or to the next nearest
@@ -69,7 +69,7 @@ __all__ = [
 
 # ---------------------------------------------------------------------------- Algorithm 1 parts
 def cluster_users(user_xy: np.ndarray, cfg: ScenarioConfig) -> np.ndarray:
-    r"""HDBSCAN labels of the communication users (Algorithm 1, line 4; SPEC §6).
+    r"""HDBSCAN labels of the communication users (Algorithm 1, line 4; model.md §6).
 
     scikit-learn's ``HDBSCAN(min_cluster_size, min_samples, cluster_selection_epsilon)`` with the
     config's values (2, 2 and 10 % of the area side = 50 m by default). Label -1 is noise, which
@@ -208,7 +208,7 @@ def assign_clusters(uav_pos: np.ndarray, centroids: np.ndarray) -> np.ndarray:
 def closest_pair_first(
     dist: torch.Tensor, allowed: torch.Tensor, load: torch.Tensor, xi: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    r"""Nearest-UAV association under the load cap xi, closest pair first (SPEC §6).
+    r"""Nearest-UAV association under the load cap xi, closest pair first (model.md §6).
 
     Repeatedly fixes the allowed (entity k, UAV n) pair of smallest ``dist`` among unserved
     entities and UAVs with ``load < xi``; exact ties go to the lower k, then the lower n. An
@@ -268,7 +268,7 @@ def closest_pair_first(
 def guidance_forces(
     uav_pos: torch.Tensor, centroid_of_uav: torch.Tensor, cfg: ScenarioConfig
 ) -> torch.Tensor:
-    r"""Guidance force of each UAV: pull to its cluster, push from close UAVs (SPEC §6).
+    r"""Guidance force of each UAV: pull to its cluster, push from close UAVs (model.md §6).
 
     .. math::
         F_n = P_{xy}\Big[ \frac{\mu_{u(n)} - L_n}{\|\mu_{u(n)} - L_n\|}
@@ -276,7 +276,7 @@ def guidance_forces(
                 \frac{L_n - L_m}{\|L_n - L_m\|} \Big(\frac{D_{rep}}{\|L_n - L_m\|}\Big)^2 \Big]
 
     P_xy keeps x and y and sets z to 0, so F_z = 0. The attraction is the (x, y) part of the 3-D
-    unit vector from L_n to the centroid (at z = 0). This is a choice: SPEC's "unit(mu - L_n)
+    unit vector from L_n to the centroid (at z = 0). This is a choice: the plain "unit(mu - L_n)
     projected on x,y" reads either way; projecting after normalising keeps its length at most 1
     and makes it shrink smoothly to 0 as the UAV comes over its centroid, where the horizontal
     direction is undefined. A UAV without a cluster (NaN centroid) has no attraction. The
@@ -324,7 +324,7 @@ def guidance_forces(
 # ---------------------------------------------------------------------------- result
 @dataclass(frozen=True)
 class AssocResult:
-    """Association of one slot, for a batch of B environments (SPEC §6, 17j).
+    """Association of one slot, for a batch of B environments (model.md §6, 17j).
 
     Float fields have the dtype of the input positions, all fields their device.
     """
@@ -543,7 +543,7 @@ class HDBSCANAssociator:
 
 
 class NearestAssociator:
-    """Nearest-UAV association of schemes 1 and 2 (SPEC §6): every slot, no clustering, F = 0.
+    """Nearest-UAV association of schemes 1 and 2 (model.md §6): every slot, no clustering, F = 0.
 
     Targets and then users, each to the nearest UAV with spare load (closest pair first, see the
     module docstring). Same interface as `HDBSCANAssociator`; the clustering fields of the result
@@ -594,5 +594,5 @@ class NearestAssociator:
 
 
 def make_associator(cfg: ScenarioConfig) -> HDBSCANAssociator | NearestAssociator:
-    """The associator of ``cfg.scheme`` (SPEC §8): HDBSCAN if it clusters, else nearest."""
+    """The associator of ``cfg.scheme`` (model.md §8): HDBSCAN if it clusters, else nearest."""
     return HDBSCANAssociator(cfg) if cfg.uses_clustering else NearestAssociator(cfg)

@@ -1,4 +1,4 @@
-"""Communication model, paper Section II-C and SPEC §4: LoS channel, SINR, rate, power split.
+"""Communication model, paper Section II-C and model.md §4: LoS channel, SINR, rate, power split.
 
 PyTorch, batched over leading axes ``...``, dtype/device generic and differentiable in beams,
 power and antenna positions. Letters: ``N`` UAVs, ``K`` ground entities, ``M`` antennas.
@@ -73,14 +73,14 @@ def channel(
 
 
 def comm_sinr(h: Tensor, w: Tensor, power: Tensor, assoc: Tensor, noise: float) -> Tensor:
-    """Downlink SINR of every communication user, eqs. (10)-(12), SPEC §4 Reading of h_{m,k}.
+    """Downlink SINR of every communication user, eqs. (10)-(12), model.md §4 Reading of h_{m,k}.
 
     gamma_k = sum_n alpha_{n,k} |h_{n,k}^H w_{n,k}|^2 p_{n,k} / (I_k + sigma_c^2)
     I_k = sum_{(n',l) != (n,k), alpha_{n',l} = 1} |h_{n',k}^H w_{n',l}|^2 p_{n',l}
 
     Every active beam other than user k's own reaches k through k's own channel h_{n',k}: the
     intra-UAV term (n' = n) and the inter-UAV term (n' != n) of (11). The paper prints h_{m,l}
-    in the inter-UAV term; the physical channel to user k is h_{m,k} (SPEC §4 Reading).
+    in the inter-UAV term; the physical channel to user k is h_{m,k} (model.md §4 Reading).
 
     Inputs
         h : [..., N, K, M], complex, channels (eq. 7)
@@ -114,11 +114,11 @@ def rate(sinr: Tensor, bandwidth: float) -> Tensor:
 
 
 def split_power(logits: Tensor, assoc: Tensor, p_max: float) -> Tensor:
-    """Each UAV's power budget split over the entities it serves, eq. (8), (17a), SPEC §4.
+    """Each UAV's power budget split over the entities it serves, eq. (8), (17a), model.md §4.
 
     p_{n,k} = P_max * softmax_{k : alpha_{n,k} = 1}(logits_{n,k}),  0 where alpha_{n,k} = 0
 
-    One budget per UAV, shared by its communication and sensing beams (SPEC §4 Reading), so a
+    One budget per UAV, shared by its communication and sensing beams (model.md §4 Reading), so a
     UAV that serves anything radiates exactly P_max and one that serves nothing radiates 0.
 
     Inputs

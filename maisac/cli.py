@@ -300,7 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser(
         "reproduce",
         help="run what one of the paper's figures needs and draw it (fig2 ... fig7)",
-        description="Run the training and evaluation runs that figure FIG needs (SPEC §9), in "
+        description="Run the training and evaluation runs that figure FIG needs (model.md §9), in "
         "parallel processes, skipping runs already finished in OUT and resuming interrupted "
         "ones; write FIG.csv (one row per run), FIG.json (configs, seeds, versions), curves or "
         "trajectories where the figure has them, and FIG.png drawn from those files only.",
@@ -360,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scheme",
         choices=("proposed", "scheme1", "scheme2", "scheme3", "scheme4"),
-        help="scheme of SPEC §8 (default: the scenario's, 'proposed')",
+        help="scheme of model.md §8 (default: the scenario's, 'proposed')",
     )
     p.add_argument(
         "--scenario",

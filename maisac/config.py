@@ -1,4 +1,4 @@
-"""Scenario configuration: the defaults of SPEC §1 (paper Table I plus the Readings), validated.
+"""Scenario configuration: the defaults of model.md §1 (paper Table I plus the Readings), validated.
 
 `ScenarioConfig` is an immutable, typed dataclass. Every field is in SI units unless its name says
 otherwise (``_dbm``, ``_db``, ``_deg``). Values that follow from the fields (wavelength, beta_0,
@@ -6,7 +6,7 @@ kappa^2, watts, noise power, the load cap xi, the HDBSCAN epsilon in metres) are
 they can never disagree with the fields.
 
 A config that cannot be met is refused at construction with a ``ValueError`` that names the field
-and the rule it broke (SPEC §1, last paragraph).
+and the rule it broke (model.md §1, last paragraph).
 
 Unit conversions live here and nowhere else: `db_to_lin`, `lin_to_db`, `dbm_to_watt`,
 `watt_to_dbm`.
@@ -28,7 +28,7 @@ SPEED_OF_LIGHT = 3.0e8
 """Speed of light, m/s, rounded as Table I rounds it (lambda = c / 2.4 GHz = 0.125 m exactly)."""
 
 SCHEMES = ("proposed", "scheme1", "scheme2", "scheme3", "scheme4")
-"""The five schemes of SPEC §8 (paper Section IV)."""
+"""The five schemes of model.md §8 (paper Section IV)."""
 
 USER_LAYOUTS = ("hotspots", "uniform")
 
@@ -84,7 +84,7 @@ _STR_FIELDS = {"scheme", "user_layout", "array_compensation", "beam_action", "po
 
 @dataclass(frozen=True)
 class ScenarioConfig:
-    """The scenario of SPEC §1: geometry, radio, mobility, association and reward settings.
+    """The scenario of model.md §1: geometry, radio, mobility, association and reward settings.
 
     Build with keyword arguments (``ScenarioConfig(n_antennas=8)``), change one field with
     ``cfg.replace(k_users=12)``, and save/load with ``to_dict``/``from_dict`` or
@@ -105,13 +105,13 @@ class ScenarioConfig:
     d0_m: float = 20.0
     """D_0, minimum UAV separation (17h) (Reading)."""
     scheme: str = "proposed"
-    """One of SCHEMES (SPEC §8): array type, association and trajectory."""
+    """One of SCHEMES (model.md §8): array type, association and trajectory."""
     circle_radius_m: float = 150.0
     """Radius of the fixed circular trajectory of schemes 3 and 4, about the area centre."""
     circle_height_m: float = 100.0
     """Altitude of the fixed circular trajectory of schemes 3 and 4."""
     guidance_gain: float = 0.5
-    """g, weight of the clustering guidance F_n in the flight map (SPEC §7)."""
+    """g, weight of the clustering guidance F_n in the flight map (model.md §7)."""
 
     # --- radio (Table I; Readings: noise total, beta_0, kappa^2) ---
     p_max_dbm: float = 30.0
@@ -154,14 +154,14 @@ class ScenarioConfig:
     default, beyond the paper): the action has no beam entries; each user gets its UAV's
     signal-to-leakage-and-noise beam (`channel.slnr_beams`) and each target the transmit beam
     that maximises its sensing SINR against the expected clutter (`sensing.clutter_aware_beam`),
-    so the agent flies, places antennas and splits power. 'absolute' (the paper's action, SPEC
-    §7): 2M reals per service slot are the beam, normalised to unit norm. 'mr_residual': the beam
-    is the maximum-ratio beam toward the slot's entity plus the 2M reals / sqrt(M), normalised.
-    See `ScenarioCore.service_beams`."""
+    so the agent flies, places antennas and splits power. 'absolute' (the paper's action): 2M
+    reals per service slot are the beam, normalised to unit norm. 'mr_residual': the beam is the
+    maximum-ratio beam toward the slot's entity plus the 2M reals / sqrt(M), normalised. See
+    `ScenarioCore.service_beams` and model.md §7, §10."""
     power_action: str = "entity"
     """Where the power logits of (19) live, one of `POWER_ACTIONS`. 'entity' (the default,
-    beyond the paper): one logit per ground entity, used by whichever UAV serves it. 'slot' (SPEC
-    §7): one logit per service slot of each UAV, slot i being the UAV's i-th served entity, so a
+    beyond the paper): one logit per ground entity, used by whichever UAV serves it. 'slot' (the
+    paper's action): one logit per service slot of each UAV, slot i being its i-th entity, so a
     logit's entity changes whenever the association does. Either way each UAV's P_max is split by
     a softmax over the entities it serves. See `ScenarioCore.entity_power`."""
 
@@ -195,7 +195,7 @@ class ScenarioConfig:
     hdbscan_epsilon_frac: float = 0.1
     """HDBSCAN cluster_selection_epsilon as a fraction of the area side (Section IV: ~10 %)."""
     repulsion_range_factor: float = 4.0
-    """D_rep = factor * D_0, range of the guidance repulsion between UAVs (SPEC §6)."""
+    """D_rep = factor * D_0, range of the guidance repulsion between UAVs (model.md §6)."""
 
     # --- reward (eq. 20; Readings) ---
     f1: float = 1.0
@@ -381,7 +381,7 @@ class ScenarioConfig:
 
     @property
     def repulsion_range_m(self) -> float:
-        """D_rep = repulsion_range_factor * D_0 (SPEC §6)."""
+        """D_rep = repulsion_range_factor * D_0 (model.md §6)."""
         return self.repulsion_range_factor * self.d0_m
 
     @property

@@ -1,4 +1,4 @@
-"""The paper's decision process (eqs. 18-20, SPEC §7-8) as Gymnasium environments.
+"""The paper's decision process (eqs. 18-20, model.md §7-8) as Gymnasium environments.
 
 `MAISACEnv` is one scenario (a `gymnasium.Env`, registered as ``maisac/MAISAC-v0``);
 `MAISACVectorEnv` steps B independent copies with one set of tensor operations (a
@@ -250,7 +250,7 @@ class ScenarioCore:
 
     # ------------------------------------------------------------------ dynamics
     def _circle(self, t: int, B: int) -> Tensor:
-        """Fixed circular trajectory of schemes 3 and 4 at slot t: [B, N, 3] (SPEC §8)."""
+        """Fixed circular trajectory of schemes 3 and 4 at slot t: [B, N, 3] (model.md §8)."""
         cfg = self.cfg
         n = torch.arange(cfg.n_uav, dtype=torch.float64)
         omega = cfg.v_max_m / cfg.circle_radius_m if cfg.circle_radius_m > 0 else 0.0
@@ -273,7 +273,7 @@ class ScenarioCore:
         return torch.stack([s * torch.cos(h), s * torch.sin(h)], dim=-1)
 
     def _move_ground(self) -> None:
-        """One slot (1 s) of straight motion, reflected at the area edge (SPEC §1)."""
+        """One slot (1 s) of straight motion, reflected at the area edge (model.md §1)."""
         A = self.cfg.area_m
         Ks = self.cfg.k_targets
         pos = torch.cat([self.target_pos[..., :2], self.user_pos[..., :2]], dim=-2)
@@ -372,7 +372,7 @@ class ScenarioCore:
     ) -> tuple[Tensor, Tensor]:
         """The unit beams of the slot by ``cfg.beam_action`` (eq. 19, docs/model.md).
 
-        'absolute' (SPEC's reading): slot i's 2M action reals are the beam of the UAV's i-th
+        'absolute' (the paper's action): slot i's 2M action reals are the beam of the UAV's i-th
         entity; 'mr_residual': the maximum-ratio beam toward that entity plus the reals / sqrt(M)
         (`mr_slot_beams`); both normalised to unit norm. 'slnr': no beam in the action; users get
         the SLNR beam of their UAV (`channel.slnr_beams`) and targets the clutter-aware transmit
@@ -698,14 +698,14 @@ _DOC_TABLE = """
 
 
 class MAISACEnv(gym.Env):
-    """Multi-UAV movable-antenna ISAC: one centralised agent (paper Section III-B, SPEC §7).
+    """Multi-UAV movable-antenna ISAC: one centralised agent (paper Section III-B, model.md §7).
 
     ## Description
 
     N UAVs with (movable or fixed) linear arrays serve K_c moving users and sense K_s moving
     targets bistatically. Each slot the agent sets every UAV's velocity, antenna positions, one
     beam and power logit per service slot; association comes from HDBSCAN (Algorithm 1) or the
-    nearest UAV, by scheme (SPEC §8).
+    nearest UAV, by scheme (model.md §8).
     """
 
     __doc__ = (__doc__ or "") + _DOC_TABLE

@@ -1,4 +1,4 @@
-"""The paper's experiments (Section IV, SPEC §9): one command per figure, raw numbers, plots.
+"""The paper's experiments (Section IV, model.md §9): one command per figure, raw numbers, plots.
 
 ``maisac reproduce FIG --profile {smoke,quick,paper} --seeds 0 1 2`` runs what figure FIG needs,
 each run in its own folder named by its parameters under ``OUT/runs/``, in parallel processes
@@ -134,7 +134,7 @@ def _default_value(param: str) -> Any:
 
 
 def figure_runs(fig: str, seeds: Iterable[int]) -> list[RunSpec]:
-    """The runs figure ``fig`` needs (SPEC §9), shared names across figures."""
+    """The runs figure ``fig`` needs (model.md §9), shared names across figures."""
     if fig not in FIGURES:
         raise ValueError(f"figure: must be one of {sorted(FIGURES)}, got {fig!r}")
     runs: list[RunSpec] = []

@@ -1,4 +1,4 @@
-"""Rerun recordings of one episode of `MAISACEnv` (SPEC §7; issue 4's "see what happens").
+"""Rerun recordings of one episode of `MAISACEnv` (model.md §7; issue 4's "see what happens").
 
 `record_episode` runs one episode of a single environment under a policy and logs it to a
 ``.rrd`` file through its own `rerun.RecordingStream` (never the global one, so recordings made in

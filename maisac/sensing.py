@@ -1,4 +1,4 @@
-"""Bistatic sensing model, paper Section II-D and SPEC §5: gain, channel, clutter, SINR, receiver.
+"""Bistatic sensing model, paper Section II-D and model.md §5: gain, channel, clutter, SINR, beams.
 
 One UAV n (the target's associated UAV) transmits a sensing beam, another UAV j receives the echo
 with u = a_{j,ks} / |a_{j,ks}|; users inside the bistatic ellipsoid through the target scatter
@@ -48,7 +48,7 @@ def bistatic_gain(d_tx: Tensor, d_rx: Tensor, rcs: Tensor | float, kappa2: float
 
 
 def sensing_channel(gain: Tensor, a_rx: Tensor, a_tx: Tensor) -> Tensor:
-    """Bistatic channel matrix through one scatterer, eq. (14), SPEC §5 Reading.
+    """Bistatic channel matrix through one scatterer, eq. (14), model.md §5 Reading.
 
     H = varrho a_{j,k} a_{n,k}^H   (receiver j's steering times transmitter n's, conj.-transposed)
 
@@ -77,7 +77,7 @@ def receive_beam(a_rx: Tensor) -> Tensor:
 
 
 def clutter_mask(tx_pos: Tensor, rx_pos: Tensor, target_pos: Tensor, user_pos: Tensor) -> Tensor:
-    """Users inside the bistatic ellipsoid through the target (SPEC §5).
+    """Users inside the bistatic ellipsoid through the target (model.md §5).
 
     c is clutter  <=>  |L_tx - L_c| + |L_c - L_rx| <= |L_tx - L_t| + |L_t - L_rx|
 
@@ -107,7 +107,7 @@ def sensing_sinr(
     power: Tensor,
     noise: float,
 ) -> Tensor:
-    """Sensing SINR of one target, eq. (16), SPEC §5.
+    """Sensing SINR of one target, eq. (16), model.md §5.
 
     Gamma = p |u^H H w|^2 / (sum_{c in clutter} p |u^H H_c w|^2 + sigma_s^2)
 
@@ -174,7 +174,7 @@ def bistatic_scene(
     rx: Tensor,
 ) -> BistaticScene:
     """Pick, for every target, its transmitter's and receiver's steering vectors and distances
-    toward the target and every user, and the target's clutter users (SPEC §5 geometry).
+    toward the target and every user, and the target's clutter users (model.md §5 geometry).
 
     Inputs
         a_t : [..., N, K_s, M], complex, every UAV's steering vector toward every target
@@ -221,7 +221,7 @@ def target_sensing_sinr(
     noise: float,
     scene: BistaticScene | None = None,
 ) -> tuple[Tensor, Tensor]:
-    """Sensing SINR of every target from the scene, eqs. (14)-(16), SPEC §5.
+    """Sensing SINR of every target from the scene, eqs. (14)-(16), model.md §5.
 
     For target s with transmitter n = tx_s and receiver j = rx_s: H_s = varrho_s a_{j,s} a_{n,s}^H,
     u_s = a_{j,s} / |a_{j,s}|, clutter H_c = varrho_c a_{j,c} a_{n,c}^H for the users c inside the
@@ -311,7 +311,7 @@ def select_receiver(
     cluster_load: Tensor,
     shared: Tensor,
 ) -> Tensor:
-    """Receiver UAV j != n of each target's bistatic pair (Section II-D, SPEC §5).
+    """Receiver UAV j != n of each target's bistatic pair (Section II-D, model.md §5).
 
     If some UAVs other than n share a cluster with another UAV, j is the one of them closest to
     the target; otherwise j is the UAV other than n whose assigned cluster has the fewest users,

@@ -535,9 +535,12 @@ class Progress:
         rate_mbps = row.get("mean_sum_rate_mbps")
         if isinstance(rate_mbps, float) and not math.isnan(rate_mbps):
             parts.append(f"rate {rate_mbps:.4g} Mbit/s")
-        sens = row.get("sensing_all_ok_frac")
+        sens = row.get("sensing_ok_frac")
         if isinstance(sens, float) and not math.isnan(sens):
             parts.append(f"sensing {100 * sens:.0f}%")
+        ev = row.get("eval_return")
+        if isinstance(ev, float) and not math.isnan(ev):
+            parts.append(f"eval {ev:.4g}")
         alpha = row.get("alpha")
         if isinstance(alpha, float) and not math.isnan(alpha):
             parts.append(f"alpha {alpha:.3g}")

@@ -1,5 +1,5 @@
-"""Antenna model (SPEC §3): eq. (4) rotation, eq. (5) compensation, array axis, eq. (6) steering,
-fixed and movable antenna positions.
+"""Antenna model (model.md §3): eq. (4) rotation, eq. (5) compensation, array axis, eq. (6)
+steering, fixed and movable antenna positions.
 
 References are independent of maisac: scipy's `Rotation`, the paper's printed matrix and its
 five-case f(P, Q) transcribed by hand, numpy for the steering phases.
@@ -54,7 +54,7 @@ def paper_eq4(phi, psi, vs):
 
 
 def paper_f(P, Q):
-    """The five cases of eq. (5), transcribed (P = Q = 0: no rotation, SPEC §3)."""
+    """The five cases of eq. (5), transcribed (P = Q = 0: no rotation, model.md §3)."""
     if Q > 0:
         return math.atan(P / Q)
     if Q < 0:
@@ -414,7 +414,7 @@ def test_level_compensation_is_the_ground_projection_of_R_v(roll, pitch, yaw, io
 
 
 def test_default_compensation_is_level():
-    """SPEC §3 (revised 2026-12-15): the default reading is the ground projection of R v."""
+    """model.md §3 (revised 2026-12-15): the default reading is the ground projection of R v."""
     R = rotation_matrix(t64(0.05), t64(-0.04), t64(0.02))
     torch.testing.assert_close(array_axis(R, 0.3), array_axis(R, 0.3, mode="level"))
     assert not torch.allclose(array_axis(R, 0.3), array_axis(R, 0.3, mode="body_normal"))

@@ -1,5 +1,5 @@
 """Tests of maisac.assoc: Algorithm 1 (HDBSCAN, Hungarian, secondary coverage, guidance) and the
-nearest-UAV association (SPEC §6)."""
+nearest-UAV association (model.md §6)."""
 
 from __future__ import annotations
 
@@ -131,7 +131,9 @@ def np_sq_dist(uav: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 def reference_assoc(uav, users, targets, labels, uav_cluster, xi, serving_target=None):
-    """SPEC §6 per-slot association of one environment, as plain loops. Returns (users, targets).
+    """model.md §6 per-slot association of one environment, as plain loops.
+
+    Returns (users, targets).
 
     ``serving_target`` given: targets are kept (HDBSCAN between clusterings); else re-decided.
     With ``labels`` all -1 this is the nearest-UAV association.
@@ -167,7 +169,7 @@ def reference_assoc(uav, users, targets, labels, uav_cluster, xi, serving_target
 def test_every_entity_has_one_uav_and_no_uav_exceeds_xi(
     n_uav, k_users, k_targets, kind, tight, seed
 ):
-    """Any layout and size: one UAV per entity, loads <= xi, and the SPEC §6 rules (reference)."""
+    """Any layout and size: one UAV per entity, loads <= xi, and the model.md §6 rules."""
     k_all = k_users + k_targets
     max_load = max(1, math.ceil(k_all / n_uav)) if tight else None  # tight: caps bind
     cfg = make_cfg(n_uav, k_users, k_targets, max_load, recluster_slots=2)

@@ -1,8 +1,8 @@
-"""Communication model (SPEC §4): distance, eq. (7) channel, eqs. (10)-(12) SINR, eq. (13) rate,
+"""Communication model (model.md §4): distance, eq. (7) channel, eqs. (10)-(12) SINR, eq. (13) rate,
 and the per-UAV power split of eq. (8) / (17a).
 
 The SINR reference is a plain Python loop over users and beams written from eqs. (10)-(12) with
-SPEC's h_{m,k} reading of the inter-UAV term; channels in the hand cases are built with numpy.
+the h_{m,k} Reading (model.md §4) of the inter-UAV term; hand-case channels are built with numpy.
 """
 
 import math
@@ -43,7 +43,7 @@ def random_assoc(rng, N, K):
 
 
 def loop_sinr(h, w, p, alpha, noise):
-    """Eqs. (10)-(12) for one scene, h/w [N, K, M], p/alpha [N, K]; SPEC's h_{m,k} in (11)."""
+    """Eqs. (10)-(12) for one scene, h/w [N, K, M], p/alpha [N, K]; the h_{m,k} Reading in (11)."""
     N, K, _ = h.shape
     gamma = []
     for k in range(K):
@@ -168,7 +168,7 @@ def test_comm_sinr_against_loop(N, K, M):
 
 
 def test_comm_sinr_inter_uav_term_uses_users_own_channel():
-    # Two UAVs, one user each. UAV 1's beam to user 1 reaches user 0 through h_{1,0} (SPEC §4).
+    # Two UAVs, one user each. UAV 1's beam to user 1 reaches user 0 through h_{1,0} (model.md §4).
     # With h_{1,0} = 0 user 0 sees no interference at all, whatever h_{1,1} is (paper's typo
     # h_{m,l} would give interference |h_{1,1}^H w_{1,1}|^2 p).
     h = torch.tensor([[[1.0 + 0j], [0.0]], [[0.0], [3.0]]], dtype=C128)  # [N, K, M=1]

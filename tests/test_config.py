@@ -1,6 +1,6 @@
-"""ScenarioConfig: SPEC §1 defaults, derived values, refusals, round trips.
+"""ScenarioConfig: model.md §1 defaults, derived values, refusals, round trips.
 
-Expected numbers are written out from SPEC §1 (and paper Table I), not read back from the code.
+Expected numbers are written out from model.md §1 (and paper Table I), not read back from the code.
 """
 
 import dataclasses
@@ -19,7 +19,7 @@ from maisac.config import (
     watt_to_dbm,
 )
 
-# ---------------------------------------------------------------------------- defaults (SPEC §1)
+# ------------------------------------------------------------------------ defaults (model.md §1)
 
 SPEC_DEFAULTS = {
     "area_m": 500.0,
@@ -72,7 +72,7 @@ def test_default_field_matches_spec(name, expected):
 def test_derived_defaults_match_spec():
     cfg = ScenarioConfig()
     assert cfg.wavelength_m == pytest.approx(0.125, rel=1e-12)
-    # beta_0 = (lambda / 4 pi)^2 = -40.05 dB (SPEC §1).
+    # beta_0 = (lambda / 4 pi)^2 = -40.05 dB (model.md §1).
     assert cfg.beta0 == pytest.approx((0.125 / (4 * math.pi)) ** 2, rel=1e-12)
     assert 10 * math.log10(cfg.beta0) == pytest.approx(-40.05, abs=0.005)
     # kappa^2 = lambda^2 / (4 pi)^3, the bistatic radar equation's constant.
@@ -161,12 +161,12 @@ def test_config_is_frozen():
         cfg.n_uav = 5
 
 
-# ---------------------------------------------------------------------------- refusals (SPEC §1)
+# ------------------------------------------------------------------------ refusals (model.md §1)
 
 NAN, INF = float("nan"), float("inf")
 
 REFUSALS = [
-    # the rules SPEC §1 lists
+    # the rules model.md §1 lists
     ({"n_antennas": 22}, "d_min_m"),  # 21 * 0.0625 = 1.3125 > 2 * 0.625
     ({"d_off_m": 0.09}, "d_min_m"),  # 3 * 0.0625 = 0.1875 > 0.18
     ({"z_min_m": 100.0, "z_max_m": 90.0}, "z_max_m"),
@@ -357,13 +357,13 @@ def test_beam_action_is_validated():
 
 def test_power_action_is_validated():
     assert ScenarioConfig().power_action == "entity"
-    assert ScenarioConfig(power_action="slot").power_action == "slot"  # SPEC §7
+    assert ScenarioConfig(power_action="slot").power_action == "slot"  # model.md §7
     with pytest.raises(ValueError, match="power_action"):
         ScenarioConfig(power_action="uav")
 
 
 def test_array_compensation_reading_is_validated():
-    assert ScenarioConfig().array_compensation == "level"  # SPEC §3, revised 2026-12-15
+    assert ScenarioConfig().array_compensation == "level"  # model.md §3, revised 2026-12-15
     assert ScenarioConfig(array_compensation="body_normal").array_compensation == "body_normal"
     with pytest.raises(ValueError, match="array_compensation"):
         ScenarioConfig(array_compensation="gimbal")

@@ -1,4 +1,4 @@
-"""Bistatic sensing model (SPEC §5): eq. (14) gain and channel, the clutter ellipsoid, eq. (16)
+"""Bistatic sensing model (model.md §5): eq. (14) gain and channel, the clutter ellipsoid, eq. (16)
 sensing SINR, the scene-level SINR of every target, and the receiver-UAV rule.
 
 References: closed forms written out by hand, numpy for the matrices, and a plain Python loop over
@@ -330,8 +330,8 @@ def test_target_sensing_sinr_finite_and_non_negative(seed, N, K_c):
 
 
 def ref_receiver(tx, uav, target, load, shared):
-    """SPEC §5 in plain Python: a sharing UAV other than tx (closest), else fewest users, ties to
-    the closest."""
+    """model.md §5 in plain Python: a sharing UAV other than tx (closest), else fewest users,
+    ties to the closest."""
     others = [j for j in range(len(uav)) if j != tx]
     dist = {j: math.dist(uav[j], target) for j in others}
     sharing = [j for j in others if shared[j]]

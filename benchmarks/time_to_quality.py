@@ -1,0 +1,127 @@
+"""Time to quality: the evaluation return of training runs against wall time, with the heuristic
+and the random policy as horizontal lines, and the time at which the seeds' mean first passes the
+heuristic.
+
+Reads the periodic evaluations (the eval_* columns that ``maisac train --eval-every N`` writes)
+of several run folders of one configuration (typically seeds 0, 1, 2), evaluates the heuristic
+and the random policy of the runs' own scenario (the same reading) on the same episodes (seeds
+eval_seed + i), and draws the mean and the spread (min to max) over the runs. The x axis is
+training wall time (wall_time_s: collection, updates and checkpoints, not the evaluations).
+
+    maisac train --profile quick --seed 0 --out runs/q0    # and 1, 2
+    python benchmarks/time_to_quality.py runs/q0 runs/q1 runs/q2 --out docs/figures/ttq.png
+
+Writes the PNG and a JSON beside it (the curves, the reference returns, the crossing time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from maisac.train import evaluate, make_env  # noqa: E402
+
+
+def read_curve(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(epochs, wall time s, eval return) of the evaluated epochs of one run folder."""
+    path = run / "metrics.csv"
+    if not path.is_file():
+        raise SystemExit(f"{run}: no metrics.csv (is it a run folder?)")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("eval_return")]
+    if not rows:
+        raise SystemExit(f"{path}: no eval_return values (train with --eval-every N)")
+    epochs = np.array([int(r["epoch"]) for r in rows])
+    wall = np.array([float(r["wall_time_s"]) for r in rows])
+    ret = np.array([float(r["eval_return"]) for r in rows])
+    return epochs, wall, ret
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("runs", nargs="+", type=Path, help="run folders of one configuration")
+    p.add_argument("--out", type=Path, required=True, help="PNG to write (JSON beside it)")
+    p.add_argument("--title", default=None, help="figure title")
+    args = p.parse_args(argv)
+
+    runs = [json.loads((r / "run.json").read_text(encoding="utf-8")) for r in args.runs]
+    specs = {json.dumps(r["env"], sort_keys=True) for r in runs}
+    if len(specs) != 1:
+        raise SystemExit("the runs have different environments; give runs of one configuration")
+    episodes = {r["run"].get("eval_episodes", 5) for r in runs}
+    eval_seed = {r["run"].get("eval_seed", 10_000) for r in runs}
+    if len(episodes) != 1 or len(eval_seed) != 1:
+        raise SystemExit("the runs were evaluated on different episodes")
+    n_ep, seed = episodes.pop(), eval_seed.pop()
+    curves = [read_curve(r) for r in args.runs]
+    common = min(len(c[0]) for c in curves)
+    epochs = curves[0][0][:common]
+    if any(not np.array_equal(c[0][:common], epochs) for c in curves):
+        raise SystemExit("the runs were evaluated at different epochs")
+    wall = np.mean([c[1][:common] for c in curves], axis=0)
+    rets = np.stack([c[2][:common] for c in curves])
+    mean = rets.mean(0)
+
+    env = make_env(runs[0]["env"])
+    heur = evaluate(env, lambda obs, e: e.unwrapped.heuristic_action(), n_ep, seed)
+    env.action_space.seed(seed)
+    rand = evaluate(env, lambda obs, e: e.action_space.sample(), n_ep, seed)
+    above = np.flatnonzero(mean > heur["mean_return"])
+    cross = (
+        None
+        if above.size == 0
+        else {"epoch": int(epochs[above[0]]), "wall_s": float(wall[above[0]])}
+    )
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    ax.fill_between(wall / 60, rets.min(0), rets.max(0), alpha=0.25, label="min-max over runs")
+    ax.plot(wall / 60, mean, marker="o", ms=3, label=f"mean of {len(curves)} runs")
+    ax.axhline(heur["mean_return"], color="k", ls="--", lw=1, label="heuristic (same reading)")
+    ax.axhline(rand["mean_return"], color="gray", ls=":", lw=1, label="random")
+    if cross is not None:
+        ax.axvline(cross["wall_s"] / 60, color="C3", lw=0.8)
+        ax.annotate(
+            f"passes the heuristic\nat {cross['wall_s'] / 60:.1f} min (epoch {cross['epoch']})",
+            (cross["wall_s"] / 60, heur["mean_return"]),
+            xytext=(8, -34),
+            textcoords="offset points",
+            fontsize=8,
+        )
+    ax.set_xlabel("training wall time (min, mean over runs)")
+    ax.set_ylabel(f"evaluation return ({n_ep} episodes)")
+    ax.set_title(args.title or "time to quality", fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=120)
+    summary = {
+        "runs": [str(r) for r in args.runs],
+        "epochs": epochs.tolist(),
+        "wall_time_s_mean": wall.tolist(),
+        "eval_return": rets.tolist(),
+        "heuristic_return": heur["mean_return"],
+        "random_return": rand["mean_return"],
+        "first_above_heuristic": cross,
+    }
+    args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    print(
+        json.dumps(
+            {k: summary[k] for k in ("heuristic_return", "random_return", "first_above_heuristic")}
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -16,6 +16,7 @@ field names that say so (``p_max_dbm``, ``gamma_thr_db``) and in reports.
 """
 
 from maisac.config import ScenarioConfig
+from maisac.env import ENV_ID, MAISACEnv, MAISACVectorEnv  # importing maisac.env registers ENV_ID
 
 __version__ = "0.1.0"
-__all__ = ["ScenarioConfig", "__version__"]
+__all__ = ["ENV_ID", "MAISACEnv", "MAISACVectorEnv", "ScenarioConfig", "__version__"]

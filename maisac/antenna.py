@@ -21,6 +21,7 @@ __all__ = [
     "steering_vector",
     "fa_positions",
     "ma_positions",
+    "aperture_positions",
 ]
 
 
@@ -192,3 +193,32 @@ def ma_positions(action: Tensor, d_off: float, d_min: float) -> Tensor:
     y = torch.sort(-d_off + (a + 1.0) / 2.0 * span, dim=-1).values
     steps = torch.arange(M, dtype=action.dtype, device=action.device) * d_min
     return y + steps
+
+
+def aperture_positions(action: Tensor, M: int, d_off: float, d_min: float) -> Tensor:
+    """A uniform linear array whose spacing one action sets, within (17c) and (17d) (beyond the
+    paper: the antenna action of ``antenna_action='aperture'``, model.md §3).
+
+    d = D_min + (a + 1) / 2 (2 D_off / (M - 1) - D_min),  r_m = (m - (M - 1) / 2) d
+
+    a = -1 is the fixed half-wavelength array (`fa_positions` with spacing D_min), a = +1 spreads
+    the M antennas over the whole segment [-D_off, D_off]. The action is clamped to [-1, 1]
+    first, so any finite input gives feasible positions. One antenna (M = 1) sits at 0.
+
+    Inputs
+        action : [...], real, one per array
+        M : int, antennas
+        d_off, d_min : float, metres
+    Returns
+        r : [..., M], metres, sorted, centred on 0
+    """
+    if M < 1:
+        raise ValueError(f"M: must be >= 1, got {M}")
+    if M > 1 and (M - 1) * d_min > 2 * d_off:
+        raise ValueError(f"d_min: (M - 1) * d_min = {(M - 1) * d_min} exceeds 2 * d_off")
+    m = torch.arange(M, dtype=action.dtype, device=action.device) - (M - 1) / 2.0
+    if M == 1:
+        return torch.zeros(*action.shape, 1, dtype=action.dtype, device=action.device)
+    d_max = 2.0 * d_off / (M - 1)
+    d = d_min + (action.clamp(-1.0, 1.0) + 1.0) / 2.0 * (d_max - d_min)
+    return d.unsqueeze(-1) * m

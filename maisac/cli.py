@@ -32,6 +32,7 @@ from maisac.train import (
     evaluate,
     load_agent,
     make_env,
+    task_hyperparameters,
     train,
 )
 
@@ -94,11 +95,14 @@ def build_scenario(
     return config.replace(**overrides) if overrides else config
 
 
-def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any]):
+def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any], task: bool = True):
+    """The learner's config: its defaults < the task's (`TASK_HYPERPARAMETERS`, unless ``task``
+    is False: a resumed run's saved settings already hold them) < the profile < --hp, --epochs."""
     config_cls, _ = ALGORITHMS[args.algo]
     names = {f.name for f in fields(config_cls)}
+    hp = task_hyperparameters(args.algo, args.env) if task else {}
     # a profile's presets apply where the learner has the field (PPO has no replay buffer)
-    hp = {k: v for k, v in profile_hp.items() if k in names}
+    hp.update({k: v for k, v in profile_hp.items() if k in names})
     hp.update(parse_overrides(args.hp, "--hp"))
     if args.epochs is not None:
         hp["epochs"] = args.epochs
@@ -138,7 +142,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
     is_maisac = args.env == MAISAC_ENV_ID
     if not is_maisac and (args.scheme or args.scenario or args.set):
         raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
-    cfg = _hyperparameters(args, profile["hyperparameters"])
+    cfg = _hyperparameters(
+        args, profile["hyperparameters"], task=saved is None or bool(args.profile)
+    )
     if is_maisac:
         saved_scenario = None if saved is None else saved["env"].get("scenario")
         scenario = build_scenario(args, profile["scenario"], saved_scenario)
@@ -208,6 +214,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     results: dict[str, Any] = {"checkpoint": str(ckpt_path), "epoch": state["epoch"]}
     for name, policy in policies.items():
         results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
+    if args.mr_heuristic:
+        if env_spec["id"] != MAISAC_ENV_ID:
+            raise ValueError("--mr-heuristic applies only to the maisac environment")
+        mr_env = make_env(
+            {**env_spec, "scenario": {**env_spec["scenario"], "beam_action": "absolute"}}
+        )
+        results["heuristic_mr"] = evaluate(
+            mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
+        )
     if args.record:
         if env_spec["id"] != MAISAC_ENV_ID:
             raise ValueError("--record applies only to the maisac environment")
@@ -460,9 +475,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--heuristic",
         action="store_true",
-        help="also evaluate the environment's heuristic policy on the same episodes",
+        help="also evaluate the environment's heuristic policy on the same episodes: the run's "
+        "own reading's zero action (its beams, equal power, guidance flight)",
     )
-    e.add_argument("--random", action="store_true", help="also evaluate a uniform random policy")
+    e.add_argument(
+        "--mr-heuristic",
+        action="store_true",
+        help="also evaluate the maximum-ratio heuristic: the same scenario with "
+        "beam_action='absolute' (maisac only)",
+    )
+    e.add_argument(
+        "--random",
+        action="store_true",
+        help="also evaluate a uniform random policy (of the run's reading)",
+    )
     e.add_argument(
         "--record",
         metavar="FILE.rrd",

@@ -35,6 +35,12 @@ USER_LAYOUTS = ("hotspots", "uniform")
 BEAM_ACTIONS = ("slnr", "absolute", "mr_residual")
 """Meanings of the action's beam entries (`ScenarioConfig.beam_action`)."""
 
+ANTENNA_ACTIONS = ("fixed", "positions", "aperture")
+"""Meanings of the action's antenna entries (`ScenarioConfig.antenna_action`)."""
+
+FLIGHT_ACTIONS = ("absolute", "residual")
+"""Meanings of the action's velocity entries (`ScenarioConfig.flight_action`)."""
+
 POWER_ACTIONS = ("entity", "slot")
 """Where the action's power logits live (`ScenarioConfig.power_action`)."""
 
@@ -79,7 +85,15 @@ _INT_FIELDS = {
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
-_STR_FIELDS = {"scheme", "user_layout", "array_compensation", "beam_action", "power_action"}
+_STR_FIELDS = {
+    "scheme",
+    "user_layout",
+    "array_compensation",
+    "beam_action",
+    "power_action",
+    "flight_action",
+    "antenna_action",
+}
 
 
 @dataclass(frozen=True)
@@ -164,6 +178,29 @@ class ScenarioConfig:
     paper's action): one logit per service slot of each UAV, slot i being its i-th entity, so a
     logit's entity changes whenever the association does. Either way each UAV's P_max is split by
     a softmax over the entities it serves. See `ScenarioCore.entity_power`."""
+
+    flight_action: str = "absolute"
+    """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'absolute' (the
+    paper's action): displacement = clip_norm(V (g F_n + a), V). 'residual' (beyond the paper):
+    a corrects the heuristic's own command h (`ScenarioCore.heuristic_velocity`):
+    displacement = clip_norm(V (g F_n + h + s a), V) with s = `flight_residual_scale`, so a zero
+    action flies as the heuristic does. See model.md §7, §10."""
+    flight_residual_scale: float = 1.0
+    """s, the weight of the action's correction under ``flight_action='residual'``: 1 lets it
+    override the heuristic's command entirely, smaller values keep the flight near it."""
+    antenna_action: str = "fixed"
+    """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`. 'fixed'
+    (the default, beyond the paper): none; every array holds the lambda/2 layout, because
+    antenna positions learned by SAC lowered the return in every configuration measured
+    (model.md §10). 'positions' (the paper's action): M reals per UAV, each antenna's place
+    through `antenna.ma_positions` (17c, 17d). 'aperture': one real per UAV sets the spacing of
+    a uniform array, from the fixed lambda/2 array (-1) to the whole segment (+1),
+    `antenna.aperture_positions`. See model.md §3, §10."""
+    power_logit_scale: float = 1.0
+    """The power logits are the action's entries times this (model.md §7): with 1 (the
+    paper's action box) one UAV's shares range over a ratio of at most e^2 between two entities;
+    larger values let the agent give an entity almost nothing without pushing its action to
+    the box's edge."""
 
     # --- ground entities and mobility (Table I; Readings) ---
     k_users: int = 9
@@ -270,6 +307,21 @@ class ScenarioConfig:
             f"must be one of {BEAM_ACTIONS}",
         )
         need(
+            0 < self.flight_residual_scale <= 2,
+            "flight_residual_scale",
+            "must be in (0, 2]",
+        )
+        need(
+            self.antenna_action in ANTENNA_ACTIONS,
+            "antenna_action",
+            f"must be one of {ANTENNA_ACTIONS}",
+        )
+        need(
+            self.flight_action in FLIGHT_ACTIONS,
+            "flight_action",
+            f"must be one of {FLIGHT_ACTIONS}",
+        )
+        need(
             self.power_action in POWER_ACTIONS,
             "power_action",
             f"must be one of {POWER_ACTIONS}",
@@ -329,6 +381,7 @@ class ScenarioConfig:
         for name in ("f1", "f_col", "f2"):
             need(getattr(self, name) >= 0, name, "must be >= 0")
         need(self.sensing_ratio_cap > 0, "sensing_ratio_cap", "must be > 0")
+        need(0 < self.power_logit_scale <= 50, "power_logit_scale", "must be in (0, 50]")
 
     # ------------------------------------------------------------------ derived values
     @property

@@ -23,6 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from torch import Tensor
 
 from maisac.antenna import (
+    aperture_positions,
     array_axis,
     cos_steering,
     fa_positions,
@@ -63,7 +64,8 @@ class ActionParts(NamedTuple):
     velocity: Tensor
     """[..., N, 3] in [-1, 1]"""
     antennas: Tensor
-    """[..., N, M] in [-1, 1], through `ma_positions` (17c, 17d)"""
+    """[..., N, M] in [-1, 1], through `ma_positions` (17c, 17d), or [..., N, 1] with
+    ``antenna_action='aperture'`` (`aperture_positions`), or [..., N, 0] ('fixed')"""
     beams: Tensor | None
     """[..., N, xi, M] complex (not yet normalised), or None when the beam reading has none in the
     action (``beam_action='slnr'``)"""
@@ -92,6 +94,13 @@ class ActionLayout:
     """True: power logits per entity at the end (``power_action='entity'``), none per slot."""
     n_entities: int = 0
     """K_s + K_c, the number of entity power logits (used only with ``entity_power``)."""
+    n_antenna_reals: int | None = None
+    """Antenna entries per UAV: M (None; ``antenna_action='positions'``), 1 ('aperture') or 0
+    ('fixed')."""
+
+    @property
+    def per_antennas(self) -> int:
+        return self.n_antennas if self.n_antenna_reals is None else self.n_antenna_reals
 
     @classmethod
     def of(cls, cfg: ScenarioConfig) -> ActionLayout:
@@ -103,6 +112,7 @@ class ActionLayout:
             beam_reals=cfg.beam_action != "slnr",
             entity_power=cfg.power_action == "entity",
             n_entities=cfg.k_targets + cfg.k_users,
+            n_antenna_reals={"positions": None, "aperture": 1, "fixed": 0}[cfg.antenna_action],
         )
 
     @property
@@ -111,7 +121,7 @@ class ActionLayout:
 
     @property
     def per_uav(self) -> int:
-        return 3 + self.n_antennas + self.xi * self.per_slot
+        return 3 + self.per_antennas + self.xi * self.per_slot
 
     @property
     def size(self) -> int:
@@ -122,9 +132,10 @@ class ActionLayout:
         M, xi, N = self.n_antennas, self.xi, self.n_uav
         lead = action.shape[:-1]
         a = action[..., : N * self.per_uav].reshape(*lead, N, self.per_uav)
+        A = self.per_antennas
         vel = a[..., :3]
-        ant = a[..., 3 : 3 + M]
-        slots = a[..., 3 + M :].reshape(*lead, N, xi, self.per_slot)
+        ant = a[..., 3 : 3 + A]
+        slots = a[..., 3 + A :].reshape(*lead, N, xi, self.per_slot)
         beams = None
         if self.beam_reals:
             beams = torch.complex(slots[..., :M], slots[..., M : 2 * M])
@@ -354,13 +365,14 @@ class ScenarioCore:
         """Watts of every (UAV, entity) pair [B, N, E] and alpha [B, N, E] for the action's power
         logits: per slot [B, N, xi] (slot i's logit goes to UAV n's i-th entity) or per entity
         [B, E] (entity e's logit goes to whichever UAV serves it), by the layout. Each UAV's
-        P_max is split by a softmax over the entities it serves (`split_power`, eqs. 8, 17a)."""
+        P_max is split by a softmax of ``power_logit_scale`` times the logits over the entities
+        it serves (`split_power`, eqs. 8, 17a)."""
         alpha = self._alpha()
         if self.layout.entity_power:
             lg = logits.unsqueeze(-2).expand(*alpha.shape)
         else:
             lg = torch.gather(logits, -1, self._slot_of(alpha))
-        return split_power(lg, alpha, self.cfg.p_max_w), alpha
+        return split_power(self.cfg.power_logit_scale * lg, alpha, self.cfg.p_max_w), alpha
 
     def service_beams(
         self,
@@ -471,11 +483,15 @@ class ScenarioCore:
         return ext[..., :xi, :]
 
     def ma_or_fixed(self, ant: Tensor) -> Tensor:
-        """Antenna positions for an antenna action [B, N, M]: `ma_positions` (17c, 17d) for MA
-        schemes; FA schemes keep their fixed layout and ignore the action."""
-        if self.cfg.uses_ma:
-            return ma_positions(ant, self.cfg.d_off_m, self.cfg.d_min_m)
-        return self.r
+        """Antenna positions [B, N, M] for an antenna action: `ma_positions` (17c, 17d) of
+        [B, N, M] reals, or `aperture_positions` of [B, N, 1] (``antenna_action='aperture'``),
+        for MA schemes; FA schemes keep their fixed layout and ignore the action."""
+        cfg = self.cfg
+        if not cfg.uses_ma or cfg.antenna_action == "fixed":
+            return self.r.clone()  # the fixed layout, set at reset (a copy: info keeps it)
+        if cfg.antenna_action == "aperture":
+            return aperture_positions(ant[..., 0], cfg.n_antennas, cfg.d_off_m, cfg.d_min_m)
+        return ma_positions(ant, cfg.d_off_m, cfg.d_min_m)
 
     def slot_objective(self, out: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """The slot's part of reward (20) that beams, power and antennas control: [B] each.
@@ -513,6 +529,8 @@ class ScenarioCore:
         if cfg.fixed_trajectory:
             new = self._circle(self.t + 1, self.B)
         else:
+            if cfg.flight_action == "residual":  # the action corrects the heuristic's command
+                vel = self.heuristic_velocity() + cfg.flight_residual_scale * vel
             g = cfg.guidance_gain if cfg.guided else 0.0
             disp = cfg.v_max_m * (g * self.assoc.guidance + vel)
             n = torch.linalg.vector_norm(disp, dim=-1, keepdim=True)
@@ -580,10 +598,29 @@ class ScenarioCore:
             logits = torch.zeros(self.B, self.layout.n_entities, dtype=self.dtype)
         else:
             logits = torch.zeros(self.B, N, xi, dtype=self.dtype)
-        # Antennas: the inverse of ma_positions at the fixed-array layout.
-        span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
-        y = self.fa_r - torch.arange(M, dtype=self.dtype) * cfg.d_min_m
-        ant = (2 * (y + cfg.d_off_m) / span - 1).expand(self.B, N, -1)
+        # Antennas: the fixed-array layout (the inverse of ma_positions there is the zero
+        # action; the narrowest aperture is -1).
+        if cfg.antenna_action == "aperture":
+            ant = torch.full((self.B, N, 1), -1.0, dtype=self.dtype)
+        elif cfg.antenna_action == "fixed":
+            ant = torch.zeros(self.B, N, 0, dtype=self.dtype)
+        else:
+            span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
+            y = self.fa_r - torch.arange(M, dtype=self.dtype) * cfg.d_min_m
+            ant = (2 * (y + cfg.d_off_m) / span - 1).expand(self.B, N, -1)
+        if cfg.flight_action == "residual":  # the zero action is the heuristic's flight
+            vel = torch.zeros(self.B, N, 3, dtype=self.dtype)
+        else:
+            vel = self.heuristic_velocity()
+        act = self.layout.join(vel, ant.clamp(-1, 1), beams, logits)
+        return act.clamp(-1, 1)
+
+    def heuristic_velocity(self) -> Tensor:
+        """The heuristic's velocity command [B, N, 3] in [-1, 1]: along the clustering guidance
+        F_n (without clustering, toward the mean of the UAV's served users through the same
+        force law, `guidance_forces`) while descending (z command -1). The flight map adds
+        g F_n to it and clips the displacement to V (17i)."""
+        cfg = self.cfg
         if cfg.uses_clustering:
             F = self.assoc.guidance
         else:
@@ -594,8 +631,7 @@ class ScenarioCore:
             F = guidance_forces(self.uav_pos, mean, cfg)
         vel = F.clone()
         vel[..., 2] = -1.0
-        act = self.layout.join(vel.clamp(-1, 1), ant.clamp(-1, 1), beams, logits)
-        return act.clamp(-1, 1)
+        return vel.clamp(-1, 1)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -164,13 +164,14 @@ def _versions() -> dict[str, str]:
 
 
 def _hyperparameters(algo: str, profile: Profile):
-    from maisac.train import ALGORITHMS
+    from maisac.train import ALGORITHMS, MAISAC_ENV_ID, task_hyperparameters
 
     if algo not in ALGORITHMS:
         raise ValueError(f"algorithm: {algo!r} is not available (have {sorted(ALGORITHMS)})")
     config_cls = ALGORITHMS[algo][0]
     names = {f.name for f in fields(config_cls)}
-    hp = {k: v for k, v in profile.hyperparameters if k in names}
+    hp = task_hyperparameters(algo, MAISAC_ENV_ID)  # the task's defaults, then the profile's
+    hp.update({k: v for k, v in profile.hyperparameters if k in names})
     hp["epochs"] = profile.epochs
     return config_cls(**hp)
 

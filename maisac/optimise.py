@@ -98,7 +98,7 @@ def optimise_slot(
         else:
             n_b = M if has_beams else 0
             params = [
-                torch.randn(B, N, M, generator=gen, dtype=dtype),
+                torch.randn(ant0.shape, generator=gen, dtype=dtype),
                 torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
                 torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
                 0.5 * torch.randn(logits0.shape, generator=gen, dtype=dtype),

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -55,6 +56,8 @@ from maisac.sac import SAC, NonFiniteError, ReplayBuffer, SACConfig
 
 __all__ = [
     "ALGORITHMS",
+    "TASK_HYPERPARAMETERS",
+    "task_hyperparameters",
     "RunConfig",
     "TrainResult",
     "TrainingDiverged",
@@ -92,6 +95,22 @@ ALGORITHMS: dict[str, tuple[type, type]] = {
     "cmaes": (CMAESConfig, CMAES),
 }
 """Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
+
+TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
+    MAISAC_ENV_ID: {"gamma": 0.9},
+}
+"""Defaults a task sets for every learner whose config has the field, under a profile's and the
+user's own settings (`maisac train`, `maisac reproduce`). maisac: a discount of 0.9 instead of
+the usual 0.99, because the power split and the antenna positions decide only the slot's own
+reward: with 0.99 the critic's Q is about 100 rewards and the part those actions move is about
+1 % of it, with 0.9 about 10 % (model.md §10, the README's measurements)."""
+
+
+def task_hyperparameters(algorithm: str, env_id: str) -> dict[str, Any]:
+    """The `TASK_HYPERPARAMETERS` of ``env_id`` that ``algorithm``'s config has."""
+    config_cls, _ = ALGORITHMS[algorithm]
+    names = {f.name for f in dataclasses.fields(config_cls)}
+    return {k: v for k, v in TASK_HYPERPARAMETERS.get(env_id, {}).items() if k in names}
 
 
 # ----------------------------------------------------------------------------- settings

@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from maisac.antenna import (
     COMPENSATIONS,
+    aperture_positions,
     array_axis,
     compensation_angle,
     cos_steering,
@@ -424,3 +425,28 @@ def test_unknown_compensation_mode_is_refused():
     R = rotation_matrix(t64(0.0), t64(0.0), t64(0.0))
     with pytest.raises(ValueError, match="mode"):
         array_axis(R, 0.0, mode="gimbal")
+
+
+# ---------------------------------------------------------------------------- aperture reading
+def test_aperture_ends_are_the_fixed_array_and_the_full_segment():
+    d_off, d_min = 0.625, 0.0625
+    a = torch.tensor([-1.0, 1.0, 0.0], dtype=F64)
+    r = aperture_positions(a, 4, d_off, d_min)
+    torch.testing.assert_close(r[0], fa_positions(4, d_min, dtype=F64))
+    torch.testing.assert_close(
+        r[1], torch.tensor([-d_off, -d_off / 3, d_off / 3, d_off], dtype=F64)
+    )
+    d_mid = d_min + 0.5 * (2 * d_off / 3 - d_min)  # a = 0: halfway between the two spacings
+    np.testing.assert_allclose(np.diff(r[2].numpy()), d_mid, rtol=1e-12)
+    assert aperture_positions(torch.tensor([0.3], dtype=F64), 1, d_off, d_min).tolist() == [[0.0]]
+
+
+@settings(max_examples=80)
+@given(a=st.floats(-5, 5), M=st.integers(1, 12))
+def test_aperture_positions_always_meet_17c_and_17d(a, M):
+    d_off, d_min = 0.625, 0.0625 * 8 / max(M, 8)  # keep (M - 1) d_min <= 2 d_off
+    r = aperture_positions(torch.tensor(a, dtype=F64), M, d_off, d_min).numpy()
+    assert r.shape == (M,)
+    assert np.all(np.abs(r) <= d_off + 1e-12)
+    assert np.all(np.diff(r) >= d_min - 1e-12)
+    np.testing.assert_allclose(r.sum(), 0.0, atol=1e-12)  # centred

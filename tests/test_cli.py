@@ -146,6 +146,22 @@ def test_smoke_train_and_evaluate_on_the_maisac_environment(tmp_path, capsys):
     assert result["sac"]["steps"] == 5 and result["heuristic"]["steps"] == 5
     assert result["sac"]["mean_sum_rate_mbps"] > 0
     assert rec.exists() and result["recording"]["slots"] == 5
+    # the eval_* columns of the periodic evaluation (default every 10 epochs, and the last)
+    assert metrics[0]["eval_return"] == "" and math.isfinite(float(metrics[-1]["eval_return"]))
+
+    # --heuristic is the run's reading's zero action; --mr-heuristic the maximum-ratio one
+    args = ["evaluate", str(out), "--episodes", "2", "--heuristic", "--mr-heuristic", "--random"]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+    from maisac.train import evaluate
+
+    for name, beams in (("heuristic", "slnr"), ("heuristic_mr", "absolute")):
+        env = MAISACEnv(ScenarioConfig.from_dict({**scenario, "beam_action": beams}))
+        want = evaluate(env, lambda obs, e: e.heuristic_action(), 2, 10_000)
+        assert result[name]["mean_return"] == pytest.approx(want["mean_return"])
+    assert result["random"]["steps"] == 10
 
 
 def test_scheme_and_set_reach_the_scenario(tmp_path, capsys):

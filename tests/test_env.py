@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -42,7 +44,12 @@ def rollout(env, policy, seed, slots=None):
 # ------------------------------------------------------------------ Gymnasium API
 @pytest.mark.parametrize(
     "readings",
-    [{}, {"beam_action": "absolute", "power_action": "slot"}, {"power_action": "slot"}],
+    [
+        {},
+        {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"},
+        {"power_action": "slot", "antenna_action": "aperture", "flight_action": "residual"},
+        {"scheme": "scheme2"},
+    ],
 )
 def test_check_env_passes_without_warnings(readings):
     env = MAISACEnv(**SMALL, **readings)
@@ -191,12 +198,28 @@ def _clutter_aware_loop(cfg, uav, targets, users, a_t, a_u, tx, rx, p_t):
     return w
 
 
-@pytest.mark.parametrize("power_action", ["entity", "slot"])
-@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
-def test_info_agrees_with_physics_called_directly(beam_action, power_action):
+READINGS = [
+    (beam, power, "positions")
+    for beam in ("slnr", "absolute", "mr_residual")
+    for power in ("entity", "slot")
+] + [
+    ("slnr", "entity", "aperture"),
+    ("absolute", "slot", "aperture"),
+    ("slnr", "entity", "fixed"),
+    ("mr_residual", "slot", "fixed"),
+]
+
+
+@pytest.mark.parametrize("beam_action, power_action, antenna_action", READINGS)
+def test_info_agrees_with_physics_called_directly(beam_action, power_action, antenna_action):
     """Recompute one slot from the state with the physics functions and a plain loop that parses
-    the action and builds every beam by hand, for every beam and power reading."""
-    cfg = ScenarioConfig(beam_action=beam_action, power_action=power_action, **SMALL)
+    the action and builds every beam by hand, for every beam, power and antenna reading."""
+    cfg = ScenarioConfig(
+        beam_action=beam_action,
+        power_action=power_action,
+        antenna_action=antenna_action,
+        **SMALL,
+    )
     env = MAISACEnv(cfg)
     env.reset(seed=5)
     for _ in range(3):
@@ -214,11 +237,18 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action):
     Ks, E = cfg.k_targets, cfg.k_targets + cfg.k_users
     reals = 0 if beam_action == "slnr" else 2 * M
     per_slot = reals + (1 if power_action == "slot" else 0)
-    per_uav = 3 + M + xi * per_slot
+    n_ant = {"positions": M, "aperture": 1, "fixed": 0}[antenna_action]
+    per_uav = 3 + n_ant + xi * per_slot
     assert env.action_space.shape == (N * per_uav + (E if power_action == "entity" else 0),)
     flat = torch.as_tensor(a, dtype=torch.float64)
     A = flat[: N * per_uav].reshape(N, per_uav)
-    r = ma_positions(A[:, 3 : 3 + M], cfg.d_off_m, cfg.d_min_m)
+    if antenna_action == "positions":
+        r = ma_positions(A[:, 3 : 3 + M], cfg.d_off_m, cfg.d_min_m)
+    elif antenna_action == "fixed":  # the lambda/2 layout, whatever the action
+        r = (torch.arange(M, dtype=torch.float64) - (M - 1) / 2).expand(N, M) * cfg.d_min_m
+    else:  # one spacing per UAV: d = D_min + (a + 1) / 2 (2 D_off / (M - 1) - D_min)
+        d = cfg.d_min_m + (A[:, 3] + 1) / 2 * (2 * cfg.d_off_m / (M - 1) - cfg.d_min_m)
+        r = d[:, None] * (torch.arange(M, dtype=torch.float64) - (M - 1) / 2)
     from maisac.antenna import cos_steering, steering_vector
 
     a_t = steering_vector(r, cos_steering(axis, uav, targets), cfg.wavelength_m)
@@ -230,7 +260,7 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action):
     for n in range(N):
         served = [e for e in range(E) if alpha[n, e] == 1]
         for i, e in enumerate(served):
-            block = A[n, 3 + M + i * per_slot : 3 + M + (i + 1) * per_slot]
+            block = A[n, 3 + n_ant + i * per_slot : 3 + n_ant + (i + 1) * per_slot]
             if reals:
                 v = torch.complex(block[:M], block[M : 2 * M])
                 if beam_action == "mr_residual":  # MR toward entity e, plus the action / sqrt(M)
@@ -280,7 +310,7 @@ def _first_step(env, action):
 
 def test_fa_schemes_ignore_antenna_action():
     for scheme in ("scheme2", "scheme4"):
-        env = MAISACEnv(scheme=scheme, **SMALL)
+        env = MAISACEnv(scheme=scheme, antenna_action="positions", **SMALL)
         lay = env.core.layout
         a1 = np.zeros(lay.size, np.float32)
         a2 = a1.copy()
@@ -294,7 +324,7 @@ def test_fa_schemes_ignore_antenna_action():
 
 
 def test_ma_scheme_uses_antenna_action():
-    env = MAISACEnv(scheme="proposed", **SMALL)
+    env = MAISACEnv(scheme="proposed", antenna_action="positions", **SMALL)
     lay = env.core.layout
     a = np.zeros(lay.size, np.float32)
     _uav_blocks(a, lay)[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
@@ -399,10 +429,16 @@ def test_heuristic_beats_random_on_sum_rate(beam_action, factor):
     assert h > factor * r
 
 
-@pytest.mark.parametrize("power_action", ["entity", "slot"])
-@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
-def test_heuristic_action_is_in_bounds_and_fixed_positions(beam_action, power_action):
-    env = MAISACEnv(beam_action=beam_action, power_action=power_action, **SMALL)
+@pytest.mark.parametrize("beam_action, power_action, antenna_action", READINGS)
+def test_heuristic_action_is_in_bounds_and_fixed_positions(
+    beam_action, power_action, antenna_action
+):
+    env = MAISACEnv(
+        beam_action=beam_action,
+        power_action=power_action,
+        antenna_action=antenna_action,
+        **SMALL,
+    )
     env.reset(seed=0)
     a = env.heuristic_action()
     assert env.action_space.contains(a)
@@ -431,18 +467,20 @@ def test_heuristic_beam_is_maximum_ratio(beam_action):
     np.testing.assert_allclose(info["user_sinr"][0], want.item(), rtol=1e-9)
 
 
-@pytest.mark.parametrize("power_action", ["entity", "slot"])
-@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
-def test_action_layout_split_join_round_trip(beam_action, power_action):
-    cfg = ScenarioConfig(beam_action=beam_action, power_action=power_action)
+@pytest.mark.parametrize("beam_action, power_action, antenna_action", READINGS)
+def test_action_layout_split_join_round_trip(beam_action, power_action, antenna_action):
+    cfg = ScenarioConfig(
+        beam_action=beam_action, power_action=power_action, antenna_action=antenna_action
+    )
     lay = ActionLayout.of(cfg)
     N, M, xi, E = cfg.n_uav, cfg.n_antennas, cfg.xi, cfg.k_targets + cfg.k_users
     beams = 0 if beam_action == "slnr" else 2 * M
     slot_logits = 1 if power_action == "slot" else 0
-    assert lay.size == N * (3 + M + xi * (beams + slot_logits)) + (E - E * slot_logits)
+    n_ant = {"positions": M, "aperture": 1, "fixed": 0}[antenna_action]
+    assert lay.size == N * (3 + n_ant + xi * (beams + slot_logits)) + (E - E * slot_logits)
     x = torch.rand(5, lay.size, dtype=torch.float64) * 2 - 1
     parts = lay.split(x)
-    assert parts.velocity.shape == (5, N, 3) and parts.antennas.shape == (5, N, M)
+    assert parts.velocity.shape == (5, N, 3) and parts.antennas.shape == (5, N, n_ant)
     assert parts.logits.shape == ((5, N, xi) if power_action == "slot" else (5, E))
     assert parts.beams is None if beam_action == "slnr" else parts.beams.shape == (5, N, xi, M)
     torch.testing.assert_close(lay.join(*parts), x)
@@ -450,9 +488,11 @@ def test_action_layout_split_join_round_trip(beam_action, power_action):
         torch.testing.assert_close(parts.logits, x[:, -E:])
 
 
-def test_entity_power_follows_the_entity_whatever_its_slot():
-    """power_action='entity': entity e's logit sets e's share at whichever UAV serves it."""
-    env = MAISACEnv(**SMALL)
+@pytest.mark.parametrize("scale", [1.0, 3.0])
+def test_entity_power_follows_the_entity_whatever_its_slot(scale):
+    """power_action='entity': entity e's logit (times power_logit_scale) sets e's share at
+    whichever UAV serves it."""
+    env = MAISACEnv(power_logit_scale=scale, **SMALL)
     env.reset(seed=3)
     core = env.core
     E = env.config.k_targets + env.config.k_users
@@ -461,7 +501,7 @@ def test_entity_power_follows_the_entity_whatever_its_slot():
     for n in range(env.config.n_uav):
         served = alpha[0, n].bool()
         if served.any():
-            want = env.config.p_max_w * torch.softmax(logits[0, served], dim=0)
+            want = env.config.p_max_w * torch.softmax(scale * logits[0, served], dim=0)
             torch.testing.assert_close(p[0, n, served], want)
         assert torch.all(p[0, n, ~served] == 0)
 
@@ -586,3 +626,45 @@ def test_reward_sensing_term_is_capped_and_vanishes_above_the_threshold():
     want, se, sense, col, Gamma = _hand_reward(cfg)
     assert Gamma >= cfg.gamma_thr and sense == 0.0 and info["sensing_penalty"] == 0.0
     assert reward == pytest.approx(se - col, rel=1e-9)
+
+
+def test_gymnasium_module_prefix_form_registers_in_a_fresh_process():
+    """gym.make("maisac:maisac/MAISAC-v0") imports `maisac` first, which registers the id."""
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('maisac:maisac/MAISAC-v0', episode_slots=3)\n"
+        "obs, _ = env.reset(seed=0)\n"
+        "print(obs.shape[0], env.action_space.shape[0])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["385", "21"]  # the default action: 3 x 3 velocity, 12 logits
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.25])
+def test_residual_flight_zero_action_is_the_heuristic_and_corrections_add(scale):
+    """flight_action='residual': the zero action flies as the heuristic does (the heuristic's
+    velocity part is then zero), and a correction a adds V a to the heuristic's command before
+    the clip to V."""
+    runs = {}
+    for fa in ("absolute", "residual"):
+        env = MAISACEnv(flight_action=fa, **SMALL)
+        runs[fa] = rollout(env, "heuristic", 4)
+    for a, b in zip(runs["absolute"], runs["residual"], strict=True):
+        np.testing.assert_allclose(a[0]["uav"], b[0]["uav"], rtol=1e-6)
+        assert a[2] == pytest.approx(b[2], rel=1e-6)
+    env = MAISACEnv(flight_action="residual", flight_residual_scale=scale, **SMALL)
+    env.reset(seed=4)
+    core, cfg = env.core, env.config
+    lay = core.layout
+    assert np.all(_uav_blocks(env.heuristic_action(), lay)[:, :3] == 0)
+    h = core.heuristic_velocity()[0].numpy()
+    F = core.assoc.guidance[0].numpy()
+    a = np.zeros(lay.size, np.float32)
+    _uav_blocks(a, lay)[:, :3] = [0.0, 0.0, 1.0]  # at scale 1: cancel the heuristic's descent
+    before = core.uav_pos[0].numpy().copy()
+    env.step(a)
+    cmd = cfg.v_max_m * (cfg.guidance_gain * F + h + scale * np.array([0.0, 0.0, 1.0]))
+    norm = np.linalg.norm(cmd, axis=-1, keepdims=True)
+    want = cmd * np.minimum(1.0, cfg.v_max_m / norm)  # clip_norm to V (17i)
+    want[:, 2] = np.maximum(want[:, 2], cfg.z_min_m - before[:, 2])  # the altitude box (17g)
+    np.testing.assert_allclose(core.uav_pos[0].numpy() - before, want, atol=1e-9)

@@ -13,7 +13,6 @@ import rerun as rr
 import torch
 from rerun.chunk import RrdReader
 
-from maisac.antenna import ma_positions
 from maisac.config import lin_to_db
 from maisac.env import ENV_ID, MAISACEnv, MAISACVectorEnv
 from maisac.record import DB_FLOOR, record_episode
@@ -142,7 +141,9 @@ def test_heuristic_target_beam_is_maximum_ratio_under_absolute_beams(tmp_path):
 def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     # Random beams and antenna positions: the logged gain |a^H w|^2 / M of each entity's beam
     # equals the one built from ScenarioCore.evaluate's beams and steering on the slot's state.
-    cfg = dict(episode_slots=4, k_users=5, k_targets=2, beam_action=beam_action)
+    cfg = dict(
+        episode_slots=4, k_users=5, k_targets=2, beam_action=beam_action, antenna_action="positions"
+    )
     path = tmp_path / "random.rrd"
     record_episode(MAISACEnv(**cfg), "random", path, seed=SEED)
     _, series = read_rrd(path)
@@ -153,7 +154,7 @@ def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     for t in range(c.episode_slots):
         action = env.action_space.sample()
         _, ant, beams, logits = core.layout.split(torch.as_tensor(action[None], dtype=core.dtype))
-        r = ma_positions(ant, c.d_off_m, c.d_min_m)
+        r = core.ma_or_fixed(ant)
         w = core.evaluate(r, beams, logits)["beams"][0]  # [N, E, M]
         a_u, a_t = core.steering(r)
         a = torch.cat([a_t, a_u], dim=-2)[0]

@@ -179,15 +179,16 @@ class ScenarioConfig:
     logit's entity changes whenever the association does. Either way each UAV's P_max is split by
     a softmax over the entities it serves. See `ScenarioCore.entity_power`."""
 
-    flight_action: str = "absolute"
-    """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'absolute' (the
-    paper's action): displacement = clip_norm(V (g F_n + a), V). 'residual' (beyond the paper):
-    a corrects the heuristic's own command h (`ScenarioCore.heuristic_velocity`):
-    displacement = clip_norm(V (g F_n + h + s a), V) with s = `flight_residual_scale`, so a zero
-    action flies as the heuristic does. See model.md §7, §10."""
-    flight_residual_scale: float = 1.0
-    """s, the weight of the action's correction under ``flight_action='residual'``: 1 lets it
-    override the heuristic's command entirely, smaller values keep the flight near it."""
+    flight_action: str = "residual"
+    """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'residual' (the
+    default, beyond the paper): a corrects the heuristic's own command h
+    (`ScenarioCore.heuristic_velocity`): displacement = clip_norm(V (g F_n + h + s a), V) with
+    s = `flight_residual_scale`, so a zero action flies as the heuristic does. 'absolute' (the
+    paper's action): displacement = clip_norm(V (g F_n + a), V). See model.md §7, §10."""
+    flight_residual_scale: float = 0.25
+    """s, the weight of the action's correction under ``flight_action='residual'``: at 0.25 a
+    full correction moves a UAV up to 1 m per slot away from the heuristic's 4 m; 1 lets it
+    override the heuristic's command entirely (model.md §10)."""
     antenna_action: str = "fixed"
     """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`. 'fixed'
     (the default, beyond the paper): none; every array holds the lambda/2 layout, because

@@ -356,7 +356,7 @@ def test_fixed_trajectory_follows_circle_whatever_velocity():
 
 def test_no_guidance_without_clustering():
     for scheme in ("scheme1", "scheme2"):
-        env = MAISACEnv(scheme=scheme, **SMALL)
+        env = MAISACEnv(scheme=scheme, flight_action="absolute", **SMALL)
         env.reset(seed=3)
         for _ in range(5):
             assert torch.all(env.core.assoc.guidance == 0)
@@ -367,7 +367,7 @@ def test_no_guidance_without_clustering():
 
 
 def test_proposed_guidance_moves_uavs_with_zero_action():
-    env = MAISACEnv(scheme="proposed", **SMALL)
+    env = MAISACEnv(scheme="proposed", flight_action="absolute", **SMALL)
     env.reset(seed=3)
     F = env.core.assoc.guidance[0].clone()
     before = env.core.uav_pos[0].clone()
@@ -563,7 +563,7 @@ def _hand_slot(**overrides):
     one antenna, no attitude, no clutter, nearest-UAV association (scheme1), no flight."""
     cfg = ScenarioConfig(
         scheme="scheme1", n_uav=2, k_users=1, k_targets=1, n_antennas=1, attitude_std_deg=0.0,
-        clutter_rcs_mean_m2=0.0, episode_slots=3, **overrides,
+        clutter_rcs_mean_m2=0.0, episode_slots=3, flight_action="absolute", **overrides,
     )  # fmt: skip
     env = MAISACEnv(cfg)
     env.reset(seed=0)

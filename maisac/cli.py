@@ -163,7 +163,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         threads=args.threads,
         progress=not args.quiet,
         eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes,
+        eval_episodes=args.eval_episodes or (100 if is_maisac else 10),
     )
     env = make_env(env_spec)
     command = ["maisac", *sys.argv[1:]] if args.argv is None else ["maisac", *args.argv]
@@ -452,9 +452,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--eval-episodes",
         type=int,
-        default=5,
+        default=None,
         metavar="K",
-        help="episodes per periodic evaluation (default: 5)",
+        help="episodes per periodic evaluation (default: 100 on maisac, played at once in a "
+        "vector environment; 10 elsewhere)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")

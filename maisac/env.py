@@ -682,12 +682,12 @@ _DOC_TABLE = """
 
     ## Action Space (eq. 19)
 
-    ``Box(-1, 1, (size,), float32)``, laid out by `ActionLayout` (defaults: 33 entries). Per UAV:
+    ``Box(-1, 1, (size,), float32)``, laid out by `ActionLayout` (defaults: 21 entries). Per UAV:
 
     | part | size | meaning |
     |---|---|---|
-    | velocity | 3 | displacement = clip_norm(V (g F_n + a), V), then clipped to the box |
-    | antenna positions | M | `ma_positions` (17c, 17d); ignored by FA schemes |
+    | velocity | 3 | displacement = clip_norm(V (g F_n + v), V), clipped to the box (below) |
+    | antennas | M, 1 or 0 | ``antenna_action`` (below); ignored by FA schemes |
     | slot i beam | 2M | Re then Im, only with ``beam_action`` 'absolute' or 'mr_residual' |
     | slot i power logit | 1 | only with ``power_action='slot'``: the UAV's i-th entity's |
 
@@ -695,6 +695,12 @@ _DOC_TABLE = """
     (K_s + K_c, targets then users), used by whichever UAV serves it. Slot i of a UAV serves its
     i-th served entity (targets first, then users, by index). Power = P_max softmax of the logits
     over the entities a UAV serves (`split_power`).
+
+    Flight (``flight_action``): v = a ('absolute', the paper's action) or v = h + s a
+    ('residual', the default): the heuristic's command h corrected by the action, weighted by
+    s = ``flight_residual_scale``. Antennas (``antenna_action``): M positions through
+    `ma_positions` (17c, 17d; 'positions', the paper's), one spacing of a uniform array
+    (`aperture_positions`; 'aperture') or none, the lambda/2 layout ('fixed', the default).
 
     Beams (``beam_action``, `ScenarioCore.service_beams`): 'slnr' (the default, beyond the paper)
     puts none in the action: users get their UAV's signal-to-leakage-and-noise beam and targets

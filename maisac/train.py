@@ -871,6 +871,40 @@ def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
 
 
 # ----------------------------------------------------------------------------- evaluation
+def _evaluate_batched(
+    venv: Any, policy: Callable[[np.ndarray, Any], np.ndarray], seed: int
+) -> dict[str, Any]:
+    """`evaluate` on a `MAISACVectorEnv` of B copies: episode i is copy i, seeded seed + i."""
+    B = venv.num_envs
+    obs, _ = venv.reset(seed=seed)
+    venv.action_space.seed(seed)
+    returns = np.zeros(B)
+    total = EpochStats()
+    for _ in range(venv.config.episode_slots):
+        action = np.asarray(policy(np.asarray(obs, dtype=np.float32), venv))
+        obs, reward, _, truncated, info = venv.step(action.reshape(B, -1))
+        returns += reward
+        for b in range(B):
+            total.steps += 1
+            total.add_info(
+                {"sum_rate_mbps": info["sum_rate_mbps"][b], "sensing_ok": info["sensing_ok"][b]}
+            )
+        if truncated.all():
+            break
+    summary = total.summary()
+    return {
+        "episodes": B,
+        "seed": seed,
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "returns": returns.tolist(),
+        "mean_sum_rate_mbps": summary["mean_sum_rate_mbps"],
+        "sensing_ok_frac": summary["sensing_ok_frac"],
+        "sensing_all_ok_frac": summary["sensing_all_ok_frac"],
+        "steps": total.steps,
+    }
+
+
 def agent_policy(agent: Any, space: gym.spaces.Box) -> Callable[[np.ndarray, gym.Env], np.ndarray]:
     """The agent's deterministic policy tanh(mu(s)) as ``policy(obs, env) -> env action``."""
 
@@ -885,6 +919,7 @@ def evaluate(
     policy: Callable[[np.ndarray, gym.Env], np.ndarray],
     episodes: int = 10,
     seed: int = 10_000,
+    batched: bool | None = None,
 ) -> dict[str, Any]:
     """Play ``episodes`` full episodes, episode i reset with seed ``seed + i``.
 
@@ -892,9 +927,26 @@ def evaluate(
     or ``lambda obs, env: env.unwrapped.heuristic_action()``); the same ``seed`` gives every
     policy the same episodes.
 
+    ``batched`` (None: whenever ``env`` is a bare `maisac.env.MAISACEnv`) plays all episodes at
+    once in a `maisac.env.MAISACVectorEnv`, whose copy i is the episode seeded ``seed + i``, so
+    100 episodes cost about as much as a few played one by one. ``policy`` then gets observations
+    [episodes, O] and the vector environment (whose ``heuristic_action()`` and ``action_space``
+    are batched; its action space is seeded with ``seed``), and must return [episodes, A].
+    Deterministic policies give the same episodes either way (the heuristic: the same numbers;
+    a network: up to the rounding of batched matrix products).
+
     Returns mean_return, std_return, returns, mean_sum_rate_mbps, sensing_ok_frac,
     sensing_all_ok_frac, steps.
     """
+    from maisac.env import MAISACEnv, MAISACVectorEnv
+
+    if batched is None:
+        batched = type(env) is MAISACEnv
+    if batched:
+        if not isinstance(env.unwrapped, MAISACEnv):
+            raise ValueError("evaluate: batched=True needs a maisac environment")
+        venv = MAISACVectorEnv(episodes, env.unwrapped.config, dtype=env.unwrapped.core.dtype)
+        return _evaluate_batched(venv, policy, seed)
     returns = []
     total = EpochStats()
     for i in range(episodes):

@@ -425,3 +425,23 @@ def test_periodic_evaluation_is_logged_and_changes_nothing(tmp_path):
     assert [r["eval_return"] != "" for r in rows] == [False, True, False, True, True]
     with pytest.raises(ValueError, match="eval_episodes"):
         RunConfig(eval_every=1, eval_episodes=0)
+
+
+def test_batched_evaluation_plays_the_same_episodes_as_one_by_one():
+    """On a bare MAISACEnv `evaluate` plays the episodes in a vector environment: the same
+    numbers for the heuristic, the same up to float rounding for a network."""
+    from maisac.env import MAISACEnv
+
+    env = MAISACEnv(episode_slots=12, recluster_slots=4)
+    heur = lambda obs, e: e.unwrapped.heuristic_action()  # noqa: E731
+    one = evaluate(env, heur, 3, 500, batched=False)
+    many = evaluate(env, heur, 3, 500)
+    assert many["steps"] == one["steps"] == 36
+    np.testing.assert_allclose(many["returns"], one["returns"], rtol=1e-12)
+    for k in ("mean_sum_rate_mbps", "sensing_ok_frac", "sensing_all_ok_frac"):
+        assert many[k] == pytest.approx(one[k], rel=1e-12)
+    cfg = SACConfig(hidden=(16, 16), batch_size=8, buffer_size=100, learning_starts=0, epochs=1)
+    agent = train(env, cfg, RunConfig(seed=0)).agent
+    pol = agent_policy(agent, env.action_space)
+    a, b = evaluate(env, pol, 3, 500, batched=False), evaluate(env, pol, 3, 500)
+    np.testing.assert_allclose(b["returns"], a["returns"], rtol=1e-4)

@@ -5,7 +5,10 @@ power split and antenna positions of every slot replaced by `maisac.optimise.opt
 gradient ascent through the differentiable physics; prints both and their ratio.
 
     python examples/upper_reference.py results/runs/quick/sac-proposed-seed0 --slots 20
-    python examples/upper_reference.py heuristic --slots 20
+    python examples/upper_reference.py heuristic --slots 20 --search full
+
+``--search full`` lets the optimiser choose free beams and antenna positions as well as the power
+split (the run's own reading may leave it only the power split).
 """
 
 from __future__ import annotations
@@ -26,6 +29,14 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=10_000, help="episode seed (default 10000)")
     p.add_argument("--restarts", type=int, default=2)
     p.add_argument("--iters", type=int, default=100)
+    p.add_argument(
+        "--search",
+        choices=("own", "full"),
+        default="own",
+        help="own: the optimiser searches what the run's reading leaves to the action (with the "
+        "defaults, the power split only); full: free beams (beam_action='absolute') and antenna "
+        "positions as well, at the same UAV positions (default: own)",
+    )
     args = p.parse_args()
     torch.set_num_threads(1)
     if args.run == "heuristic":
@@ -38,11 +49,14 @@ def main() -> None:
         act = agent_policy(agent, env.action_space)
         policy, name = (lambda obs: act(obs, env)), state["meta"]["algorithm"]
     settings = OptimiserSettings(restarts=args.restarts, iters=args.iters)
-    res = upper_reference(config, policy, args.seed, settings, slots=args.slots)
+    search = None
+    if args.search == "full":
+        search = config.replace(beam_action="absolute", antenna_action="positions")
+    res = upper_reference(config, policy, args.seed, settings, slots=args.slots, search=search)
     pol, opt = res["policy_sum_rate_mbps"].mean(), res["optimised_sum_rate_mbps"].mean()
     ok_p, ok_o = res["policy_sensing_ok"].mean(), res["optimised_sensing_ok"].mean()
     rew_p, rew_o = res["policy_reward"].mean(), res["optimised_reward"].mean()
-    print(f"{args.slots} slots, seed {args.seed}, scheme {config.scheme}")
+    print(f"{args.slots} slots, seed {args.seed}, scheme {config.scheme}, search {args.search}")
     print(f"  {name:<10} sum rate {pol:8.1f} Mbit/s, sensing met {ok_p:.0%}, reward {rew_p:7.2f}")
     print(f"  optimised  sum rate {opt:8.1f} Mbit/s, sensing met {ok_o:.0%}, reward {rew_o:7.2f}")
     print(f"  ratio optimised / {name}: sum rate {opt / pol:.2f}x")

@@ -132,6 +132,7 @@ def upper_reference(
     seed: int,
     settings: OptimiserSettings = OptimiserSettings(),
     slots: int | None = None,
+    search=None,
 ) -> dict[str, np.ndarray]:
     """Run `policy` for one episode, then replay its flight with optimised beams/power/antennas.
 
@@ -141,18 +142,35 @@ def upper_reference(
         seed : episode seed (both runs use it)
         settings : `OptimiserSettings`
         slots : stop after this many slots (default: the whole episode)
+        search : the `ScenarioConfig` whose action the optimiser searches at the policy's flight
+            (default: ``config``, whose reading may leave only the power split to search: with
+            ``beam_action="slnr"`` and ``antenna_action="fixed"``). It may differ from
+            ``config`` only in ``beam_action``, ``power_action`` and ``antenna_action``, for
+            example ``config.replace(beam_action="absolute", antenna_action="positions")``: free
+            beams and antenna positions at the same UAV positions. The replayed UAV positions
+            are checked against the policy's, slot by slot.
     Returns
         dict of per-slot arrays: ``policy_reward``, ``policy_sum_rate_mbps``,
         ``policy_sensing_ok``, ``optimised_reward``, ``optimised_sum_rate_mbps``,
         ``optimised_sensing_ok``, ``heuristic_objective`` and ``optimised_objective``
         (se - sensing penalty of the heuristic and of the optimised beams at the same slot).
     """
+    search = config if search is None else search
+    free = {"beam_action", "power_action", "antenna_action"}
+    differ = sorted(k for k, v in config.to_dict().items() if search.to_dict()[k] != v)
+    if set(differ) - free:
+        raise ValueError(
+            f"search: may differ from config only in {sorted(free)}, differs in "
+            f"{sorted(set(differ) - free)}"
+        )
     env = MAISACEnv(config)
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
     T = slots or env.config.episode_slots
     actions, pol = [], {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
+    positions = []
     for _ in range(T):
+        positions.append(env.core.uav_pos.clone())
         if policy == "heuristic":
             a = env.heuristic_action()
         elif policy == "random":
@@ -169,11 +187,15 @@ def upper_reference(
         if trunc:
             break
 
+    own_layout = env.core.layout
+    env = MAISACEnv(search)
     env.reset(seed=seed)
     core = env.core
     out = {"reward": [], "sum_rate_mbps": [], "sensing_ok": [], "heur": [], "opt": []}
-    for a in actions:
-        vel, _, _, _ = core.layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
+    for t, a in enumerate(actions):
+        if not torch.allclose(core.uav_pos, positions[t]):
+            raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
+        vel, _, _, _ = own_layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
         heur = core.heuristic_action()
         _, ant, beams, logits = core.layout.split(heur)
         se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))

@@ -64,3 +64,20 @@ def test_optimised_action_is_a_valid_action(beam_action):
 def test_bad_policy_is_refused():
     with pytest.raises(ValueError, match="policy"):
         upper_reference(ScenarioConfig(episode_slots=5), "greedy", 0, FAST, slots=1)
+
+
+def test_full_search_at_the_default_readings_flight():
+    """search= frees the beams and antennas at the policy's own flight (default readings: SLNR
+    beams, fixed arrays, residual flight); the replay keeps the flight (checked inside) and the
+    free search, started from the heuristic of its own reading, never ends below it."""
+    cfg = ScenarioConfig(episode_slots=20)
+    search = cfg.replace(beam_action="absolute", antenna_action="positions")
+    res = upper_reference(cfg, "heuristic", 5, FAST, slots=3, search=search)
+    assert np.all(res["optimised_objective"] >= res["heuristic_objective"] - 1e-9)
+    assert np.all(np.isfinite(res["optimised_reward"]))
+
+
+def test_search_may_not_change_the_scenario():
+    cfg = ScenarioConfig(episode_slots=5)
+    with pytest.raises(ValueError, match="search.*k_users"):
+        upper_reference(cfg, "heuristic", 0, FAST, slots=1, search=cfg.replace(k_users=6))

@@ -1,0 +1,112 @@
+"""Learning curves of several run folders, side by side: the training-episode return (mean over
+blocks of epochs) and the periodic evaluation return (the eval_* columns of metrics.csv) against
+the epoch.
+
+Used for the long runs of the README (three times the quick length, the paper's 1200 epochs):
+
+    python benchmarks/learning_curves.py "seed 0=runs/q0-300" "seed 1=runs/q1-300" \\
+        --block 10 --hline "heuristic=1429.0" --out docs/figures/long.png
+
+Each run is LABEL=FOLDER. ``--hline LABEL=VALUE`` draws a horizontal reference line on the
+evaluation panel (for example the heuristic's return on the same evaluation episodes; give it in
+the label which episodes). Writes the PNG and a JSON beside it with the block means and the
+evaluations, so every number in the figure can be read back.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def read_run(folder: Path) -> dict[str, list[float]]:
+    """Epochs, training returns and (epoch, eval return) pairs of one run folder."""
+    path = folder / "metrics.csv"
+    if not path.is_file():
+        raise SystemExit(f"{folder}: no metrics.csv (is it a run folder?)")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise SystemExit(f"{folder}: metrics.csv has no rows yet")
+    return {
+        "epoch": [int(r["epoch"]) for r in rows],
+        "return": [float(r["cumulative_reward"]) for r in rows],
+        "eval_epoch": [int(r["epoch"]) for r in rows if r.get("eval_return")],
+        "eval_return": [float(r["eval_return"]) for r in rows if r.get("eval_return")],
+    }
+
+
+def block_means(epochs: list[int], values: list[float], block: int) -> tuple[list[float], list]:
+    """Mean of ``values`` over consecutive blocks of ``block`` epochs (the last may be shorter)."""
+    e, v = np.asarray(epochs), np.asarray(values)
+    centres, means = [], []
+    for start in range(0, len(e), block):
+        centres.append(float(e[start : start + block].mean()))
+        means.append(float(v[start : start + block].mean()))
+    return centres, means
+
+
+def _pair(text: str, what: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise SystemExit(f"{what}: expected LABEL=VALUE, got {text!r}")
+    label, value = text.rsplit("=", 1)
+    return label, value
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("runs", nargs="+", help="LABEL=FOLDER, one per run")
+    p.add_argument("--out", type=Path, required=True, help="PNG to write (JSON beside it)")
+    p.add_argument("--block", type=int, default=10, help="epochs per block of training returns")
+    p.add_argument("--hline", action="append", default=[], help="LABEL=VALUE reference line")
+    p.add_argument("--title", default=None)
+    args = p.parse_args()
+    if args.block < 1:
+        raise SystemExit(f"--block: must be >= 1, got {args.block}")
+
+    fig, (ax_t, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
+    summary: dict[str, dict] = {"block": args.block, "runs": {}, "lines": {}}
+    for spec in args.runs:
+        label, folder = _pair(spec, "run")
+        run = read_run(Path(folder))
+        centres, means = block_means(run["epoch"], run["return"], args.block)
+        ax_t.plot(centres, means, marker=".", label=label)
+        if run["eval_epoch"]:
+            ax_e.plot(run["eval_epoch"], run["eval_return"], marker=".", label=label)
+        summary["runs"][label] = {
+            "folder": folder,
+            "epochs": run["epoch"][-1],
+            "block_centres": centres,
+            "block_mean_return": means,
+            "eval_epoch": run["eval_epoch"],
+            "eval_return": run["eval_return"],
+        }
+    for spec in args.hline:
+        label, value = _pair(spec, "--hline")
+        ax_e.axhline(float(value), ls="--", color="grey", lw=1)
+        ax_e.annotate(label, (ax_e.get_xlim()[0], float(value)), fontsize=8, va="bottom")
+        summary["lines"][label] = float(value)
+    ax_t.set(xlabel="epoch", ylabel=f"training-episode return (mean of {args.block} epochs)")
+    ax_e.set(xlabel="epoch", ylabel="evaluation return per episode")
+    for ax in (ax_t, ax_e):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    if args.title:
+        fig.suptitle(args.title)
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=110)
+    args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2))
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()

@@ -155,15 +155,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
         label = args.env.replace("/", "-")
     name = f"{label}-{args.algo}-{args.profile or 'paper'}-seed{args.seed}"
     out = args.out or str(Path("runs") / name)
+    # Run settings: given now, else the resumed run's own, else the defaults.
+    saved_run = {} if saved is None else saved.get("run", {})
+    defaults = {
+        "checkpoint_every": 10,
+        "threads": 1,
+        "eval_every": 10,
+        "eval_episodes": 100 if is_maisac else 10,
+    }
+    chosen = {
+        k: getattr(args, k) if getattr(args, k) is not None else saved_run.get(k, v)
+        for k, v in defaults.items()
+    }
     run = RunConfig(
-        seed=args.seed,
-        out_dir=out,
-        checkpoint_every=args.checkpoint_every,
-        device=args.device,
-        threads=args.threads,
-        progress=not args.quiet,
-        eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes or (100 if is_maisac else 10),
+        seed=args.seed, out_dir=out, device=args.device, progress=not args.quiet, **chosen
     )
     env = make_env(env_spec)
     command = ["maisac", *sys.argv[1:]] if args.argv is None else ["maisac", *args.argv]
@@ -428,26 +433,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint-every",
         type=int,
-        default=10,
+        default=None,
         metavar="N",
-        help="write the checkpoint every N epochs and after the last (default: 10)",
+        help="write the checkpoint every N epochs and after the last (default: 10; on --resume "
+        "the run's own)",
     )
     p.add_argument(
         "--threads",
         type=int,
-        default=1,
+        default=None,
         help="torch CPU threads (default: 1, the fastest at these network sizes on a shared "
-        "CPU, see benchmarks/bench_sac.py; resume with the same number for bit-identical "
-        "results)",
+        "CPU, see benchmarks/bench_sac.py; on --resume the run's own, which keeps the results "
+        "bit-identical)",
     )
     p.add_argument(
         "--eval-every",
         type=int,
-        default=10,
+        default=None,
         metavar="N",
         help="evaluate the deterministic policy every N epochs and after the last, on "
         "--eval-episodes episodes seeded 10000+i (the eval_* columns of metrics.csv; it draws "
-        "no training randomness); 0: never (default: 10)",
+        "no training randomness); 0: never (default: 10; on --resume the run's own)",
     )
     p.add_argument(
         "--eval-episodes",
@@ -455,7 +461,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="K",
         help="episodes per periodic evaluation (default: 100 on maisac, played at once in a "
-        "vector environment; 10 elsewhere)",
+        "vector environment; 10 elsewhere; on --resume the run's own, so that the eval_* "
+        "columns keep one meaning)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")

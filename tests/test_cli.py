@@ -78,6 +78,32 @@ def test_resume_through_the_cli_extends_a_run(tmp_path, capsys):
     assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
 
 
+def test_resume_keeps_the_runs_own_run_settings(tmp_path, monkeypatch):
+    """A resume without options keeps the run's evaluation, checkpoint and thread settings (so
+    the eval_* columns keep one meaning and the results stay bit-identical); an option given
+    now wins."""
+    import maisac.cli as cli
+
+    seen = []
+    real_train = cli.train
+
+    def spy(env, cfg, run, **kw):
+        seen.append(run)
+        return real_train(env, cfg, run, **kw)
+
+    monkeypatch.setattr(cli, "train", spy)
+    out = str(tmp_path / "run")
+    first = ["train", *PENDULUM_SMOKE, "--out", out, "--quiet", "--eval-every", "1"]
+    first += ["--eval-episodes", "2", "--checkpoint-every", "1", "--threads", "2"]
+    assert main(first) == 0
+    assert main(["train", "--out", out, "--resume", "--epochs", "3", "--quiet"]) == 0
+    assert (
+        main(["train", "--out", out, "--resume", "--epochs", "4", "--quiet", "--threads", "1"]) == 0
+    )
+    kept = [(r.eval_every, r.eval_episodes, r.checkpoint_every, r.threads) for r in seen]
+    assert kept == [(1, 2, 1, 2), (1, 2, 1, 2), (1, 2, 1, 1)]
+
+
 def test_resume_takes_the_runs_own_settings(tmp_path, capsys):
     """`--out DIR --resume` alone continues a run made with non-default options (scenario,
     algorithm, seed, hyperparameters); an option that contradicts the checkpoint is named."""

@@ -85,9 +85,11 @@ PROFILES: dict[str, Profile] = {
     ),
     # Minutes per run on a 2-core CPU: 30 episodes of the default scenario. CMA-ES gets 10
     # candidates per generation (3 generations) instead of cma's default 40 (not one generation).
-    "quick": Profile(epochs=30, eval_episodes=3, hyperparameters=(("popsize", 10),)),
+    # 100 evaluation episodes (played at once, seconds): one episode's return ranges over
+    # thousands with its random layout, so fewer cannot rank policies (README, Training).
+    "quick": Profile(epochs=30, eval_episodes=100, hyperparameters=(("popsize", 10),)),
     # The paper: 1200 epochs (hours per run on a CPU).
-    "paper": Profile(epochs=1200, eval_episodes=10),
+    "paper": Profile(epochs=1200, eval_episodes=100),
 }
 
 
@@ -284,7 +286,7 @@ def run_one(
     )
     out = _run_root(Path(root), profile_name, _variant_name(s_over, hp_over)) / spec.name
     done = out / "eval.json"
-    if done.exists():
+    if _is_done(out, profile.eval_episodes):
         return json.loads(done.read_text(encoding="utf-8"))
     out.mkdir(parents=True, exist_ok=True)
     scenario = spec.scenario(profile)
@@ -335,6 +337,19 @@ def run_one(
     return record
 
 
+def _is_done(run_dir: Path, episodes: int) -> bool:
+    """Whether a run folder holds a finished run: an ``eval.json`` of ``episodes`` episodes. One of
+    another size (an older profile's) is not: `run_one` then evaluates the run again from its
+    checkpoint, without training it again."""
+    path = run_dir / "eval.json"
+    if not path.exists():
+        return False
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))["episodes"] == episodes
+    except (ValueError, KeyError):
+        return False
+
+
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -375,7 +390,8 @@ def reproduce(
     root.mkdir(parents=True, exist_ok=True)
     runs = _run_root(root, profile, variant)
     jobs = jobs or os.cpu_count() or 1
-    todo = [s for s in specs if not (runs / s.name / "eval.json").exists()]
+    episodes = PROFILES[profile].eval_episodes
+    todo = [s for s in specs if not _is_done(runs / s.name, episodes)]
     extra = (scenario, hyperparameters)
     _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
     t0 = time.perf_counter()

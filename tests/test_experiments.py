@@ -101,6 +101,31 @@ def test_interrupted_reproduce_resumes_without_redoing_finished_runs(smoke, capf
             assert p.stat().st_mtime_ns == mtime, p
 
 
+def test_a_new_evaluation_size_reevaluates_without_retraining(smoke, capfd):
+    """A finished run evaluated on another number of episodes (an older profile's) is evaluated
+    again from its checkpoint: its training is not repeated, its numbers are those of the new
+    size, and runs already of that size are left alone."""
+    import maisac.experiments as ex
+
+    out, _ = smoke
+    runs = out / "runs" / "smoke"
+    victim = runs / "sac-proposed-seed1" / "eval.json"
+    old = json.loads(victim.read_text())
+    old["episodes"] = 7
+    victim.write_text(json.dumps(old))
+    ckpt = runs / "sac-proposed-seed1" / "checkpoint.pt"
+    ckpt_bytes = ckpt.read_bytes()
+    other = runs / "sac-proposed-seed0" / "eval.json"
+    other_mtime = other.stat().st_mtime_ns
+    reproduce("fig4", "smoke", [0, 1], out, jobs=1)
+    assert "2 runs, 1 already done" in capfd.readouterr().err
+    new = json.loads(victim.read_text())
+    assert new["episodes"] == ex.PROFILES["smoke"].eval_episodes
+    assert new["mean_sum_rate_mbps"] == pytest.approx(old["mean_sum_rate_mbps"])
+    assert ckpt.read_bytes() == ckpt_bytes  # not trained again
+    assert other.stat().st_mtime_ns == other_mtime
+
+
 def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):
     out, _ = smoke
     paths = reproduce("fig7", "smoke", [0, 1], tmp_path, jobs=2)

@@ -68,18 +68,27 @@ def main() -> None:
     p.add_argument("--block", type=int, default=10, help="epochs per block of training returns")
     p.add_argument("--hline", action="append", default=[], help="LABEL=VALUE reference line")
     p.add_argument("--title", default=None)
+    p.add_argument(
+        "--train-only",
+        action="store_true",
+        help="draw the training returns only (for runs whose periodic evaluations changed size)",
+    )
     args = p.parse_args()
     if args.block < 1:
         raise SystemExit(f"--block: must be >= 1, got {args.block}")
 
-    fig, (ax_t, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
+    if args.train_only:
+        fig, ax_t = plt.subplots(1, 1, figsize=(7, 4.5))
+        ax_e = None
+    else:
+        fig, (ax_t, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
     summary: dict[str, dict] = {"block": args.block, "runs": {}, "lines": {}}
     for spec in args.runs:
         label, folder = _pair(spec, "run")
         run = read_run(Path(folder))
         centres, means = block_means(run["epoch"], run["return"], args.block)
         ax_t.plot(centres, means, marker=".", label=label)
-        if run["eval_epoch"]:
+        if ax_e is not None and run["eval_epoch"]:
             ax_e.plot(run["eval_epoch"], run["eval_return"], marker=".", label=label)
         summary["runs"][label] = {
             "folder": folder,
@@ -91,12 +100,14 @@ def main() -> None:
         }
     for spec in args.hline:
         label, value = _pair(spec, "--hline")
-        ax_e.axhline(float(value), ls="--", color="grey", lw=1)
-        ax_e.annotate(label, (ax_e.get_xlim()[0], float(value)), fontsize=8, va="bottom")
+        ax = ax_t if ax_e is None else ax_e
+        ax.axhline(float(value), ls="--", color="grey", lw=1)
+        ax.annotate(label, (ax.get_xlim()[0], float(value)), fontsize=8, va="bottom")
         summary["lines"][label] = float(value)
     ax_t.set(xlabel="epoch", ylabel=f"training-episode return (mean of {args.block} epochs)")
-    ax_e.set(xlabel="epoch", ylabel="evaluation return per episode")
-    for ax in (ax_t, ax_e):
+    if ax_e is not None:
+        ax_e.set(xlabel="epoch", ylabel="evaluation return per episode")
+    for ax in (ax_t,) if ax_e is None else (ax_t, ax_e):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     if args.title:

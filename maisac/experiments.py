@@ -505,6 +505,20 @@ def _band(ax, x, ys, label):
         ax.fill_between(x, m - sd, m + sd, alpha=0.2)
 
 
+def reading_label(scenario: dict[str, Any]) -> str:
+    """The action reading of a scenario (model.md §7, §10) in a few words, for figure titles:
+    beams, power, flight and antennas, e.g. ``"beams slnr, power entity, flight residual x0.25,
+    antennas fixed"``. Fields missing from an older record fall back to today's defaults."""
+    cfg = ScenarioConfig().to_dict() | dict(scenario)
+    flight = cfg["flight_action"]
+    if flight == "residual":
+        flight += f" x{cfg['flight_residual_scale']:g}"
+    return (
+        f"beams {cfg['beam_action']}, power {cfg['power_action']}, flight {flight}, "
+        f"antennas {cfg['antenna_action']}"
+    )
+
+
 def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     """Draw ``root/FIG.png`` from ``root/FIG*.csv`` only (mean over seeds, +-1 s.d. band/bars)."""
     import matplotlib
@@ -571,7 +585,14 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     first = _read_csv(root / f"{fig}.csv")[0]
     profile = first["profile"] + (f", {first['variant']}" if first.get("variant") else "")
     title = FIGURES[fig].split(":")[0]
-    ax.set_title(f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)})", fontsize=9)
+    reading = ""
+    meta = root / f"{fig}.json"
+    if meta.is_file():  # the runs' scenario names the reading
+        runs = json.loads(meta.read_text(encoding="utf-8")).get("runs") or [{}]
+        reading = "\n" + reading_label(runs[0].get("scenario") or {})
+    ax.set_title(
+        f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)}){reading}", fontsize=9
+    )
     f.tight_layout()
     path = root / f"{fig}.png"
     f.savefig(path, dpi=120)

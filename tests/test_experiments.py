@@ -192,3 +192,19 @@ def test_bad_overrides_are_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="alpha_lrr"):
         reproduce("fig5", "smoke", [0], tmp_path, hyperparameters={"alpha_lrr": 1e-3})
     assert not (tmp_path / "runs").exists()
+
+
+def test_figures_name_their_reading():
+    from maisac.config import ScenarioConfig
+    from maisac.experiments import reading_label
+
+    assert reading_label(ScenarioConfig().to_dict()) == (
+        "beams slnr, power entity, flight residual x0.25, antennas fixed"
+    )
+    literal = ScenarioConfig(
+        beam_action="absolute", power_action="slot", flight_action="absolute",
+        antenna_action="positions",
+    )  # fmt: skip
+    assert reading_label(literal.to_dict()) == (
+        "beams absolute, power slot, flight absolute, antennas positions"
+    )

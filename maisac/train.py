@@ -871,6 +871,22 @@ def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
 
 
 # ----------------------------------------------------------------------------- evaluation
+def _evaluation_record(returns: list[float], total: EpochStats, seed: int) -> dict[str, Any]:
+    """`evaluate`'s result from the episodes' returns and their pooled per-slot statistics."""
+    summary = total.summary()
+    return {
+        "episodes": len(returns),
+        "seed": seed,
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "returns": returns,
+        "mean_sum_rate_mbps": summary["mean_sum_rate_mbps"],
+        "sensing_ok_frac": summary["sensing_ok_frac"],
+        "sensing_all_ok_frac": summary["sensing_all_ok_frac"],
+        "steps": total.steps,
+    }
+
+
 def _evaluate_batched(
     venv: Any, policy: Callable[[np.ndarray, Any], np.ndarray], seed: int
 ) -> dict[str, Any]:
@@ -891,18 +907,7 @@ def _evaluate_batched(
             )
         if truncated.all():
             break
-    summary = total.summary()
-    return {
-        "episodes": B,
-        "seed": seed,
-        "mean_return": float(np.mean(returns)),
-        "std_return": float(np.std(returns)),
-        "returns": returns.tolist(),
-        "mean_sum_rate_mbps": summary["mean_sum_rate_mbps"],
-        "sensing_ok_frac": summary["sensing_ok_frac"],
-        "sensing_all_ok_frac": summary["sensing_all_ok_frac"],
-        "steps": total.steps,
-    }
+    return _evaluation_record(returns.tolist(), total, seed)
 
 
 def agent_policy(agent: Any, space: gym.spaces.Box) -> Callable[[np.ndarray, gym.Env], np.ndarray]:
@@ -960,15 +965,4 @@ def evaluate(
             total.add_info(info)
             done = terminated or truncated
         returns.append(ret)
-    summary = total.summary()
-    return {
-        "episodes": episodes,
-        "seed": seed,
-        "mean_return": float(np.mean(returns)),
-        "std_return": float(np.std(returns)),
-        "returns": returns,
-        "mean_sum_rate_mbps": summary["mean_sum_rate_mbps"],
-        "sensing_ok_frac": summary["sensing_ok_frac"],
-        "sensing_all_ok_frac": summary["sensing_all_ok_frac"],
-        "steps": total.steps,
-    }
+    return _evaluation_record(returns, total, seed)

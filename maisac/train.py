@@ -253,18 +253,21 @@ class EpochStats:
     episode_ends: list[int] = field(default_factory=list)
     """Steps t (0-based, within the epoch) at which an episode ended (terminated or truncated)."""
 
-    def add_info(self, info: dict[str, Any]) -> None:
+    def add_info(self, info: dict[str, Any], copies: int | None = None) -> None:
+        """Count one slot's info; with ``copies``, the info of a vector environment's step
+        (sum_rate_mbps [copies], sensing_ok [copies, K_s]): that many slots at once."""
         rate = info.get("sum_rate_mbps")
         if rate is not None:
-            self.sum_rate_sum += float(rate)
-            self.sum_rate_count += 1
+            rate = np.asarray(rate, dtype=float).reshape(-1)
+            self.sum_rate_sum += float(rate.sum())
+            self.sum_rate_count += rate.size
         ok = info.get("sensing_ok")
         if ok is not None:
-            ok = np.asarray(ok, dtype=bool).reshape(-1)
+            ok = np.asarray(ok, dtype=bool).reshape(copies or 1, -1)
             self.sensing_ok_sum += float(ok.sum())
             self.sensing_ok_count += ok.size
-            self.sensing_all_ok_sum += float(ok.all())  # no targets: trivially met
-            self.sensing_steps += 1
+            self.sensing_all_ok_sum += float(ok.all(-1).sum())  # no targets: trivially met
+            self.sensing_steps += ok.shape[0]
 
     def summary(self) -> dict[str, float]:
         """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
@@ -900,11 +903,8 @@ def _evaluate_batched(
         action = np.asarray(policy(np.asarray(obs, dtype=np.float32), venv))
         obs, reward, _, truncated, info = venv.step(action.reshape(B, -1))
         returns += reward
-        for b in range(B):
-            total.steps += 1
-            total.add_info(
-                {"sum_rate_mbps": info["sum_rate_mbps"][b], "sensing_ok": info["sensing_ok"][b]}
-            )
+        total.steps += B
+        total.add_info(info, copies=B)
         if truncated.all():
             break
     return _evaluation_record(returns.tolist(), total, seed)

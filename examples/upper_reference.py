@@ -2,7 +2,8 @@
 
 Replays one episode of a trained run (or the heuristic) with its flight unchanged and the beams,
 power split and antenna positions of every slot replaced by `maisac.optimise.optimise_slot`'s
-gradient ascent through the differentiable physics; prints both and their ratio.
+(a line search over antenna positions, then gradient ascent on beams and power through the
+differentiable physics); prints both, their ratio and the optimiser's seconds per slot.
 
     python examples/upper_reference.py results/runs/quick/sac-proposed-seed0 --slots 20
     python examples/upper_reference.py heuristic --slots 20 --search full
@@ -14,6 +15,7 @@ split (the run's own reading may leave it only the power split).
 from __future__ import annotations
 
 import argparse
+import time
 
 import torch
 
@@ -27,8 +29,15 @@ def main() -> None:
     p.add_argument("run", help="a run folder / checkpoint, or 'heuristic'")
     p.add_argument("--slots", type=int, default=20, help="slots of the episode (default 20)")
     p.add_argument("--seed", type=int, default=10_000, help="episode seed (default 10000)")
-    p.add_argument("--restarts", type=int, default=2)
-    p.add_argument("--iters", type=int, default=100)
+    d = OptimiserSettings()
+    p.add_argument("--restarts", type=int, default=d.restarts, help="random starts per layout")
+    p.add_argument("--iters", type=int, default=d.iters, help="Adam steps per start")
+    p.add_argument(
+        "--layout-starts",
+        type=int,
+        default=d.layout_starts,
+        help="random layouts the antenna line search starts from, besides the fixed one",
+    )
     p.add_argument(
         "--search",
         choices=("own", "full"),
@@ -48,11 +57,15 @@ def main() -> None:
         config = ScenarioConfig.from_dict(spec["scenario"])
         act = agent_policy(agent, env.action_space)
         policy, name = (lambda obs: act(obs, env)), state["meta"]["algorithm"]
-    settings = OptimiserSettings(restarts=args.restarts, iters=args.iters)
+    settings = OptimiserSettings(
+        restarts=args.restarts, iters=args.iters, layout_starts=args.layout_starts
+    )
     search = None
     if args.search == "full":
         search = config.replace(beam_action="absolute", antenna_action="positions")
+    t0 = time.perf_counter()
     res = upper_reference(config, policy, args.seed, settings, slots=args.slots, search=search)
+    wall = time.perf_counter() - t0
     pol, opt = res["policy_sum_rate_mbps"].mean(), res["optimised_sum_rate_mbps"].mean()
     ok_p, ok_o = res["policy_sensing_ok"].mean(), res["optimised_sensing_ok"].mean()
     rew_p, rew_o = res["policy_reward"].mean(), res["optimised_reward"].mean()
@@ -60,6 +73,7 @@ def main() -> None:
     print(f"  {name:<10} sum rate {pol:8.1f} Mbit/s, sensing met {ok_p:.0%}, reward {rew_p:7.2f}")
     print(f"  optimised  sum rate {opt:8.1f} Mbit/s, sensing met {ok_o:.0%}, reward {rew_o:7.2f}")
     print(f"  ratio optimised / {name}: sum rate {opt / pol:.2f}x")
+    print(f"  {wall:.0f} s in all, {wall / len(res['optimised_reward']):.1f} s per slot")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,9 @@ __all__ = [
     "steering_vector",
     "fa_positions",
     "ma_positions",
+    "ma_action",
     "aperture_positions",
+    "aperture_action",
 ]
 
 
@@ -195,6 +197,31 @@ def ma_positions(action: Tensor, d_off: float, d_min: float) -> Tensor:
     return y + steps
 
 
+def ma_action(r: Tensor, d_off: float, d_min: float) -> Tensor:
+    """The antenna action that `ma_positions` maps to the feasible positions r (its inverse).
+
+    a = 2 (y + D_off) / (2 D_off - (M - 1) D_min) - 1,  y_m = sort(r)_m - (m - 1) D_min
+
+    Inputs
+        r : [..., M], metres, meeting (17c) and (17d) (sorted or not)
+        d_off, d_min : float, metres
+    Returns
+        a : [..., M] in [-1, 1] (up to rounding), with ``ma_positions(a) == sort(r)``; zeros when
+            (M - 1) D_min = 2 D_off leaves a single layout
+    """
+    M = r.shape[-1]
+    span = 2.0 * d_off - (M - 1) * d_min
+    if span < 0:
+        raise ValueError(
+            f"d_min: (M - 1) * d_min = {(M - 1) * d_min} exceeds 2 * d_off = {2 * d_off}"
+        )
+    if span == 0:  # one feasible layout: every action maps to it
+        return torch.zeros_like(r)
+    steps = torch.arange(M, dtype=r.dtype, device=r.device) * d_min
+    y = torch.sort(r, dim=-1).values - steps
+    return 2.0 * (y + d_off) / span - 1.0
+
+
 def aperture_positions(action: Tensor, M: int, d_off: float, d_min: float) -> Tensor:
     """A uniform linear array whose spacing one action sets, within (17c) and (17d) (beyond the
     paper: the antenna action of ``antenna_action='aperture'``, model.md §3).
@@ -222,3 +249,25 @@ def aperture_positions(action: Tensor, M: int, d_off: float, d_min: float) -> Te
     d_max = 2.0 * d_off / (M - 1)
     d = d_min + (action.clamp(-1.0, 1.0) + 1.0) / 2.0 * (d_max - d_min)
     return d.unsqueeze(-1) * m
+
+
+def aperture_action(r: Tensor, d_off: float, d_min: float) -> Tensor:
+    """The action that `aperture_positions` maps to the uniform layout r (its inverse).
+
+    a = 2 (d - D_min) / (2 D_off / (M - 1) - D_min) - 1,  d = r_2 - r_1
+
+    Inputs
+        r : [..., M], metres, a uniform linear array centred on 0 as `aperture_positions` gives
+        d_off, d_min : float, metres
+    Returns
+        a : [...] in [-1, 1] (up to rounding); -1 for M = 1 or when D_min is the only spacing
+    """
+    M = r.shape[-1]
+    if M == 1:
+        return torch.full(r.shape[:-1], -1.0, dtype=r.dtype, device=r.device)
+    den = 2.0 * d_off / (M - 1) - d_min
+    if den < 0:
+        raise ValueError(f"d_min: (M - 1) * d_min = {(M - 1) * d_min} exceeds 2 * d_off")
+    if den == 0:
+        return torch.full(r.shape[:-1], -1.0, dtype=r.dtype, device=r.device)
+    return 2.0 * (r[..., 1] - r[..., 0] - d_min) / den - 1.0

@@ -263,10 +263,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from maisac.experiments import FIGURES, reproduce
+    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, reproduce, reproduce_optimum
 
-    figs = sorted(FIGURES) if args.figure == "all" else [args.figure]
+    figs = [*sorted(FIGURES), OPTIMUM_FIGURE] if args.figure == "all" else [args.figure]
     for fig in figs:
+        if fig == OPTIMUM_FIGURE:
+            if args.hp:
+                raise ValueError(f"--hp: {OPTIMUM_FIGURE} trains no learner")
+            paths = reproduce_optimum(
+                args.profile, args.out, jobs=args.jobs, scenario=parse_overrides(args.set, "--set")
+            )
+            print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
+            continue
         paths = reproduce(
             fig,
             args.profile,
@@ -325,13 +333,14 @@ def build_parser() -> argparse.ArgumentParser:
         "ones; write FIG.csv (one row per run), FIG.json (configs, seeds, versions), curves or "
         "trajectories where the figure has them, and FIG.png drawn from those files only.",
     )
-    from maisac.experiments import FIGURES
+    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, OPTIMUM_TITLE
     from maisac.experiments import PROFILES as FIG_PROFILES
 
     r.add_argument(
         "figure",
-        choices=[*sorted(FIGURES), "all"],
-        help="; ".join(f"{k}: {v}" for k, v in FIGURES.items()),
+        choices=[*sorted(FIGURES), OPTIMUM_FIGURE, "all"],
+        help="; ".join(f"{k}: {v}" for k, v in {**FIGURES, OPTIMUM_FIGURE: OPTIMUM_TITLE}.items())
+        + " (no learner: the per-slot optimiser, MA against FA on the same slots)",
     )
     r.add_argument(
         "--profile",

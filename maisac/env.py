@@ -27,6 +27,7 @@ from maisac.antenna import (
     array_axis,
     cos_steering,
     fa_positions,
+    ma_action,
     ma_positions,
     rotation_matrix,
     steering_vector,
@@ -469,18 +470,63 @@ class ScenarioCore:
             "beams": torch.cat([w_e, w_u], dim=-2),
         }
 
+    def slot_beams(self, entity_beams: Tensor) -> Tensor:
+        """Arrange per-entity beams [B, N, E, M] (UAV n's beam toward entity e, targets first, as
+        `evaluate` returns them under ``"beams"``) into the action's service slots: [B, N, xi, M],
+        slot i of UAV n holding the beam of its i-th served entity, zero in unoccupied slots."""
+        xi, N = self.cfg.xi, self.cfg.n_uav
+        M = entity_beams.shape[-1]
+        alpha = self._alpha()
+        idx = torch.where(alpha.bool(), self._slot_of(alpha), torch.full_like(alpha.long(), xi))
+        ext = torch.zeros(self.B, N, xi + 1, M, dtype=entity_beams.dtype)
+        ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), entity_beams)
+        return ext[..., :xi, :]
+
     def mr_slot_beams(self, r: Tensor, steering: tuple[Tensor, Tensor] | None = None) -> Tensor:
         """Maximum-ratio beam a / sqrt(M) of each service slot toward its entity, at antenna
         positions r [B, N, M]: [B, N, xi, M] complex, zero in unoccupied slots. ``steering``:
         `steering(r)` if the caller has it already."""
-        xi, M, N = self.cfg.xi, self.cfg.n_antennas, self.cfg.n_uav
         a_u, a_t = self.steering(r) if steering is None else steering
         a_all = torch.cat([a_t, a_u], dim=-2)  # [B, N, E, M]
-        alpha = self._alpha()
-        idx = torch.where(alpha.bool(), self._slot_of(alpha), torch.full_like(alpha.long(), xi))
-        ext = torch.zeros(self.B, N, xi + 1, M, dtype=a_all.dtype)
-        ext.scatter_(-2, idx.unsqueeze(-1).expand(-1, -1, -1, M), a_all / math.sqrt(M))
-        return ext[..., :xi, :]
+        return self.slot_beams(a_all / math.sqrt(self.cfg.n_antennas))
+
+    def slot_copies(
+        self, b: int, copies: int, config: ScenarioConfig | None = None
+    ) -> ScenarioCore:
+        """Copy b's current slot, repeated ``copies`` times: a core whose `evaluate` scores
+        ``copies`` different actions of that one slot at once (the per-slot optimiser's
+        candidates). ``config`` may change the reading of the action (``beam_action``,
+        ``power_action``, ``antenna_action``), never the scenario. The view shares the state
+        tensors (expanded, not copied) and cannot be stepped or reset.
+        """
+        if not self._ready:
+            raise RuntimeError("reset() must be called before slot_copies()")
+        if not 0 <= b < self.B:
+            raise ValueError(f"b: must be in [0, {self.B}), got {b}")
+        if copies < 1:
+            raise ValueError(f"copies: must be >= 1, got {copies}")
+        cfg = self.cfg if config is None else config
+        free = {"beam_action", "power_action", "antenna_action"}
+        differ = sorted(k for k, v in self.cfg.to_dict().items() if cfg.to_dict()[k] != v)
+        if set(differ) - free:
+            raise ValueError(f"config: may differ only in {sorted(free)}, differs in {differ}")
+        view = ScenarioCore.__new__(ScenarioCore)
+        view.cfg, view.B, view.dtype = cfg, copies, self.dtype
+        view.layout = ActionLayout.of(cfg)
+        view.associator = None
+        view.fa_r, view.obs_size, view.t = self.fa_r, self.obs_size, self.t
+
+        def rep(x):
+            return x[b : b + 1].expand(copies, *x.shape[1:]) if isinstance(x, Tensor) else x
+
+        for name in (
+            "uav_pos", "user_pos", "target_pos", "speed", "heading", "attitude", "clutter_rcs",
+            "ground_vel", "r", "R", "axis",
+        ):  # fmt: skip
+            setattr(view, name, rep(getattr(self, name)))
+        view.assoc = AssocResult(**{f: rep(v) for f, v in vars(self.assoc).items()})
+        view._ready = False  # step() refuses a view
+        return view
 
     def ma_or_fixed(self, ant: Tensor) -> Tensor:
         """Antenna positions [B, N, M] for an antenna action: `ma_positions` (17c, 17d) of
@@ -605,9 +651,7 @@ class ScenarioCore:
         elif cfg.antenna_action == "fixed":
             ant = torch.zeros(self.B, N, 0, dtype=self.dtype)
         else:
-            span = 2 * cfg.d_off_m - (M - 1) * cfg.d_min_m
-            y = self.fa_r - torch.arange(M, dtype=self.dtype) * cfg.d_min_m
-            ant = (2 * (y + cfg.d_off_m) / span - 1).expand(self.B, N, -1)
+            ant = ma_action(self.fa_r, cfg.d_off_m, cfg.d_min_m).expand(self.B, N, -1)
         if cfg.flight_action == "residual":  # the zero action is the heuristic's flight
             vel = torch.zeros(self.B, N, 3, dtype=self.dtype)
         else:

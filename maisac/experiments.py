@@ -598,3 +598,237 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     f.savefig(path, dpi=120)
     plt.close(f)
     return path
+
+
+# ----------------------------------------------------------------------------- fig3 at the optimum
+OPTIMUM_FIGURE = "fig3-optimum"
+OPTIMUM_TITLE = "MA gain at the per-slot optimum vs number of antennas M (scheme1 vs scheme2)"
+OPTIMUM_M = (2, 4, 6, 8)
+
+
+@dataclass(frozen=True)
+class OptimumProfile:
+    """How many slots `reproduce_optimum` measures and with which optimiser settings."""
+
+    episodes: int
+    """Episodes per M (reset seeds 10 000 + i)."""
+    slots: tuple[int, ...]
+    """Slots measured in each episode (the heuristic flies the others)."""
+    settings: tuple[tuple[str, Any], ...] = ()
+    """`OptimiserSettings` overrides."""
+    scenario: tuple[tuple[str, Any], ...] = ()
+    antennas: tuple[int, ...] = OPTIMUM_M
+
+
+OPTIMUM_PROFILES: dict[str, OptimumProfile] = {
+    # Seconds: a tiny search on one slot; checks the plumbing, not the optimum.
+    "smoke": OptimumProfile(
+        episodes=1,
+        slots=(0,),
+        settings=(("iters", 10), ("grid", 8), ("sweeps", 1), ("layout_starts", 1)),
+        scenario=(("episode_slots", 6),),
+        antennas=(2, 4),
+    ),
+    # Minutes: 12 slots per M, spread over 3 episodes, at the optimiser's defaults.
+    "quick": OptimumProfile(episodes=3, slots=(0, 50, 100, 150)),
+    # 100 slots per M (10 episodes, every 20th slot).
+    "paper": OptimumProfile(episodes=10, slots=tuple(range(0, 200, 20))),
+}
+
+_SLOT_FIELDS = (
+    "n_antennas", "episode", "slot", "arrangement", "objective", "reward", "sum_rate_mbps",
+    "sensing_ok", "seconds",
+)  # fmt: skip
+
+
+def _optimum_task(config: dict[str, Any], seed: int, slots: list[int], settings: dict[str, Any]):
+    """One (M, episode) of `reproduce_optimum` (a picklable worker entry point)."""
+    import torch
+
+    from maisac.optimise import OptimiserSettings, ma_gain_episode
+
+    torch.set_num_threads(1)
+    return ma_gain_episode(
+        ScenarioConfig.from_dict(config), seed, slots, OptimiserSettings(**settings)
+    )
+
+
+def reproduce_optimum(
+    profile: str = "smoke",
+    out: str | os.PathLike = "results",
+    jobs: int | None = None,
+    scenario: dict[str, Any] | None = None,
+) -> dict[str, Path]:
+    """Measure the MA gain at the per-slot optimum against M, as the paper's fig. 3 asks it,
+    without a learner (`maisac.optimise.ma_gain_episode`): for each M in the profile's list, on
+    the same slots, the optimiser with movable antennas (scheme1) and with the fixed array
+    (scheme2), the fixed array with as many Adam starts as MA's search, and the FA heuristic.
+
+    Writes under ``out``: ``fig3-optimum_slots.csv`` (one row per slot and arrangement, the raw
+    numbers; appended one (M, episode) at a time, so an interrupted measurement resumes where it
+    stopped), ``fig3-optimum.csv`` (mean and s.d. over the slots per M and arrangement, and the
+    fraction of slots where MA's reward is not below FA's), ``fig3-optimum.json`` (profile,
+    scenario, optimiser settings, versions) and ``fig3-optimum.png``. ``scenario`` overrides
+    ScenarioConfig fields other than the scheme, M and the action readings.
+    """
+    from dataclasses import asdict
+
+    from maisac.optimise import OptimiserSettings
+
+    if profile not in OPTIMUM_PROFILES:
+        raise ValueError(f"profile: must be one of {sorted(OPTIMUM_PROFILES)}, got {profile!r}")
+    prof = OPTIMUM_PROFILES[profile]
+    scenario = dict(scenario or {})
+    fixed = {"scheme", "n_antennas", "beam_action", "antenna_action", "flight_action"}
+    if set(scenario) & fixed:
+        raise ValueError(f"--set: {sorted(set(scenario) & fixed)} is set by {OPTIMUM_FIGURE}")
+    base = ScenarioConfig().replace(**dict(prof.scenario)).replace(**scenario)
+    settings = asdict(OptimiserSettings(**dict(prof.settings)))
+    root = Path(out)
+    root.mkdir(parents=True, exist_ok=True)
+    meta_path = root / f"{OPTIMUM_FIGURE}.json"
+    raw_path = root / f"{OPTIMUM_FIGURE}_slots.csv"
+    meta = {
+        "figure": OPTIMUM_FIGURE,
+        "title": OPTIMUM_TITLE,
+        "profile": profile,
+        "scenario": base.to_dict(),
+        "settings": settings,
+        "antennas": list(prof.antennas),
+        "episodes": [EVAL_SEED + i for i in range(prof.episodes)],
+        "slots": list(prof.slots),
+        "versions": _versions(),
+    }
+    done: set[tuple[int, int]] = set()
+    if raw_path.exists():
+        old = json.loads(meta_path.read_text(encoding="utf-8")) if meta_path.exists() else {}
+        same = all(old.get(k) == meta[k] for k in ("profile", "scenario", "settings", "slots"))
+        if not same:
+            raise ValueError(
+                f"{raw_path}: holds a measurement with another profile, scenario or optimiser "
+                f"settings (see {meta_path}); give this one its own --out"
+            )
+        rows = _read_csv(raw_path)
+        for n_ant, ep in {(int(r["n_antennas"]), int(r["episode"])) for r in rows}:
+            got = [r for r in rows if int(r["n_antennas"]) == n_ant and int(r["episode"]) == ep]
+            if len(got) == len(prof.slots) * 4:
+                done.add((n_ant, ep))
+        kept = [r for r in rows if (int(r["n_antennas"]), int(r["episode"])) in done]
+        if len(kept) < len(rows):  # a task is appended whole: only a torn last write is dropped
+            if kept:
+                _write_csv(raw_path, kept)
+            else:
+                raw_path.unlink()
+    _write_json(meta_path, meta)
+    tasks = [(m, ep) for m in prof.antennas for ep in meta["episodes"] if (m, ep) not in done]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(tasks) or 1))
+    _log(
+        f"{OPTIMUM_FIGURE}: {len(prof.antennas) * prof.episodes} (M, episode) tasks of "
+        f"{len(prof.slots)} slots, {len(prof.antennas) * prof.episodes - len(tasks)} already "
+        f"done, {jobs} process(es)"
+    )
+    t0 = time.perf_counter()
+
+    def append(rows: list[dict[str, Any]]) -> None:
+        new = not raw_path.exists() or raw_path.stat().st_size == 0
+        with open(raw_path, "a", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=_SLOT_FIELDS)
+            if new:
+                w.writeheader()
+            w.writerows(rows)
+
+    def args(m: int, ep: int):
+        return (base.replace(n_antennas=m).to_dict(), ep, list(prof.slots), settings)
+
+    if tasks and jobs > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = {pool.submit(_optimum_task, *args(m, ep)): (m, ep) for m, ep in tasks}
+            for i, fut in enumerate(as_completed(futures), 1):
+                append(fut.result())
+                m, ep = futures[fut]
+                _log(f"  [{i}/{len(tasks)}] M={m} episode {ep} ({time.perf_counter() - t0:.0f} s)")
+    else:
+        for i, (m, ep) in enumerate(tasks, 1):
+            append(_optimum_task(*args(m, ep)))
+            _log(f"  [{i}/{len(tasks)}] M={m} episode {ep} ({time.perf_counter() - t0:.0f} s)")
+    return summarise_optimum(root)
+
+
+def summarise_optimum(root: str | os.PathLike) -> dict[str, Path]:
+    """``fig3-optimum.csv`` and ``.png`` from ``fig3-optimum_slots.csv`` alone."""
+    from maisac.optimise import ARRANGEMENTS
+
+    root = Path(root)
+    rows = _read_csv(root / f"{OPTIMUM_FIGURE}_slots.csv")
+    table = []
+    for m in sorted({int(r["n_antennas"]) for r in rows}):
+        at_m = [r for r in rows if int(r["n_antennas"]) == m]
+        key = lambda r: (r["episode"], r["slot"])  # noqa: E731
+        by = {a: {key(r): r for r in at_m if r["arrangement"] == a} for a in ARRANGEMENTS}
+        slots = sorted(by["ma"])
+        ma_ge_fa = np.mean(
+            [float(by["ma"][k]["reward"]) >= float(by["fa"][k]["reward"]) - 1e-9 for k in slots]
+        )
+        for a in ARRANGEMENTS:
+            rec: dict[str, Any] = {"n_antennas": m, "arrangement": a, "slots": len(slots)}
+            for col in ("sum_rate_mbps", "sensing_ok", "reward", "objective", "seconds"):
+                v = np.array([float(by[a][k][col]) for k in slots])
+                rec[f"{col}_mean"] = float(v.mean())
+                rec[f"{col}_sd"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+            fa = np.mean([float(by["fa"][k]["sum_rate_mbps"]) for k in slots])
+            rec["sum_rate_over_fa"] = rec["sum_rate_mbps_mean"] / fa if fa > 0 else float("nan")
+            rec["ma_reward_ge_fa_frac"] = float(ma_ge_fa)
+            table.append(rec)
+    paths = {
+        "csv": root / f"{OPTIMUM_FIGURE}.csv",
+        "slots": root / f"{OPTIMUM_FIGURE}_slots.csv",
+        "json": root / f"{OPTIMUM_FIGURE}.json",
+        "png": root / f"{OPTIMUM_FIGURE}.png",
+    }
+    _write_csv(paths["csv"], table)
+    plot_optimum(root)
+    return paths
+
+
+def plot_optimum(root: str | os.PathLike) -> Path:
+    """Draw ``fig3-optimum.png`` from ``fig3-optimum.csv``: sum rate and sensing against M."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    root = Path(root)
+    rows = _read_csv(root / f"{OPTIMUM_FIGURE}.csv")
+    labels = {
+        "ma": "MA, optimised (scheme1)",
+        "fa": "FA, optimised (scheme2)",
+        "fa_matched": "FA, optimised, as many starts as MA",
+        "heuristic": "FA heuristic (MR beams, equal power)",
+    }
+    f, axes = plt.subplots(1, 2, figsize=(9.6, 4.2))
+    for a, label in labels.items():
+        sub = [r for r in rows if r["arrangement"] == a]
+        xs = [int(r["n_antennas"]) for r in sub]
+        for ax, col in zip(axes, ("sum_rate_mbps", "sensing_ok"), strict=True):
+            m = [float(r[f"{col}_mean"]) for r in sub]
+            sd = [float(r[f"{col}_sd"]) for r in sub]
+            ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label=label)
+    axes[0].set_ylabel("sum rate per slot (Mbit/s), mean +- s.d. over slots")
+    axes[1].set_ylabel("fraction of targets meeting Gamma_thr")
+    for ax in axes:
+        ax.set_xlabel("antennas M")
+    axes[0].legend(fontsize=7)
+    meta = json.loads((root / f"{OPTIMUM_FIGURE}.json").read_text(encoding="utf-8"))
+    n = int(rows[0]["slots"]) if rows else 0
+    f.suptitle(
+        f"{OPTIMUM_FIGURE}: {OPTIMUM_TITLE}\n(profile {meta['profile']}, {n} slots per M, "
+        "heuristic flight, free beams)",
+        fontsize=9,
+    )
+    f.tight_layout()
+    path = root / f"{OPTIMUM_FIGURE}.png"
+    f.savefig(path, dpi=120)
+    plt.close(f)
+    return path

@@ -1,49 +1,246 @@
-"""Per-slot upper reference: gradient ascent on beams, power and antennas (beyond the paper).
+"""Per-slot upper reference: a global search over antenna positions, then gradient ascent on
+beams and power at each layout found (beyond the paper; docs/model.md §10).
 
 For the UAV positions and association of a slot, `optimise_slot` maximises the part of reward
 (20) that the non-flight actions control, ``se - sensing penalty`` (`ScenarioCore.slot_objective`),
-over the beams, power logits and antenna positions, by Adam through the differentiable physics,
-from the heuristic action and several random restarts. The search runs in the action space
-itself (tanh-parametrised, so every iterate is an action the environment accepts), and the best
-iterate is kept, so the result is never below the heuristic's.
+over the beams, power logits and antenna positions the reading leaves to the action. It splits
+the problem where it is hard:
+
+1. **Antenna positions** (MA schemes with ``antenna_action`` 'positions' or 'aperture'). The
+   objective oscillates in each position with period lambda / |cos theta_i - cos theta_j|, so a
+   local ascent from one layout stalls in the first ripple. `search_layouts` does a per-antenna
+   line search instead: for one antenna at a time (the others held), every point of a fine grid
+   over [-D_off, D_off] that keeps (17c)-(17d) is scored at once, with the beams that follow in
+   closed form from the layout (signal-to-leakage user beams, clutter-aware target beams:
+   `beam_action='slnr'`) and an equal power split; the best point is kept, sweeping over every
+   antenna of every UAV (coordinate ascent, alternating between UAVs because of interference).
+   It starts from the fixed half-wavelength layout and from random feasible layouts.
+2. **Beams and power** at each layout so found, and always at the fixed layout itself: Adam
+   through the differentiable physics, in the action space itself (tanh-parametrised, so every
+   iterate is an action the environment accepts), from the closed-form beams, from the
+   heuristic's beams and from random beams, all layouts and starts batched in one tensor. The
+   best iterate is kept.
+
+The fixed layout with the heuristic's own action is always among the candidates, so the result
+is never below the heuristic's; and an MA scheme's candidates contain the fixed-array scheme's,
+computed the same way, so on the same slot MA is never below FA (tested).
 
 `upper_reference` replays an episode of any policy with its velocity actions unchanged (so the
 UAV trajectories, association and users are the same, all randomness being pre-drawn at reset)
 and the rest of each action replaced by the optimiser's: what a policy could reach at those
-positions.
+positions. `ma_gain_at_optimum` measures MA against FA at the optimum on the same slots
+(``maisac reproduce fig3-optimum``).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 from torch import Tensor
 
+from maisac.antenna import aperture_action, aperture_positions, ma_action, ma_positions
 from maisac.env import MAISACEnv, ScenarioCore
 
-__all__ = ["OptimiserSettings", "optimise_slot", "upper_reference"]
+__all__ = ["OptimiserSettings", "optimise_slot", "search_layouts", "upper_reference"]
 
 
 @dataclass(frozen=True)
 class OptimiserSettings:
     """Settings of the per-slot optimiser."""
 
-    restarts: int = 4
-    """Random restarts besides the one from the heuristic action."""
-    iters: int = 150
-    """Adam steps per restart."""
-    lr: float = 0.05
+    restarts: int = 1
+    """Random beam (and power) starts per layout, besides the closed-form and heuristic ones."""
+    iters: int = 300
+    """Adam steps per start."""
+    lr: float = 0.02
     """Adam learning rate on the unconstrained parameters."""
     seed: int = 0
-    """Seed of the random restarts."""
+    """Seed of the random starts (beams, power and layouts)."""
+    grid: int = 64
+    """Points of the per-antenna line search across [-D_off, D_off] (0: no layout search)."""
+    sweeps: int = 2
+    """Passes of the line search over every antenna of every UAV."""
+    layout_starts: int = 8
+    """Random feasible layouts the line search also starts from, besides the fixed one."""
+
+    def __post_init__(self):
+        for name in ("restarts", "iters", "grid", "sweeps", "layout_starts"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ValueError(f"lr: must be > 0, got {self.lr}")
 
 
 def _atanh(x: Tensor) -> Tensor:
     return torch.atanh(x.clamp(-0.999, 0.999))
+
+
+def _searches_layout(core: ScenarioCore) -> bool:
+    cfg = core.cfg
+    return cfg.uses_ma and cfg.antenna_action in ("positions", "aperture")
+
+
+def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor]:
+    """Score C layouts r [C, N, M] of copy b's slot with the closed-form beams of the slot
+    (`beam_action='slnr'`) and an equal power split. Returns the objective [C] and those beams
+    in service-slot form [C, N, xi, M]."""
+    view = core.slot_copies(b, r.shape[0], core.cfg.replace(beam_action="slnr"))
+    lay = core.layout
+    shape = (lay.n_entities,) if lay.entity_power else (lay.n_uav, lay.xi)
+    zero = torch.zeros(r.shape[0], *shape, dtype=core.dtype)  # equal power
+    out = view.evaluate(r, None, zero)
+    se, pen = view.slot_objective(out)
+    return se - pen, view.slot_beams(out["beams"])
+
+
+def search_layouts(core: ScenarioCore, b: int, settings: OptimiserSettings) -> Tensor:
+    """Antenna layouts for copy b's slot from the per-antenna line search (module docstring).
+
+    Returns [1 + layout_starts, N, M] metres: the search's result from the fixed layout and
+    from each random start ('aperture': [1, N, M], the best spacing of each UAV on a grid, UAV
+    by UAV). Every layout meets (17c) and (17d). With ``grid=0``: no layout.
+    """
+    cfg = core.cfg
+    N, M, dt = cfg.n_uav, cfg.n_antennas, core.dtype
+    fa = core.fa_r.expand(1, N, M)
+    if settings.grid == 0:
+        return fa[:0].clone()
+    if cfg.antenna_action == "aperture":
+        a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt)
+        # one spacing per UAV: score the grid for each UAV in turn (the others held at -1)
+        cur = torch.full((N,), -1.0, dtype=dt)
+        for _ in range(max(settings.sweeps, 1)):
+            for n in range(N):
+                cand = cur.expand(len(a), N).clone()
+                cand[:, n] = a
+                obj, _ = _closed_form(
+                    core, b, aperture_positions(cand, M, cfg.d_off_m, cfg.d_min_m)
+                )
+                cur = cand[int(obj.argmax())].clone()
+        return aperture_positions(cur, M, cfg.d_off_m, cfg.d_min_m)[None]
+    gen = torch.Generator().manual_seed(settings.seed + 1)
+    rand = torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt) * 2 - 1
+    starts = torch.cat([fa, ma_positions(rand, cfg.d_off_m, cfg.d_min_m)], dim=0)  # [S, N, M]
+    S, G = starts.shape[0], settings.grid
+    grid = torch.linspace(-cfg.d_off_m, cfg.d_off_m, G, dtype=dt)
+    cur = starts.clone()
+    cur_obj, _ = _closed_form(core, b, cur)
+    for _ in range(settings.sweeps):
+        for n in range(N):
+            for m in range(M):
+                others = torch.cat([cur[:, n, :m], cur[:, n, m + 1 :]], dim=-1)  # [S, M-1]
+                gap = (grid[None, :, None] - others[:, None, :]).abs()  # [S, G, M-1]
+                ok = (gap >= cfg.d_min_m - 1e-12).all(-1)  # [S, G]
+                vals = torch.where(ok, grid.expand(S, G), cur[:, n, m : m + 1])  # infeasible: stay
+                cand = cur[:, None].expand(S, G, N, M).clone()
+                cand[:, :, n, m] = vals
+                obj, _ = _closed_form(core, b, cand.reshape(S * G, N, M))
+                obj = obj.reshape(S, G)
+                i = obj.argmax(-1)
+                take = obj.gather(-1, i[:, None])[:, 0] > cur_obj
+                new = cand[torch.arange(S), i]
+                cur = torch.where(take[:, None, None], new, cur)
+                cur_obj = torch.where(take, obj.gather(-1, i[:, None])[:, 0], cur_obj)
+    return torch.sort(cur, dim=-1).values
+
+
+def _solve_at_layouts(
+    core: ScenarioCore, b: int, layouts: Tensor, settings: OptimiserSettings
+) -> tuple[Tensor, Tensor | None, Tensor, Tensor]:
+    """Beams and power logits for copy b's slot at each of L fixed layouts [L, N, M], by Adam
+    from the closed-form beams, the heuristic's beams and ``restarts`` random starts, all at
+    once. Returns the best of each layout: objective [L], beams [L, N, xi, M] (None when the
+    reading has none in the action), logits [L, ...] in [-1, 1], and the layouts."""
+    cfg = core.cfg
+    L, dt = layouts.shape[0], core.dtype
+    _, _, beams_h, logits_h = core.layout.split(core.heuristic_action()[b : b + 1])
+    has_beams, residual = beams_h is not None, cfg.beam_action == "mr_residual"
+    gen = torch.Generator().manual_seed(settings.seed)
+    # Starts: [S, ...] beams (the unconstrained parameters) and logits, the same for every layout
+    lg_shape = logits_h.shape[1:]
+    starts_lg = [torch.zeros(1, *lg_shape, dtype=dt)]
+    starts_b: list[Tensor] = []
+    view1 = core.slot_copies(b, L)
+    if has_beams:
+        if residual:  # the zero residual is maximum ratio: the heuristic's own beams
+            zero = torch.zeros(L, *beams_h.shape[1:], dtype=beams_h.dtype)
+            starts_b.append(zero)
+        else:
+            _, closed = _closed_form(core, b, layouts)  # [L, N, xi, M]
+            starts_b += [closed, view1.mr_slot_beams(layouts)]
+            starts_lg.append(starts_lg[0])
+    for _ in range(settings.restarts):
+        if has_beams:
+            shape = (L, *beams_h.shape[1:])
+            starts_b.append(
+                torch.complex(
+                    torch.randn(shape, generator=gen, dtype=dt),
+                    torch.randn(shape, generator=gen, dtype=dt),
+                )
+            )
+        starts_lg.append(0.5 * torch.randn(1, *lg_shape, generator=gen, dtype=dt))
+    S = len(starts_lg)
+    C = S * L
+    view = core.slot_copies(b, C)
+    r = layouts.repeat(S, 1, 1)  # candidate c = start c // L at layout c % L
+    lg_u = torch.cat([x.expand(L, *lg_shape) for x in starts_lg], dim=0).clone()
+    if has_beams:
+        br0 = torch.cat(starts_b, dim=0)
+        br, bi = br0.real.clone(), br0.imag.clone()
+        if residual:
+            br, bi = _atanh(br), _atanh(bi)
+    else:
+        br, bi = torch.zeros(C, 0, dtype=dt), torch.zeros(C, 0, dtype=dt)
+    params = [br.requires_grad_(True), bi.requires_grad_(True), lg_u.requires_grad_(True)]
+
+    def to_action(br, bi, lg_u):
+        if not has_beams:
+            beams = None
+        elif residual:  # the residual's entries are bounded, so squash each one
+            beams = torch.complex(torch.tanh(br), torch.tanh(bi))
+        else:  # only the direction matters: scale the entries into [-1, 1]
+            beams = torch.complex(br, bi)
+            scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
+            beams = beams / scale.clamp_min(1e-12)
+        return beams, torch.tanh(lg_u)
+
+    best_obj = torch.full((C,), -math.inf, dtype=dt)
+    best_b: Tensor | None = None
+    best_lg = torch.zeros_like(lg_u)
+    opt = torch.optim.Adam(params, lr=settings.lr)
+    for it in range(settings.iters + 1):
+        beams, logits = to_action(*params)
+        se, pen = view.slot_objective(view.evaluate(r, beams, logits))
+        obj = se - pen
+        better = obj.detach() > best_obj
+        if better.any():
+            best_obj = torch.where(better, obj.detach(), best_obj)
+            lg_m = better.view(C, *([1] * (logits.dim() - 1)))
+            best_lg = torch.where(lg_m, logits.detach(), best_lg)
+            if has_beams:
+                bd = beams.detach()
+                m = better.view(C, 1, 1, 1)
+                best_b = bd if best_b is None else torch.where(m, bd, best_b)
+        if it == settings.iters:
+            break
+        opt.zero_grad()
+        (-obj.sum()).backward()
+        opt.step()
+    # the best start of each layout
+    per = best_obj.reshape(S, L)
+    k = per.argmax(0)  # [L]
+    pick = k * L + torch.arange(L)
+    return (
+        per.gather(0, k[None])[0],
+        None if best_b is None else best_b[pick],
+        best_lg[pick],
+        layouts,
+    )
 
 
 def optimise_slot(
@@ -54,76 +251,49 @@ def optimise_slot(
     """Best beams, power logits and antenna positions for the core's current slot.
 
     Inputs
-        core : a reset `ScenarioCore` (its B copies are optimised together)
+        core : a reset `ScenarioCore` (each of its B copies is optimised on its own)
         velocity : [B, N, 3] velocity part to put in the returned action (default: zeros)
         settings : `OptimiserSettings`
     Returns
         action : [B, size] in [-1, 1], the best action found
         objective : [B], its se - sensing penalty (bit/s/Hz)
     """
-    lay = core.layout
-    dtype = core.dtype
-    B, N, M, xi = core.B, lay.n_uav, lay.n_antennas, lay.xi
+    cfg, lay = core.cfg, core.layout
+    B, N, dt = core.B, cfg.n_uav, core.dtype
     if velocity is None:
-        velocity = torch.zeros(B, N, 3, dtype=dtype)
-    gen = torch.Generator().manual_seed(settings.seed)
-    _, ant0, beams0, logits0 = lay.split(core.heuristic_action())
-
-    residual = core.cfg.beam_action == "mr_residual"
-    has_beams = beams0 is not None  # 'slnr': the beams follow from the positions, none to search
-
-    def to_action(ant_u, br, bi, lg_u):
-        if not has_beams:
-            beams = None
-        elif residual:  # the residual's entries are bounded, so squash each one
-            beams = torch.complex(torch.tanh(br), torch.tanh(bi))
-        else:  # only the direction matters: scale the entries into [-1, 1]
-            beams = torch.complex(br, bi)
-            scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
-            beams = beams / scale.clamp_min(1e-12)
-        return torch.tanh(ant_u), beams, torch.tanh(lg_u)
-
-    def objective(ant, beams, logits):
-        se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
-        return se - pen
-
-    best_obj = torch.full((B,), -math.inf, dtype=dtype)
-    best = [None, None, None]
-    for restart in range(settings.restarts + 1):
-        if restart == 0:
-            br, bi = (beams0.real, beams0.imag) if has_beams else (ant0[..., :0], ant0[..., :0])
-            if residual:
-                br, bi = _atanh(br), _atanh(bi)
-            params = [_atanh(ant0), br.clone(), bi.clone(), _atanh(logits0)]
+        velocity = torch.zeros(B, N, 3, dtype=dt)
+    heur = lay.split(core.heuristic_action())
+    acts, objs = [], []
+    for b in range(B):
+        # The layout the environment uses without a layout search (FA schemes, fixed arrays), and
+        # always a candidate: solved on its own, as the FA scheme solves it, so that the batch
+        # shapes and with them every rounding are the same (Adam's path on this non-convex
+        # objective depends on the last bit), and MA >= FA holds exactly on the same slot.
+        res = [_solve_at_layouts(core, b, core.r[b : b + 1].clone(), settings)]
+        searched = search_layouts(core, b, settings) if _searches_layout(core) else None
+        if searched is not None and len(searched):
+            res.append(_solve_at_layouts(core, b, searched, settings))
+        obj = torch.cat([x[0] for x in res])
+        beams = None if res[0][1] is None else torch.cat([x[1] for x in res])
+        logits = torch.cat([x[2] for x in res])
+        layouts = torch.cat([x[3] for x in res])
+        i = int(obj.argmax())
+        if not _searches_layout(core):
+            ant = heur.antennas[b]  # ignored by the environment
+        elif cfg.antenna_action == "aperture":  # the aperture action of the chosen spacing
+            ant = aperture_action(layouts[i], cfg.d_off_m, cfg.d_min_m)[:, None]
         else:
-            n_b = M if has_beams else 0
-            params = [
-                torch.randn(ant0.shape, generator=gen, dtype=dtype),
-                torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
-                torch.randn(B, N, xi, n_b, generator=gen, dtype=dtype),
-                0.5 * torch.randn(logits0.shape, generator=gen, dtype=dtype),
-            ]
-        params = [p.detach().requires_grad_(True) for p in params]
-        opt = torch.optim.Adam(params, lr=settings.lr)
-        for it in range(settings.iters + 1):
-            ant, beams, logits = to_action(*params)
-            obj = objective(ant, beams, logits)
-            better = obj.detach() > best_obj
-            if better.any():
-                best_obj = torch.where(better, obj.detach(), best_obj)
-                for i, x in enumerate((ant, beams, logits)):
-                    if x is None:
-                        continue
-                    x = x.detach()
-                    m = better.view(B, *([1] * (x.dim() - 1)))
-                    best[i] = x if best[i] is None else torch.where(m, x, best[i])
-            if it == settings.iters:
-                break
-            opt.zero_grad()
-            (-obj.sum()).backward()
-            opt.step()
-    action = lay.join(velocity.to(dtype), best[0], best[1], best[2]).clamp(-1, 1)
-    return action, best_obj
+            ant = ma_action(layouts[i], cfg.d_off_m, cfg.d_min_m)
+        acts.append(
+            lay.join(
+                velocity[b].to(dt),
+                ant.clamp(-1, 1),
+                None if beams is None else beams[i],
+                logits[i],
+            )
+        )
+        objs.append(obj[i])
+    return torch.stack(acts).clamp(-1, 1), torch.stack(objs)
 
 
 def upper_reference(
@@ -216,3 +386,102 @@ def upper_reference(
         "heuristic_objective": np.array(out["heur"]),
         "optimised_objective": np.array(out["opt"]),
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# MA against FA at the optimum (the paper's fig. 3 question, without a learner)
+# ---------------------------------------------------------------------------------------------
+ARRANGEMENTS = ("ma", "fa", "fa_matched", "heuristic")
+"""What `ma_gain_episode` scores at each measured slot: the optimiser with movable antennas
+(scheme1), the optimiser with the fixed half-wavelength array (scheme2) at the same settings,
+the same with as many Adam starts as the MA search used (random restarts in place of layouts,
+so that MA's gain is not a matter of more starts), and the FA heuristic (maximum-ratio beams,
+equal power)."""
+
+
+def matched_restarts(settings: OptimiserSettings) -> int:
+    """Random restarts that give the fixed array as many Adam starts as the MA search uses:
+    (2 + restarts) starts at each of the 2 + layout_starts layouts (the fixed one and the line
+    search's results), against 2 + restarts at the fixed layout alone."""
+    per = 2 + settings.restarts
+    return per * (2 + settings.layout_starts) - 2
+
+
+def ma_gain_episode(
+    config,
+    seed: int,
+    slots: list[int],
+    settings: OptimiserSettings = OptimiserSettings(),
+) -> list[dict]:
+    """MA against FA at the optimum on the same slots of one episode.
+
+    Four copies of the episode (seed ``seed``) fly the heuristic's path: scheme1 (MA) and three
+    of scheme2 (FA), all with free beams (``beam_action='absolute'``) and antenna positions in the
+    action (``antenna_action='positions'``). Their UAV positions and association are the same
+    at every slot (the flight does not depend on beams, power or antennas; checked). At each slot
+    of ``slots`` each copy plays one of `ARRANGEMENTS` (the optimiser's action, or the
+    heuristic's) and the slot's reward (20), sum rate and sensing are read from its step.
+
+    Inputs
+        config : `ScenarioConfig` of the scenario; its scheme and action readings are replaced
+            as above, and ``flight_action='residual'`` keeps the heuristic's flight
+        seed : episode seed
+        slots : slot indices to measure (< episode_slots)
+        settings : `OptimiserSettings` (FA-matched: `matched_restarts` random restarts)
+    Returns
+        one dict per measured slot and arrangement: ``n_antennas``, ``episode``, ``slot``,
+        ``arrangement``, ``objective`` (se - sensing penalty, bit/s/Hz), ``reward``,
+        ``sum_rate_mbps``, ``sensing_ok`` (fraction of targets meeting Gamma_thr), ``seconds``
+        (optimiser wall time for that slot)
+    """
+    T = config.episode_slots
+    bad = [t for t in slots if not 0 <= t < T]
+    if bad:
+        raise ValueError(f"slots: must lie in [0, episode_slots={T}), got {bad}")
+    readings = dict(beam_action="absolute", antenna_action="positions", flight_action="residual")
+    envs = {
+        "ma": MAISACEnv(config.replace(scheme="scheme1", **readings)),
+        **{a: MAISACEnv(config.replace(scheme="scheme2", **readings)) for a in ARRANGEMENTS[1:]},
+    }
+    chosen = {
+        "ma": settings,
+        "fa": settings,
+        "fa_matched": replace(settings, restarts=matched_restarts(settings)),
+    }
+    for env in envs.values():
+        env.reset(seed=seed)
+    want, rows = set(slots), []
+    for t in range(max(slots) + 1):
+        ref = envs["ma"].core
+        for name, env in envs.items():
+            core = env.core
+            if not (
+                torch.equal(core.uav_pos, ref.uav_pos)
+                and torch.equal(core.assoc.alpha_users, ref.assoc.alpha_users)
+                and torch.equal(core.assoc.alpha_targets, ref.assoc.alpha_targets)
+            ):
+                raise RuntimeError(f"ma_gain_episode: {name} left the common flight at slot {t}")
+        for name, env in envs.items():
+            act, sec = env.heuristic_action(), 0.0
+            if t in want and name != "heuristic":
+                t0 = time.perf_counter()
+                act = optimise_slot(env.core, settings=chosen[name])[0][0].numpy()
+                sec = time.perf_counter() - t0
+            _, r, _, _, info = env.step(act)
+            if t in want:
+                ok = info["sensing_ok"]
+                se, pen = float(info["spectral_efficiency"]), float(info["sensing_penalty"])
+                rows.append(
+                    {
+                        "n_antennas": config.n_antennas,
+                        "episode": seed,
+                        "slot": t,
+                        "arrangement": name,
+                        "objective": se - pen,
+                        "reward": float(r),
+                        "sum_rate_mbps": float(info["sum_rate_mbps"]),
+                        "sensing_ok": float(ok.mean()) if ok.size else 1.0,
+                        "seconds": sec,
+                    }
+                )
+    return rows

@@ -16,11 +16,13 @@ from scipy.spatial.transform import Rotation
 
 from maisac.antenna import (
     COMPENSATIONS,
+    aperture_action,
     aperture_positions,
     array_axis,
     compensation_angle,
     cos_steering,
     fa_positions,
+    ma_action,
     ma_positions,
     rotation_matrix,
     steering_vector,
@@ -450,3 +452,45 @@ def test_aperture_positions_always_meet_17c_and_17d(a, M):
     assert np.all(np.abs(r) <= d_off + 1e-12)
     assert np.all(np.diff(r) >= d_min - 1e-12)
     np.testing.assert_allclose(r.sum(), 0.0, atol=1e-12)  # centred
+
+
+# ---------------------------------------------------------------------------- inverses of the maps
+@settings(max_examples=80)
+@given(case=ma_case())
+def test_ma_action_inverts_ma_positions(case):
+    """ma_positions(ma_action(r)) = r for every feasible layout r (here drawn through
+    ma_positions itself, ties and clamped actions included); the action is in [-1, 1]."""
+    M, d_off, d_min, action = case
+    r = ma_positions(t64(action), d_off, d_min)
+    a = ma_action(r, d_off, d_min)
+    tol = 1e-9
+    assert (a >= -1 - tol).all() and (a <= 1 + tol).all()
+    torch.testing.assert_close(ma_positions(a, d_off, d_min), r, atol=1e-12, rtol=0)
+
+
+def test_ma_action_hand_cases():
+    d_off, d_min = 0.625, 0.0625
+    # the fixed lambda/2 array is the zero action (it sits in the middle of the rail)
+    fa = fa_positions(4, d_min, dtype=F64)
+    torch.testing.assert_close(ma_action(fa, d_off, d_min), torch.zeros(4, dtype=F64))
+    # packed to the left end: -1 everywhere; an unsorted layout gives the sorted one's action
+    left = torch.tensor([-0.625, -0.5625, -0.5, -0.4375], dtype=F64)
+    torch.testing.assert_close(ma_action(left, d_off, d_min), torch.full((4,), -1.0, dtype=F64))
+    torch.testing.assert_close(ma_action(left.flip(0), d_off, d_min), -torch.ones(4, dtype=F64))
+    # a rail with room for one layout only
+    assert ma_action(t64([-0.1, 0.0, 0.1]), 0.1, 0.1).tolist() == [0.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="d_min"):
+        ma_action(torch.zeros(4, dtype=F64), 0.09, 0.0625)
+
+
+@pytest.mark.parametrize("M", [1, 2, 4, 8])
+def test_aperture_action_inverts_aperture_positions(M):
+    d_off, d_min = 0.625, 0.0625
+    a = torch.linspace(-1, 1, 9, dtype=F64)
+    r = aperture_positions(a, M, d_off, d_min)
+    back = aperture_action(r, d_off, d_min)
+    if M == 1:
+        assert back.tolist() == [-1.0] * 9
+    else:
+        torch.testing.assert_close(back, a)
+        torch.testing.assert_close(aperture_positions(back, M, d_off, d_min), r)

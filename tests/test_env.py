@@ -668,3 +668,54 @@ def test_residual_flight_zero_action_is_the_heuristic_and_corrections_add(scale)
     want = cmd * np.minimum(1.0, cfg.v_max_m / norm)  # clip_norm to V (17i)
     want[:, 2] = np.maximum(want[:, 2], cfg.z_min_m - before[:, 2])  # the altitude box (17g)
     np.testing.assert_allclose(core.uav_pos[0].numpy() - before, want, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- per-slot views
+def test_slot_beams_puts_each_served_entity_in_its_slot():
+    """Loop reference: slot i of UAV n holds the beam of the i-th entity (targets first) that n
+    serves; unoccupied slots are zero."""
+    env = MAISACVectorEnv(3, episode_slots=6)
+    env.reset(seed=7)
+    core = env.core
+    E = core.cfg.k_targets + core.cfg.k_users
+    g = torch.Generator().manual_seed(0)
+    ent = torch.complex(
+        torch.randn(3, core.cfg.n_uav, E, 4, generator=g, dtype=torch.float64),
+        torch.randn(3, core.cfg.n_uav, E, 4, generator=g, dtype=torch.float64),
+    )
+    got = core.slot_beams(ent)
+    alpha = core._alpha()
+    for b in range(3):
+        for n in range(core.cfg.n_uav):
+            served = [e for e in range(E) if alpha[b, n, e]]
+            for i in range(core.cfg.xi):
+                want = ent[b, n, served[i]] if i < len(served) else torch.zeros(4)
+                torch.testing.assert_close(got[b, n, i], want.to(got.dtype))
+
+
+def test_slot_copies_evaluate_like_the_copy_they_repeat():
+    env = MAISACVectorEnv(2, episode_slots=6, beam_action="absolute", antenna_action="positions")
+    env.reset(seed=3)
+    env.step(env.heuristic_action())  # a slot after one flight step
+    core = env.core
+    act = torch.as_tensor(env.action_space.sample(), dtype=torch.float64)
+    _, ant, beams, logits = core.layout.split(act)
+    r = core.ma_or_fixed(ant)
+    full = core.evaluate(r, beams, logits)
+    view = core.slot_copies(1, 3)
+    rep = lambda x: x[1:2].expand(3, *x.shape[1:])  # noqa: E731
+    out = view.evaluate(rep(r), rep(beams), rep(logits))
+    for k in ("user_sinr", "sensing_sinr", "power"):
+        torch.testing.assert_close(out[k], rep(full[k]), rtol=0, atol=0)
+    # another reading of the same slot: SLNR beams need no beams in the action
+    slnr = core.slot_copies(0, 1, core.cfg.replace(beam_action="slnr"))
+    assert slnr.layout.beam_reals is False
+    assert torch.isfinite(slnr.evaluate(r[:1], None, logits[:1])["user_sinr"]).all()
+    with pytest.raises(RuntimeError, match="reset"):
+        view.step(act[:1].expand(3, -1))
+    with pytest.raises(ValueError, match="k_users"):
+        core.slot_copies(0, 2, core.cfg.replace(k_users=6))
+    with pytest.raises(ValueError, match="b:"):
+        core.slot_copies(2, 2)
+    with pytest.raises(ValueError, match="copies"):
+        core.slot_copies(0, 0)

@@ -8,9 +8,17 @@ import torch
 
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
-from maisac.optimise import OptimiserSettings, optimise_slot, upper_reference
+from maisac.optimise import (
+    ARRANGEMENTS,
+    OptimiserSettings,
+    ma_gain_episode,
+    matched_restarts,
+    optimise_slot,
+    search_layouts,
+    upper_reference,
+)
 
-FAST = OptimiserSettings(restarts=1, iters=25)
+FAST = OptimiserSettings(restarts=1, iters=25, grid=16, sweeps=1, layout_starts=1)
 
 
 @pytest.mark.parametrize(
@@ -81,3 +89,111 @@ def test_search_may_not_change_the_scenario():
     cfg = ScenarioConfig(episode_slots=5)
     with pytest.raises(ValueError, match="search.*k_users"):
         upper_reference(cfg, "heuristic", 0, FAST, slots=1, search=cfg.replace(k_users=6))
+
+
+# ---------------------------------------------------------------------------- MA at the optimum
+FREE = dict(beam_action="absolute", antenna_action="positions", episode_slots=12)
+
+
+@pytest.mark.parametrize("M,seed", [(2, 10_000), (4, 10_001), (6, 10_002)])
+def test_ma_never_below_fa_nor_the_heuristic_on_the_same_slot(M, seed):
+    """On fixed seeds, the MA optimum (scheme1) is never below the FA optimum (scheme2) on the
+    same slot in reward (20), read from each scheme's own step, nor below the FA heuristic; and
+    the layout search does find better layouts somewhere (so the check can fail)."""
+    rows = ma_gain_episode(ScenarioConfig(n_antennas=M, **FREE), seed, [0, 5, 10], FAST)
+    by = {(r["slot"], r["arrangement"]): r for r in rows}
+    assert len(rows) == 3 * len(ARRANGEMENTS)
+    gains = []
+    for t in (0, 5, 10):
+        ma, fa, heur = (by[t, a]["reward"] for a in ("ma", "fa", "heuristic"))
+        assert ma >= fa - 1e-9
+        assert ma >= heur - 1e-9
+        assert by[t, "fa"]["reward"] >= heur - 1e-9
+        gains.append(ma - fa)
+    assert max(gains) > 0.1
+
+
+def test_ma_gain_episode_flies_one_path_and_checks_its_slots():
+    cfg = ScenarioConfig(n_antennas=2, **FREE)
+    rows = ma_gain_episode(cfg, 3, [2], OptimiserSettings(iters=5, grid=8, layout_starts=0))
+    assert {r["slot"] for r in rows} == {2}
+    assert all(r["sum_rate_mbps"] > 0 for r in rows)
+    with pytest.raises(ValueError, match="slots"):
+        ma_gain_episode(cfg, 3, [12], FAST)
+
+
+def test_matched_restarts_counts_the_ma_starts():
+    # (2 + restarts) starts at each of the fixed layout and the 1 + layout_starts searched ones
+    assert matched_restarts(OptimiserSettings(restarts=1, layout_starts=8)) == 3 * 10 - 2
+    assert matched_restarts(OptimiserSettings(restarts=0, layout_starts=0)) == 2
+
+
+def test_search_layouts_are_feasible_and_never_worse_than_their_start():
+    from maisac.optimise import _closed_form
+
+    env = MAISACEnv(ScenarioConfig(scheme="scheme1", n_antennas=4, **FREE))
+    env.reset(seed=10_000)
+    cfg, core = env.config, env.core
+    lay = search_layouts(core, 0, OptimiserSettings(grid=32, sweeps=1, layout_starts=2))
+    assert lay.shape == (3, cfg.n_uav, 4)
+    tol = 1e-12
+    assert (lay >= -cfg.d_off_m - tol).all() and (lay <= cfg.d_off_m + tol).all()  # (17c)
+    assert (lay.diff(dim=-1) >= cfg.d_min_m - tol).all()  # (17d)
+    # the search from the fixed layout ascends the closed-form objective from it
+    obj, _ = _closed_form(core, 0, torch.cat([core.fa_r.expand(1, cfg.n_uav, 4), lay[:1]]))
+    assert obj[1] >= obj[0] - 1e-12
+    assert search_layouts(core, 0, OptimiserSettings(grid=0)).shape[0] == 0
+
+
+def test_aperture_reading_is_searched_and_stays_valid():
+    env = MAISACEnv(
+        scheme="scheme1", beam_action="absolute", antenna_action="aperture", episode_slots=5
+    )
+    env.reset(seed=1)
+    core = env.core
+    _, ant, beams, logits = core.layout.split(core.heuristic_action())
+    se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
+    act, obj = optimise_slot(core, settings=FAST)
+    assert env.action_space.contains(act[0].numpy().astype(np.float32))
+    assert obj[0] >= (se - pen)[0] - 1e-9
+    _, r, _, _, info = env.step(act[0].numpy())
+    np.testing.assert_allclose(r, obj[0].item() - 5.0 * info["collisions"], rtol=1e-6, atol=1e-6)
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match="grid"):
+        OptimiserSettings(grid=-1)
+    with pytest.raises(ValueError, match="lr"):
+        OptimiserSettings(lr=0.0)
+
+
+def test_reproduce_optimum_smoke_resumes_and_refuses_mixing(tmp_path):
+    from maisac.experiments import reproduce_optimum
+
+    paths = reproduce_optimum("smoke", tmp_path, jobs=1)
+    for k in ("csv", "slots", "json", "png"):
+        assert paths[k].is_file()
+    import csv as _csv
+
+    table = list(_csv.DictReader(open(paths["csv"], encoding="utf-8")))
+    assert {(r["n_antennas"], r["arrangement"]) for r in table} == {
+        (str(m), a) for m in (2, 4) for a in ARRANGEMENTS
+    }
+    assert all(float(r["ma_reward_ge_fa_frac"]) == 1.0 for r in table)
+    raw = paths["slots"].read_text(encoding="utf-8")
+    # a second call finds every task done: nothing recomputed, nothing rewritten
+    mtime = paths["slots"].stat().st_mtime_ns
+    reproduce_optimum("smoke", tmp_path, jobs=1)
+    assert paths["slots"].read_text(encoding="utf-8") == raw
+    assert paths["slots"].stat().st_mtime_ns == mtime
+    # a torn last task is dropped and measured again, to the same numbers
+    lines = raw.splitlines(keepends=True)
+    paths["slots"].write_text("".join(lines[:-2]), encoding="utf-8")
+    reproduce_optimum("smoke", tmp_path, jobs=1)
+    got = paths["slots"].read_text(encoding="utf-8").splitlines()
+    key = lambda line: line.split(",")[:4]  # noqa: E731
+    assert sorted(map(key, got)) == sorted(map(key, raw.splitlines()))
+    with pytest.raises(ValueError, match="another profile"):
+        reproduce_optimum("smoke", tmp_path, jobs=1, scenario={"k_users": 6})
+    with pytest.raises(ValueError, match="n_antennas"):
+        reproduce_optimum("smoke", tmp_path / "x", scenario={"n_antennas": 3})

@@ -43,6 +43,7 @@ from maisac.channel import (
     split_power,
 )
 from maisac.config import ScenarioConfig
+from maisac.flight import circle_positions, fly
 from maisac.sensing import (
     BistaticScene,
     bistatic_scene,
@@ -51,7 +52,15 @@ from maisac.sensing import (
     target_sensing_sinr,
 )
 
-__all__ = ["MAISACEnv", "MAISACVectorEnv", "ScenarioCore", "ActionLayout", "ActionParts", "ENV_ID"]
+__all__ = [
+    "MAISACEnv",
+    "MAISACVectorEnv",
+    "ScenarioCore",
+    "ActionLayout",
+    "ActionParts",
+    "ENV_ID",
+    "observation_parts",
+]
 
 ENV_ID = "maisac/MAISAC-v0"
 
@@ -161,6 +170,24 @@ class ActionLayout:
         return flat
 
 
+def observation_parts(cfg: ScenarioConfig) -> tuple[tuple[str, int], ...]:
+    """The parts of the state (18) in their order, with their sizes (`ScenarioCore.observation`
+    builds them and checks each size against this table; MAISACEnv's docstring scales them)."""
+    N, Kc, Ks, M = cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.n_antennas
+    return (
+        ("user channels h, Re then Im (7)", 2 * N * Kc * M),
+        ("target steering vectors a, Re then Im (6)", 2 * N * Ks * M),
+        ("UAV positions", 3 * N),
+        ("user positions (x, y)", 2 * Kc),
+        ("target positions (x, y)", 2 * Ks),
+        ("antenna positions r", N * M),
+        ("association alpha, targets then users", N * (Ks + Kc)),
+        ("guidance F_n", 3 * N),
+        ("array axis (x, y)", 2 * N),
+        ("slot t / T", 1),
+    )
+
+
 # ---------------------------------------------------------------------------------------------
 # The batched scenario
 # ---------------------------------------------------------------------------------------------
@@ -183,12 +210,7 @@ class ScenarioCore:
         self.layout = ActionLayout.of(config)
         self.associator = make_associator(config)
         self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
-        # Observation size: see MAISACEnv's docstring table.
-        N, Kc, Ks, M = config.n_uav, config.k_users, config.k_targets, config.n_antennas
-        self.obs_size = (
-            2 * N * Kc * M + 2 * N * Ks * M + 3 * N + 2 * Kc + 2 * Ks + N * M
-            + N * (Ks + Kc) + 3 * N + 2 * N + 1
-        )  # fmt: skip
+        self.obs_size = sum(size for _, size in observation_parts(config))
         self.t = 0
         self._ready = False
 
@@ -262,21 +284,18 @@ class ScenarioCore:
 
     # ------------------------------------------------------------------ dynamics
     def _circle(self, t: int, B: int) -> Tensor:
-        """Fixed circular trajectory of schemes 3 and 4 at slot t: [B, N, 3] (model.md §8)."""
+        """The fixed circle of schemes 3 and 4 at slot t: [B, N, 3] (`circle_positions`)."""
         cfg = self.cfg
-        n = torch.arange(cfg.n_uav, dtype=torch.float64)
-        omega = cfg.v_max_m / cfg.circle_radius_m if cfg.circle_radius_m > 0 else 0.0
-        phase = 2 * math.pi * n / cfg.n_uav + omega * t
-        c = cfg.area_m / 2
-        pos = torch.stack(
-            [
-                c + cfg.circle_radius_m * torch.cos(phase),
-                c + cfg.circle_radius_m * torch.sin(phase),
-                torch.full_like(phase, cfg.circle_height_m),
-            ],
-            dim=-1,
+        pos = circle_positions(
+            t,
+            cfg.n_uav,
+            radius=cfg.circle_radius_m,
+            height=cfg.circle_height_m,
+            speed=cfg.v_max_m,
+            centre=cfg.area_m / 2,
+            dtype=self.dtype,
         )
-        return pos.to(self.dtype).expand(B, -1, -1).clone()
+        return pos.expand(B, -1, -1).clone()
 
     def _velocity(self, t: int) -> Tensor:
         """Ground entities' (x, y) velocity from the draw in force at slot t: [B, K_s + K_c, 2]."""
@@ -329,8 +348,8 @@ class ScenarioCore:
         """The state (18), scaled to order one: [B, obs_size] float32 (table in MAISACEnv)."""
         cfg = self.cfg
         A = cfg.area_m
-        h = self.user_channels() * (cfg.z_min_m / math.sqrt(cfg.beta0))  # |h| <= 1
-        _, a_t = self.steering()
+        a_u, a_t = self.steering()
+        h = self.user_channels(a_u=a_u) * (cfg.z_min_m / math.sqrt(cfg.beta0))  # |h| <= 1
         alpha = torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
         F = self.assoc.guidance
         F = F / (1.0 + torch.linalg.vector_norm(F, dim=-1, keepdim=True))
@@ -348,6 +367,9 @@ class ScenarioCore:
             self.axis[..., :2].reshape(B, -1),
             torch.full((B, 1), self.t / cfg.episode_slots, dtype=self.dtype),
         ]
+        sizes = [x.shape[-1] for x in parts]
+        if sizes != [size for _, size in observation_parts(cfg)]:  # one table, checked each call
+            raise RuntimeError(f"observation: parts of sizes {sizes} differ from the table")
         # Every part lies in [-1, 1] by construction; the clamp only absorbs rounding.
         return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).numpy()
 
@@ -577,14 +599,16 @@ class ScenarioCore:
         else:
             if cfg.flight_action == "residual":  # the action corrects the heuristic's command
                 vel = self.heuristic_velocity() + cfg.flight_residual_scale * vel
-            g = cfg.guidance_gain if cfg.guided else 0.0
-            disp = cfg.v_max_m * (g * self.assoc.guidance + vel)
-            n = torch.linalg.vector_norm(disp, dim=-1, keepdim=True)
-            disp = disp * torch.clamp(cfg.v_max_m / n.clamp_min(1e-12), max=1.0)
-            new = old + disp
-            lo = torch.tensor([0.0, 0.0, cfg.z_min_m], dtype=self.dtype)
-            hi = torch.tensor([cfg.area_m, cfg.area_m, cfg.z_max_m], dtype=self.dtype)
-            new = torch.maximum(torch.minimum(new, hi), lo)
+            new = fly(
+                old,
+                vel,
+                self.assoc.guidance,
+                v_max=cfg.v_max_m,
+                guidance_gain=cfg.guidance_gain if cfg.guided else 0.0,
+                area=cfg.area_m,
+                z_min=cfg.z_min_m,
+                z_max=cfg.z_max_m,
+            )
         moved = torch.linalg.vector_norm(new - old, dim=-1)
         speed_viol = (moved > cfg.v_max_m * (1 + 1e-9)).sum(-1)
         self.uav_pos = new

@@ -719,3 +719,23 @@ def test_slot_copies_evaluate_like_the_copy_they_repeat():
         core.slot_copies(2, 2)
     with pytest.raises(ValueError, match="copies"):
         core.slot_copies(0, 0)
+
+
+@pytest.mark.parametrize(
+    "overrides", [{}, {"n_antennas": 2, "k_users": 6}, {"n_uav": 4, "k_targets": 0}]
+)
+def test_observation_size_is_the_sum_of_its_parts(overrides):
+    from maisac.env import observation_parts
+
+    env = MAISACEnv(episode_slots=4, **overrides)
+    obs, _ = env.reset(seed=0)
+    sizes = [n for _, n in observation_parts(env.config)]
+    assert obs.shape == (sum(sizes),) == env.observation_space.shape
+    if not overrides:
+        assert sum(sizes) == 385  # the documented default
+    # the first part is the user channels of eq. (7), scaled by z_min / sqrt(beta0)
+    cfg = env.config
+    h = channel(env.core.uav_pos, env.core.user_pos, env.core.r, env.core.axis,
+                cfg.wavelength_m, cfg.beta0)[0] * (cfg.z_min_m / math.sqrt(cfg.beta0))  # fmt: skip
+    want = torch.view_as_real(h).movedim(-1, 0).reshape(-1).numpy().astype(np.float32)
+    np.testing.assert_allclose(obs[: sizes[0]], np.clip(want, -1, 1), rtol=1e-6, atol=1e-7)

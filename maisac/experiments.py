@@ -777,8 +777,15 @@ def summarise_optimum(root: str | os.PathLike) -> dict[str, Path]:
                 v = np.array([float(by[a][k][col]) for k in slots])
                 rec[f"{col}_mean"] = float(v.mean())
                 rec[f"{col}_sd"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
-            fa = np.mean([float(by["fa"][k]["sum_rate_mbps"]) for k in slots])
-            rec["sum_rate_over_fa"] = rec["sum_rate_mbps_mean"] / fa if fa > 0 else float("nan")
+            # paired, slot by slot: this arrangement's sum rate over FA's on the same slot
+            ratio = np.array(
+                [
+                    float(by[a][k]["sum_rate_mbps"]) / float(by["fa"][k]["sum_rate_mbps"])
+                    for k in slots
+                ]
+            )
+            rec["sum_rate_over_fa_mean"] = float(ratio.mean())
+            rec["sum_rate_over_fa_sd"] = float(ratio.std(ddof=1)) if len(ratio) > 1 else 0.0
             rec["ma_reward_ge_fa_frac"] = float(ma_ge_fa)
             table.append(rec)
     paths = {

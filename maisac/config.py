@@ -9,12 +9,14 @@ A config that cannot be met is refused at construction with a ``ValueError`` tha
 and the rule it broke (model.md §1, last paragraph).
 
 Unit conversions live here and nowhere else: `db_to_lin`, `lin_to_db`, `dbm_to_watt`,
-`watt_to_dbm`.
+`watt_to_dbm`. So do the two checks every config of the package makes (this one and the
+learners' hyperparameters): `check_rule` and `check_known_fields`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import numbers
@@ -68,6 +70,20 @@ def dbm_to_watt(x_dbm):
 def watt_to_dbm(x_w):
     """Watts to dBm: 10 log10(x) + 30."""
     return lin_to_db(x_w) + 30.0
+
+
+def check_rule(cfg: Any, ok: bool, name: str, rule: str) -> None:
+    """Raise ``ValueError`` naming field ``name`` of ``cfg``, the ``rule`` it breaks and its value
+    unless ``ok``: the one form of every config's validation message."""
+    if not ok:
+        raise ValueError(f"{name}: {rule} (got {getattr(cfg, name)!r})")
+
+
+def check_known_fields(cls: type, keys: Any, what: str = "config") -> None:
+    """Raise ``ValueError`` naming the ``keys`` that are not fields of the dataclass ``cls``."""
+    unknown = set(keys) - {f.name for f in fields(cls)}
+    if unknown:
+        raise ValueError(f"unknown {what} field(s): {sorted(unknown)}")
 
 
 # Fields whose value must be an int (bool is refused explicitly: it is an int subclass).
@@ -291,9 +307,7 @@ class ScenarioConfig:
         self._check_rules()
 
     def _check_rules(self) -> None:
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
-                raise ValueError(f"{name}: {rule} (got {getattr(self, name)!r})")
+        need = functools.partial(check_rule, self)  # need(ok, name, rule)
 
         need(self.scheme in SCHEMES, "scheme", f"must be one of {SCHEMES}")
         need(self.user_layout in USER_LAYOUTS, "user_layout", f"must be one of {USER_LAYOUTS}")
@@ -461,9 +475,7 @@ class ScenarioConfig:
     # ------------------------------------------------------------------ round trips
     def replace(self, **changes: Any) -> ScenarioConfig:
         """A copy with some fields changed (validated like any new config)."""
-        unknown = set(changes) - {f.name for f in fields(self)}
-        if unknown:
-            raise ValueError(f"unknown config field(s): {sorted(unknown)}")
+        check_known_fields(type(self), changes)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -475,10 +487,7 @@ class ScenarioConfig:
         """Build from a dict; unknown keys raise ``ValueError`` naming them."""
         if not isinstance(data, dict):
             raise ValueError(f"config: expected a dict, got {type(data).__name__}")
-        names = {f.name for f in fields(cls)}
-        unknown = set(data) - names
-        if unknown:
-            raise ValueError(f"unknown config field(s): {sorted(unknown)}")
+        check_known_fields(cls, data)
         return cls(**data)
 
     def to_json(self, path: str | os.PathLike | None = None) -> str:

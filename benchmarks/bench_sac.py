@@ -31,7 +31,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from maisac.sac import SAC, ReplayBuffer, SACConfig
+from maisac.buffers import ReplayBuffer
+from maisac.sac import SAC, SACConfig
 
 SIZES = {"default": (300, 80), "maisac": (385, 183), "pendulum": (3, 1)}
 VARIANTS = {

@@ -1,7 +1,7 @@
 """CMA-ES over the weights of a policy network, a gradient-free baseline of the paper's Fig. 5.
 
 The search space is the flattened weight vector x in R^n of a deterministic policy network
-mu_x(s) = tanh(mlp(s)) (`maisac.ddpg.DeterministicActor`, default hidden [256, 256] as the other
+mu_x(s) = tanh(mlp(s)) (`maisac.nets.DeterministicActor`, default hidden [256, 256] as the other
 learners). The `cma` package's `CMAEvolutionStrategy` samples a generation of lambda = ``popsize``
 candidates x_i ~ m + sigma N(0, C); each candidate plays **one episode** (one epoch of
 `maisac.train.train`'s loop, T slots from a fresh reset with that epoch's seed) and its fitness is
@@ -33,20 +33,26 @@ checkpoint unpickles it: load only checkpoints you wrote.
 from __future__ import annotations
 
 import copy
+import functools
 import pickle
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cma
 import numpy as np
 import torch
 from torch import Tensor
 
-from maisac.ddpg import DeterministicActor
-from maisac.sac import HyperparameterDict, check_common_fields
-
-if TYPE_CHECKING:
-    from maisac.train import RolloutBuffer
+from maisac.agent import (
+    HyperparameterDict,
+    OnPolicyAgent,
+    check_common_fields,
+    seed_streams,
+    seeded_init,
+)
+from maisac.buffers import Rollout
+from maisac.config import check_rule
+from maisac.nets import DeterministicActor
 
 __all__ = ["CMAESConfig", "CMAES", "StandardNormal"]
 
@@ -75,10 +81,9 @@ class CMAESConfig(HyperparameterDict):
 
     def __post_init__(self) -> None:
         check_common_fields(self)
-        if self.popsize is not None and self.popsize < 2:
-            raise ValueError(f"popsize: must be None or >= 2 (got {self.popsize!r})")
-        if not self.sigma0 > 0:
-            raise ValueError(f"sigma0: must be > 0 (got {self.sigma0!r})")
+        need = functools.partial(check_rule, self)  # need(ok, name, rule)
+        need(self.popsize is None or self.popsize >= 2, "popsize", "must be None or >= 2")
+        need(self.sigma0 > 0, "sigma0", "must be > 0")
 
 
 class StandardNormal:
@@ -102,14 +107,11 @@ def _pickle_strategy(es: cma.CMAEvolutionStrategy) -> bytes:
     return pickle.dumps(lean, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-class CMAES:
-    """CMA-ES agent for `maisac.train.train` (``on_policy``): ``act``, ``learn_epoch`` (once
-    per epoch: the return of the candidate just played), ``metric_names``, ``state_dict``,
-    ``load_state_dict``, ``parameters_vector``.
-    """
+class CMAES(OnPolicyAgent):
+    """CMA-ES agent (`maisac.agent.OnPolicyAgent`: `maisac.train.train` calls ``learn_epoch``
+    once per epoch, with the return of the candidate just played)."""
 
     algorithm = "cmaes"
-    on_policy = True
     metric_names = ("sigma", "generation", "candidate", "best_return", "generation_mean_return")
     """What `learn_epoch` reports (the columns of metrics.csv after the environment's)."""
 
@@ -122,12 +124,10 @@ class CMAES:
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
+        super().__init__(obs_dim, act_dim, device)
         self.cfg = cfg = cfg if cfg is not None else CMAESConfig()
-        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.device = torch.device(device)
-        init_seed, es_seed = np.random.SeedSequence([seed, 0xC3A]).generate_state(2)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(init_seed))
+        init_seed, es_seed = seed_streams(seed, 0xC3A)
+        with seeded_init(init_seed):
             self.policy = DeterministicActor(obs_dim, act_dim, cfg.hidden)  # candidate x_i
         self.policy.requires_grad_(False).to(self.device)
         self.policy_mean = copy.deepcopy(self.policy)  # the distribution mean m
@@ -135,7 +135,7 @@ class CMAES:
         self.n_params = x0.size
         options = {
             "CMA_diagonal": cfg.diagonal,
-            "randn": StandardNormal(np.random.default_rng(int(es_seed))),
+            "randn": StandardNormal(np.random.default_rng(es_seed)),
             "seed": float("nan"),  # cma: "do nothing" to the global numpy RNG
             "verbose": -9,
             "verb_disp": 0,
@@ -173,23 +173,15 @@ class CMAES:
         return float(self.es.sigma)
 
     # ------------------------------------------------------------------ acting and learning
-    @torch.no_grad()
-    def act(self, obs, deterministic: bool = False) -> Tensor:
-        """Action(s) in [-1, 1] for observation(s) [O] or [B, O]: the current candidate's
-        mu_{x_i}(s), or the mean's mu_m(s) if ``deterministic``."""
-        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        single = obs.dim() == 1
-        net = self.policy_mean if deterministic else self.policy
-        action = net(obs.reshape(-1, self.obs_dim))
-        return action[0] if single else action
+    def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
+        """Actions in [-1, 1], [B, A]: the current candidate's mu_{x_i}(s), or the mean's
+        mu_m(s) if ``deterministic``."""
+        return (self.policy_mean if deterministic else self.policy)(obs)
 
-    def learn_epoch(
-        self, buffer: RolloutBuffer, n_updates: int | None = None, batch_size: int | None = None
-    ) -> tuple[dict[str, float], int]:
-        """`maisac.train`'s on-policy hook: `tell_return` of the epoch's cumulative reward
-        ``buffer.stats.reward_sum`` (the episode the current candidate played). ``n_updates`` and
-        ``batch_size`` (the off-policy loop's K and B) are not used."""
-        return self.tell_return(buffer.stats.reward_sum)
+    def learn_epoch(self, rollout: Rollout) -> tuple[dict[str, float], int]:
+        """`tell_return` of the epoch's cumulative reward ``rollout.reward_sum`` (the episode the
+        current candidate played)."""
+        return self.tell_return(rollout.reward_sum)
 
     def tell_return(self, episode_return: float) -> tuple[dict[str, float], int]:
         """Record R of the candidate that played this epoch. After the generation's last

@@ -14,35 +14,43 @@ half-range of every action (the TD3 paper's and CleanRL's Gaussian noise; the DD
 Ornstein-Uhlenbeck process, which Fujimoto et al. 2018 found no better). The replay buffer stores
 the clipped action, the one the environment executed.
 
-The agent has `maisac.sac.SAC`'s interface, so `maisac.train.train` runs it unchanged (Algorithm
-2's loop: T steps into the replay buffer, then K updates from it) and shares its pieces: `mlp`,
-`ReplayBuffer`, `Batch`, `polyak_update`, `check_finite`. Actions live in [-1, 1]^dim(A).
+The agent is an `maisac.agent.OffPolicyAgent`, as SAC is, so `maisac.train.train` runs it the
+same way (Algorithm 2's loop: T steps into the replay buffer, then K updates from it); its
+networks and guards come from `maisac.nets`. Actions live in [-1, 1]^dim(A).
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
-from maisac.sac import (
-    Batch,
+from maisac.agent import (
     HyperparameterDict,
+    OffPolicyAgent,
     check_common_fields,
+    seed_streams,
+    seeded_init,
+)
+from maisac.buffers import Batch
+from maisac.config import check_rule
+from maisac.nets import (
+    DeterministicActor,
     check_finite,
+    flat_float64,
+    frozen,
+    fused_adam,
     mlp,
-    need,
     polyak_update,
 )
 
 __all__ = [
     "DDPGConfig",
     "DDPG",
-    "DeterministicActor",
     "QNetwork",
     "ddpg_target",
     "ddpg_critic_loss",
@@ -86,21 +94,12 @@ class DDPGConfig(HyperparameterDict):
 
     def __post_init__(self) -> None:
         check_common_fields(self)
-        need(self, self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
+        need = functools.partial(check_rule, self)  # need(ok, name, rule)
+        need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
 
 
 # ----------------------------------------------------------------------------- networks
-class DeterministicActor(nn.Module):
-    """mu_phi(s) = tanh(mlp(s)) in (-1, 1)^A: [B, O] -> [B, A]. Also CMA-ES's policy network."""
-
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
-        super().__init__()
-        self.net = mlp(obs_dim, hidden, act_dim)
-
-    def forward(self, obs: Tensor) -> Tensor:
-        return torch.tanh(self.net(obs))
-
-
+# the policy mu_phi(s) = tanh(mlp(s)) is `maisac.nets.DeterministicActor`
 class QNetwork(nn.Module):
     """Q_theta(s, a), an `mlp` on the concatenation [s, a]: [B, O], [B, A] -> [B]."""
 
@@ -135,16 +134,14 @@ def ddpg_actor_loss(qf_pi: Tensor) -> Tensor:
 
 
 # ----------------------------------------------------------------------------- the agent
-class DDPG:
-    """DDPG agent with `maisac.sac.SAC`'s interface: ``act``, ``update``, ``metric_names``,
-    ``generator``, ``state_dict``, ``load_state_dict``, ``parameters_vector``.
+class DDPG(OffPolicyAgent):
+    """DDPG agent (`maisac.agent.OffPolicyAgent`, as SAC).
 
     ``seed`` fixes the initial weights and the agent's ``torch.Generator`` (exploration noise and
     the loop's replay sampling); the global torch RNG is not touched.
     """
 
     algorithm = "ddpg"
-    on_policy = False
     metric_names = ("critic_loss", "actor_loss", "q")
     """What `update` reports (the columns of metrics.csv after the environment's)."""
 
@@ -157,36 +154,30 @@ class DDPG:
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
+        super().__init__(obs_dim, act_dim, device)
         self.cfg = cfg = cfg if cfg is not None else DDPGConfig()
-        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.device = torch.device(device)
-        init_seed, noise_seed = np.random.SeedSequence([seed, 0xDD96]).generate_state(2)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(init_seed))
+        init_seed, noise_seed = seed_streams(seed, 0xDD96)
+        with seeded_init(init_seed):
             self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
             self.critic = QNetwork(obs_dim, act_dim, cfg.hidden)
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.generator = torch.Generator(self.device).manual_seed(int(noise_seed))
-        fused = self.device.type in ("cpu", "cuda")  # as SAC: one fused Adam kernel
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=fused)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=fused)
+        self.generator = torch.Generator(self.device).manual_seed(noise_seed)
+        self.actor_optimizer = fused_adam(self.actor.parameters(), cfg.lr, self.device)
+        self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
 
-    @torch.no_grad()
-    def act(self, obs, deterministic: bool = False) -> Tensor:
-        """Action(s) in [-1, 1] for observation(s) [O] or [B, O]: mu_phi(s), plus clipped
-        Gaussian noise sigma_e eps unless ``deterministic``."""
-        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        single = obs.dim() == 1
-        action = self.actor(obs.reshape(-1, self.obs_dim))
+    def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
+        """Actions in [-1, 1], [B, A]: mu_phi(s), plus clipped Gaussian noise sigma_e eps unless
+        ``deterministic``."""
+        action = self.actor(obs)
         if not deterministic:
             eps = torch.randn(
                 action.shape, generator=self.generator, dtype=action.dtype, device=self.device
             )
             action = (action + self.cfg.exploration_noise * eps).clamp(-1.0, 1.0)
-        return action[0] if single else action
+        return action
 
     def update(self, data: Batch) -> dict[str, Tensor]:
         """One gradient step of the critic, then of the actor, then both Polyak target updates.
@@ -209,11 +200,8 @@ class DDPG:
 
         # --- actor: through the just-updated critic (DDPG's order), whose weights are frozen
         # for this backward as in SAC (L(phi) trains phi only)
-        self.critic.requires_grad_(False)
-        try:
+        with frozen(self.critic):
             pi_loss = ddpg_actor_loss(self.critic(data.obs, self.actor(data.obs)))
-        finally:
-            self.critic.requires_grad_(True)
         check_finite("actor_loss", pi_loss)
         self.actor_optimizer.zero_grad(set_to_none=True)
         pi_loss.backward()
@@ -253,10 +241,11 @@ class DDPG:
 
     def parameters_vector(self) -> Tensor:
         """Every network's values (actor, critic and both targets) as one flat float64 vector."""
-        tensors = [
-            *self.actor.state_dict().values(),
-            *self.critic.state_dict().values(),
-            *self.actor_target.state_dict().values(),
-            *self.critic_target.state_dict().values(),
-        ]
-        return torch.cat([t.detach().reshape(-1).double().cpu() for t in tensors])
+        return flat_float64(
+            [
+                *self.actor.state_dict().values(),
+                *self.critic.state_dict().values(),
+                *self.actor_target.state_dict().values(),
+                *self.critic_target.state_dict().values(),
+            ]
+        )

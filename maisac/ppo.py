@@ -35,25 +35,24 @@ CleanRL).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
-from maisac.sac import (
-    Batch,
+from maisac.agent import (
     HyperparameterDict,
+    OnPolicyAgent,
     check_common_fields,
-    check_finite,
-    mlp,
-    need,
+    seed_streams,
+    seeded_init,
 )
-
-if TYPE_CHECKING:
-    from maisac.train import RolloutBuffer
+from maisac.buffers import Batch, Rollout
+from maisac.config import check_rule
+from maisac.nets import check_finite, flat_float64, gaussian_log_density, mlp
 
 __all__ = [
     "PPOConfig",
@@ -110,12 +109,19 @@ class PPOConfig(HyperparameterDict):
 
     def __post_init__(self) -> None:
         check_common_fields(self)
-        need(self, self.update_epochs >= 1, "update_epochs", "must be >= 1")
-        need(self, 0.0 <= self.gae_lambda <= 1.0, "gae_lambda", "must be in [0, 1]")
-        need(self, self.clip_coef > 0, "clip_coef", "must be > 0")
-        need(self, self.ent_coef >= 0, "ent_coef", "must be >= 0")
-        need(self, self.vf_coef >= 0, "vf_coef", "must be >= 0")
-        need(self, self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
+        need = functools.partial(check_rule, self)  # need(ok, name, rule)
+        need(self.minibatch_size >= 1, "minibatch_size", "must be >= 1")
+        need(
+            self.rollout_steps is None or self.rollout_steps >= 1,
+            "rollout_steps",
+            "must be None or >= 1",
+        )
+        need(self.update_epochs >= 1, "update_epochs", "must be >= 1")
+        need(0.0 <= self.gae_lambda <= 1.0, "gae_lambda", "must be in [0, 1]")
+        need(self.clip_coef > 0, "clip_coef", "must be > 0")
+        need(self.ent_coef >= 0, "ent_coef", "must be >= 0")
+        need(self.vf_coef >= 0, "vf_coef", "must be >= 0")
+        need(self.max_grad_norm > 0, "max_grad_norm", "must be > 0")
 
 
 # ----------------------------------------------------------------------------- networks
@@ -131,8 +137,7 @@ def orthogonal_init(net: nn.Sequential, out_gain: float) -> nn.Sequential:
 
 def gaussian_log_prob(u: Tensor, mean: Tensor, log_std: Tensor) -> Tensor:
     """log N(u; mu, diag(sigma^2)) summed over the action dimensions: [B, A] -> [B]."""
-    z = (u - mean) * torch.exp(-log_std)
-    return (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+    return gaussian_log_density((u - mean) * torch.exp(-log_std), log_std)
 
 
 def gaussian_entropy(log_std: Tensor) -> Tensor:
@@ -206,17 +211,15 @@ def value_loss(values: Tensor, returns: Tensor) -> Tensor:
 
 
 # ----------------------------------------------------------------------------- the agent
-class PPO:
-    """PPO agent for `maisac.train.train` (``on_policy``): ``act``, ``learn_epoch`` (once per
-    epoch, on that epoch's rollout), ``metric_names``, ``state_dict``, ``load_state_dict``,
-    ``parameters_vector``.
+class PPO(OnPolicyAgent):
+    """PPO agent (`maisac.agent.OnPolicyAgent`: `maisac.train.train` calls ``learn_epoch`` once per
+    epoch, on that epoch's rollout).
 
     ``seed`` fixes the initial weights and the agent's ``torch.Generator`` (action samples and
     minibatch shuffles); the global torch RNG is not touched.
     """
 
     algorithm = "ppo"
-    on_policy = True
     metric_names = (
         "actor_loss",
         "critic_loss",
@@ -237,17 +240,15 @@ class PPO:
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
+        super().__init__(obs_dim, act_dim, device)
         self.cfg = cfg = cfg if cfg is not None else PPOConfig()
-        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.device = torch.device(device)
-        init_seed, sample_seed = np.random.SeedSequence([seed, 0x990]).generate_state(2)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(init_seed))
+        init_seed, sample_seed = seed_streams(seed, 0x990)
+        with seeded_init(init_seed):
             self.policy = GaussianPolicy(obs_dim, act_dim, cfg.hidden, cfg.log_std_init)
             self.critic = orthogonal_init(mlp(obs_dim, cfg.hidden, 1), out_gain=1.0)
         self.policy.to(self.device)
         self.critic.to(self.device)
-        self.generator = torch.Generator(self.device).manual_seed(int(sample_seed))
+        self.generator = torch.Generator(self.device).manual_seed(sample_seed)
         params = [*self.policy.parameters(), *self.critic.parameters()]
         # one Adam over policy and value (CleanRL, SB3), eps = 1e-5 as both use
         self.optimizer = torch.optim.Adam(params, lr=cfg.lr, eps=1e-5)
@@ -256,30 +257,22 @@ class PPO:
         """V_psi(s) : [B]."""
         return self.critic(obs).squeeze(-1)
 
-    @torch.no_grad()
-    def act(self, obs, deterministic: bool = False) -> Tensor:
-        """Action(s) for observation(s) [O] or [B, O]: a sample u ~ N(mu, sigma^2), not clipped
-        (the rollout stores u; `maisac.train.to_env_action` clips it to the box), or
-        clip(mu, -1, 1) if ``deterministic``."""
-        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        single = obs.dim() == 1
-        mean, log_std = self.policy(obs.reshape(-1, self.obs_dim))
+    def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
+        """Actions [B, A]: a sample u ~ N(mu, sigma^2), not clipped (the rollout stores u;
+        `maisac.train.to_env_action` clips it to the box), or clip(mu, -1, 1) if
+        ``deterministic``."""
+        mean, log_std = self.policy(obs)
         if deterministic:
-            action = mean.clamp(-1.0, 1.0)
-        else:
-            eps = torch.randn(
-                mean.shape, generator=self.generator, dtype=mean.dtype, device=self.device
-            )
-            action = mean + log_std.exp() * eps
-        return action[0] if single else action
+            return mean.clamp(-1.0, 1.0)
+        eps = torch.randn(
+            mean.shape, generator=self.generator, dtype=mean.dtype, device=self.device
+        )
+        return mean + log_std.exp() * eps
 
-    def learn_epoch(
-        self, buffer: RolloutBuffer, n_updates: int | None = None, batch_size: int | None = None
-    ) -> tuple[dict[str, float], int]:
-        """`maisac.train`'s on-policy hook: `learn` on the epoch's rollout (``buffer.contents()``,
-        episodes ending at ``buffer.stats.episode_ends``). ``n_updates`` and ``batch_size`` (the
-        off-policy loop's K and B) are not used: PPO's are ``update_epochs``, ``minibatch_size``."""
-        return self.learn(buffer.contents(), buffer.stats.episode_ends)
+    def learn_epoch(self, rollout: Rollout) -> tuple[dict[str, float], int]:
+        """`learn` on the epoch's transitions, whose episodes end at ``rollout.episode_ends``
+        (PPO's own passes and minibatches: ``update_epochs``, ``minibatch_size``)."""
+        return self.learn(rollout.transitions, rollout.episode_ends)
 
     def learn(
         self, rollout: Batch, episode_ends: list[int] | Tensor
@@ -372,5 +365,6 @@ class PPO:
 
     def parameters_vector(self) -> Tensor:
         """All learnable values (policy mean, log sigma, value network) as one float64 vector."""
-        tensors = [*self.policy.state_dict().values(), *self.critic.state_dict().values()]
-        return torch.cat([t.detach().reshape(-1).double().cpu() for t in tensors])
+        return flat_float64(
+            [*self.policy.state_dict().values(), *self.critic.state_dict().values()]
+        )

@@ -6,9 +6,9 @@ Q_theta1', Q_theta2', the clipped double-Q target (22), the critic loss (23), th
 (24), the entropy-coefficient loss (25) with H_target = -dim(A), and Polyak target updates.
 The paper's entropy coefficient lambda_e is called ``alpha`` here, as in every SAC code base.
 
-Pieces the other learners reuse (DDPG, PPO, CMA-ES; no second copy): `mlp`, `EnsembleMLP`,
-`ReplayBuffer` and `Batch`, `polyak_update`, `check_finite` and `NonFiniteError`, `autocast`,
-`check_field_types`, `check_hidden` and `HyperparameterDict` (their configs).
+What every learner shares comes from `maisac.nets` (`mlp`, `EnsembleMLP`, the NaN guard, Polyak
+averaging), `maisac.buffers` (the replay buffer and `Batch`) and `maisac.agent` (the interface
+`OffPolicyAgent`, seeding, the config checks).
 
 Actions: the agent works in [-1, 1]^dim(A) (the tanh range); `maisac.train.to_env_action` maps
 that box onto an environment's own bounds. The replay buffer stores the agent's [-1, 1] actions.
@@ -20,136 +20,50 @@ Shapes: ``B`` batch, ``E`` ensemble members (2 for the twin critics), ``O`` obse
 from __future__ import annotations
 
 import copy
+import functools
 import math
-from dataclasses import asdict, dataclass, fields
-from typing import Any, NamedTuple
+from dataclasses import dataclass
+from typing import Any
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from maisac.agent import (
+    HyperparameterDict,
+    OffPolicyAgent,
+    check_common_fields,
+    seed_streams,
+    seeded_init,
+)
+from maisac.buffers import Batch
+from maisac.config import check_rule
+from maisac.nets import (
+    EnsembleMLP,
+    check_finite,
+    flat_float64,
+    frozen,
+    fused_adam,
+    gaussian_log_density,
+    mlp,
+    polyak_update,
+)
+
 __all__ = [
     "SACConfig",
-    "check_field_types",
-    "check_hidden",
-    "HyperparameterDict",
     "SAC",
     "Actor",
     "TwinQ",
-    "EnsembleMLP",
-    "mlp",
-    "ReplayBuffer",
-    "Batch",
     "soft_q_target",
     "critic_loss",
     "actor_loss",
     "alpha_loss",
     "tanh_log_abs_det_jacobian",
-    "polyak_update",
-    "check_finite",
-    "NonFiniteError",
     "autocast",
 ]
 
 
 # ----------------------------------------------------------------------------- hyperparameters
-def check_field_types(cfg: Any, skip: tuple[str, ...] = ()) -> None:
-    """Check (and normalise) a hyperparameter dataclass's fields against their annotations.
-
-    ``bool`` fields must be bools; ``int`` fields ints (9.0 from JSON becomes 9); ``float`` fields
-    finite numbers (stored as float); ``X | None`` also takes None. Raises ``ValueError`` naming
-    the field. Shared by every learner's config (SAC here; DDPG and PPO reuse it).
-    """
-    for f in fields(cfg):
-        name, value, kind = f.name, getattr(cfg, f.name), str(f.type)
-        if name in skip or (value is None and "None" in kind):
-            continue
-        if kind == "bool":
-            if not isinstance(value, bool):
-                raise ValueError(f"{name}: must be a bool, got {value!r}")
-        elif kind.startswith("int"):
-            if isinstance(value, float) and value.is_integer():
-                value = int(value)
-                object.__setattr__(cfg, name, value)
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise ValueError(f"{name}: must be an int, got {value!r}")
-        elif kind.startswith("float"):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{name}: must be a number, got {value!r}")
-            value = float(value)
-            object.__setattr__(cfg, name, value)
-            if not math.isfinite(value):
-                raise ValueError(f"{name}: must be finite, got {value!r}")
-
-
-def check_hidden(cfg: Any) -> None:
-    """Normalise ``cfg.hidden`` to a tuple of positive ints (an int or a JSON list works too);
-    ``ValueError`` otherwise. For every learner's config (SAC, DDPG, PPO, CMA-ES)."""
-    hidden = (cfg.hidden,) if isinstance(cfg.hidden, int) else cfg.hidden
-    if isinstance(hidden, (list, tuple)):
-        hidden = tuple(hidden)
-        object.__setattr__(cfg, "hidden", hidden)
-    if (
-        not isinstance(hidden, tuple)
-        or not hidden
-        or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)
-    ):
-        raise ValueError(f"hidden: must be a sequence of positive ints, got {cfg.hidden!r}")
-
-
-class HyperparameterDict:
-    """``to_dict`` / ``from_dict`` for a frozen hyperparameter dataclass with a ``hidden`` tuple
-    (`SACConfig` and the baselines' configs)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-serialisable dict of the fields (``hidden`` as a list)."""
-        d = asdict(self)
-        d["hidden"] = list(self.hidden)
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]):
-        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
-        unknown = set(data) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} field(s): {sorted(unknown)}")
-        return cls(**data)
-
-
-_COMMON_RULES = (
-    ("lr", lambda v: v > 0, "must be > 0"),
-    ("batch_size", lambda v: v >= 1, "must be >= 1"),
-    ("minibatch_size", lambda v: v >= 1, "must be >= 1"),
-    ("epochs", lambda v: v >= 1, "must be >= 1"),
-    ("steps_per_epoch", lambda v: v is None or v >= 1, "must be None or >= 1"),
-    ("rollout_steps", lambda v: v is None or v >= 1, "must be None or >= 1"),
-    ("updates_per_epoch", lambda v: v is None or v >= 0, "must be None or >= 0"),
-    ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
-    ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
-    ("learning_starts", lambda v: v >= 0, "must be >= 0"),
-)
-
-
-def need(cfg: Any, ok: bool, name: str, rule: str) -> None:
-    """Raise ``ValueError`` naming field ``name`` of ``cfg`` and its ``rule`` unless ``ok``."""
-    if not ok:
-        raise ValueError(f"{name}: {rule} (got {getattr(cfg, name)!r})")
-
-
-def check_common_fields(cfg: Any) -> None:
-    """The checks every learner's config shares (hidden sizes, field types, and the loop fields
-    lr, batch sizes, epochs, steps, gamma, tau, warm-up, buffer), applied to the fields that
-    ``cfg`` has. Each learner adds the checks of its own fields."""
-    check_hidden(cfg)
-    check_field_types(cfg, skip=("hidden",))
-    for name, ok, rule in _COMMON_RULES:
-        if hasattr(cfg, name):
-            need(cfg, ok(getattr(cfg, name)), name, rule)
-    if hasattr(cfg, "buffer_size") and hasattr(cfg, "batch_size"):
-        need(cfg, cfg.buffer_size >= cfg.batch_size, "buffer_size", "must be >= batch_size")
-
-
 @dataclass(frozen=True)
 class SACConfig(HyperparameterDict):
     """SAC hyperparameters. Paper values (Section IV) where it gives them, the usual ones elsewhere.
@@ -215,61 +129,13 @@ class SACConfig(HyperparameterDict):
 
     def __post_init__(self) -> None:
         check_common_fields(self)
-        need(self, self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
-        need(self, self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
-        need(self, self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
+        need = functools.partial(check_rule, self)  # need(ok, name, rule)
+        need(self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
+        need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
+        need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
 
 
-# ----------------------------------------------------------------------------- building blocks
-def mlp(in_dim: int, hidden: tuple[int, ...], out_dim: int | None) -> nn.Sequential:
-    """Linear-ReLU stack: in_dim -> hidden[0] -> ... -> hidden[-1] (-> out_dim, no activation).
-
-    With ``out_dim=None`` the stack ends with the last hidden ReLU (a trunk for several heads).
-    """
-    layers: list[nn.Module] = []
-    widths = (in_dim, *hidden)
-    for w_in, w_out in zip(widths[:-1], widths[1:], strict=True):
-        layers += [nn.Linear(w_in, w_out), nn.ReLU()]
-    if out_dim is not None:
-        layers.append(nn.Linear(widths[-1], out_dim))
-    return nn.Sequential(*layers)
-
-
-class EnsembleMLP(nn.Module):
-    """E independent MLPs of one shape evaluated together: one ``baddbmm`` per layer.
-
-    Built from E `mlp` networks (so it starts from exactly their weights) whose Linear layers are
-    stacked: weight [E, in, out] (transposed from nn.Linear's [out, in]), bias [E, 1, out].
-
-    Inputs
-        x : [B, in] (the same input for every member) or [E, B, in]
-    Returns
-        [E, B, out]
-    """
-
-    def __init__(self, members: list[nn.Sequential]) -> None:
-        super().__init__()
-        self.n_members = len(members)
-        linears = [[m for m in net if isinstance(m, nn.Linear)] for net in members]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for layer in zip(*linears, strict=True):
-            w = torch.stack([lin.weight.detach().T for lin in layer]).contiguous()
-            b = torch.stack([lin.bias.detach()[None, :] for lin in layer]).contiguous()
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(b))
-
-    def forward(self, x: Tensor) -> Tensor:
-        if x.dim() == 2:
-            x = x.expand(self.n_members, *x.shape)
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu(x)
-        return x
-
-
+# ----------------------------------------------------------------------------- networks
 class Actor(nn.Module):
     """pi_vartheta(a | s): tanh-squashed diagonal Gaussian, a = tanh(u), u ~ N(mu(s), sigma(s)^2).
 
@@ -311,8 +177,8 @@ class Actor(nn.Module):
         eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype, device=mean.device)
         u = mean + log_std.exp() * eps  # reparameterisation trick: gradients flow to mu, sigma
         action = torch.tanh(u)
-        # log N(u; mu, sigma^2) with (u - mu) / sigma = eps, summed over the action dimensions
-        log_prob_u = (-0.5 * eps.pow(2) - log_std - 0.5 * math.log(2.0 * math.pi)).sum(-1)
+        # log N(u; mu, sigma^2), whose standardised sample (u - mu) / sigma is eps
+        log_prob_u = gaussian_log_density(eps, log_std)
         # change of variables a = tanh(u): log pi(a|s) = log N(u) - sum log(1 - tanh(u)^2)
         log_pi = log_prob_u - tanh_log_abs_det_jacobian(u).sum(-1)
         return action, log_pi
@@ -417,177 +283,18 @@ def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tens
 
 
 # ----------------------------------------------------------------------------- utilities
-class NonFiniteError(FloatingPointError):
-    """A loss (or another training quantity) became NaN or infinite; ``name`` says which."""
-
-    def __init__(self, name: str, value: float) -> None:
-        super().__init__(f"{name} is {value} (not finite)")
-        self.name = name
-        self.value = value
-
-
-def check_finite(name: str, value: Tensor) -> None:
-    """Raise `NonFiniteError` naming ``name`` if the scalar ``value`` is NaN or infinite.
-
-    Called before every optimiser step, so a bad loss is never applied to the weights.
-    """
-    if not bool(torch.isfinite(value)):
-        raise NonFiniteError(name, float(value.detach()))
-
-
-@torch.no_grad()
-def polyak_update(params, target_params, tau: float) -> None:
-    """Target networks: theta' <- tau theta + (1 - tau) theta' (Algorithm 2, last line)."""
-    params, target_params = list(params), list(target_params)
-    if len(params) != len(target_params):
-        raise ValueError("polyak_update: networks of different structure")
-    torch._foreach_lerp_(target_params, params, tau)  # one fused call for all tensors
-
-
 def autocast(device: torch.device, enabled: bool):
     """bfloat16 autocast on ``device`` when ``enabled``; a no-op context otherwise."""
     return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=enabled)
 
 
-# ----------------------------------------------------------------------------- replay buffer
-class Batch(NamedTuple):
-    """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1)."""
-
-    obs: Tensor
-    actions: Tensor
-    rewards: Tensor
-    next_obs: Tensor
-    terminated: Tensor
-
-
-class ReplayBuffer:
-    """The experience replay buffer M: a ring of preallocated float32 rows.
-
-    One row per transition, packed as [s (O) | a (A) | r | d | s' (O)], so that drawing a batch is
-    a single gather; ``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs`` are column
-    views of the store (and of a sampled `Batch`). ``add`` takes one transition or a batch of
-    them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
-    using the given ``torch.Generator``; ``state_dict`` holds only the filled rows.
-    """
-
-    def __init__(
-        self, obs_dim: int, act_dim: int, capacity: int, device: str | torch.device = "cpu"
-    ) -> None:
-        if capacity < 1:
-            raise ValueError(f"capacity: must be >= 1 (got {capacity})")
-        self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
-        self.device = torch.device(device)
-        self.width = 2 * self.obs_dim + self.act_dim + 2
-        # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
-        self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
-        self.pos = 0
-        self.size = 0
-
-    def __len__(self) -> int:
-        return self.size
-
-    def _split(self, rows: Tensor) -> Batch:
-        O, A = self.obs_dim, self.act_dim
-        obs, actions, rewards, terminated, next_obs = rows.split([O, A, 1, 1, O], dim=-1)
-        return Batch(obs, actions, rewards.squeeze(-1), next_obs, terminated.squeeze(-1))
-
-    @property
-    def obs(self) -> Tensor:
-        return self._split(self.rows).obs
-
-    @property
-    def actions(self) -> Tensor:
-        return self._split(self.rows).actions
-
-    @property
-    def rewards(self) -> Tensor:
-        return self._split(self.rows).rewards
-
-    @property
-    def next_obs(self) -> Tensor:
-        return self._split(self.rows).next_obs
-
-    @property
-    def terminated(self) -> Tensor:
-        return self._split(self.rows).terminated
-
-    def add(self, obs, action, reward, next_obs, terminated) -> None:
-        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them."""
-
-        def column(x, width: int) -> Tensor:
-            return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
-
-        obs = column(obs, self.obs_dim)
-        n = obs.shape[0]
-        parts = [
-            obs,
-            column(action, self.act_dim),
-            column(reward, 1),
-            column(terminated, 1),
-            column(next_obs, self.obs_dim),
-        ]
-        if any(p.shape[0] != n for p in parts):
-            raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
-        rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
-        n = rows.shape[0]
-        idx = (self.pos + torch.arange(n)) % self.capacity
-        self.rows[idx.to(self.device)] = rows.to(self.device)
-        self.pos = (self.pos + n) % self.capacity
-        self.size = min(self.size + n, self.capacity)
-
-    def clear(self) -> None:
-        """Forget every stored transition (an on-policy learner's rollout storage, each epoch)."""
-        self.pos = self.size = 0
-
-    def contents(self) -> Batch:
-        """The filled rows as one `Batch` of views, in the order added while the ring has not
-        wrapped (an on-policy rollout: `clear`, then at most ``capacity`` transitions)."""
-        return self._split(self.rows[: self.size])
-
-    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
-        """B transitions drawn uniformly with replacement from the filled part."""
-        if self.size == 0:
-            raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
-        return self._split(self.rows[idx])
-
-    def state_dict(self) -> dict[str, Any]:
-        """Sizes, ring position and the filled rows (a copy, not a view of the whole store)."""
-        return {
-            "obs_dim": self.obs_dim,
-            "act_dim": self.act_dim,
-            "capacity": self.capacity,
-            "pos": self.pos,
-            "size": self.size,
-            "rows": self.rows[: self.size].clone(),
-        }
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
-        for key in ("obs_dim", "act_dim", "capacity"):
-            if state[key] != getattr(self, key):
-                raise ValueError(
-                    f"replay buffer {key} mismatch: checkpoint {state[key]}, "
-                    f"this run {getattr(self, key)}"
-                )
-        size, rows = int(state["size"]), state["rows"]
-        if tuple(rows.shape) != (size, self.width):
-            raise ValueError(f"replay buffer rows: shape {tuple(rows.shape)} is wrong")
-        self.rows[:size] = rows.to(self.device)
-        self.pos, self.size = int(state["pos"]), size
-
-
 # ----------------------------------------------------------------------------- the agent
-class SAC:
+class SAC(OffPolicyAgent):
     """Soft actor-critic agent: networks, optimisers, alpha and the update of Algorithm 2.
 
     ``seed`` fixes the initial weights and the agent's own ``torch.Generator``, which draws every
     policy sample (acting and training), so a run is reproducible without touching the global
-    torch RNG.
-
-    Interface used by `maisac.train` (and shared with the other learners):
-    ``act(obs, deterministic)``, ``update(batch) -> dict``, ``metric_names``, ``generator``,
-    ``state_dict()``, ``load_state_dict(state)``, ``parameters_vector()``.
+    torch RNG. `maisac.train.train` runs it through the `OffPolicyAgent` interface.
     """
 
     algorithm = "sac"
@@ -603,18 +310,16 @@ class SAC:
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
+        super().__init__(obs_dim, act_dim, device)
         self.cfg = cfg = cfg if cfg is not None else SACConfig()
-        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
-        self.device = torch.device(device)
-        init_seed, sample_seed = np.random.SeedSequence([seed, 0x5AC]).generate_state(2)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(int(init_seed))
+        init_seed, sample_seed = seed_streams(seed, 0x5AC)
+        with seeded_init(init_seed):
             self.actor = Actor(obs_dim, act_dim, cfg.hidden, cfg.log_std_min, cfg.log_std_max)
             self.critic = TwinQ(obs_dim, act_dim, cfg.hidden, cfg.fused_critics)
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.generator = torch.Generator(self.device).manual_seed(int(sample_seed))
+        self.generator = torch.Generator(self.device).manual_seed(sample_seed)
 
         # H_target = -dim(A), the paper's (and the SAC paper's) choice
         self.target_entropy = (
@@ -624,30 +329,27 @@ class SAC:
         self.log_alpha = torch.tensor(
             math.log(alpha_init), device=self.device, requires_grad=cfg.autotune_alpha
         )
-        # fused Adam: the same update rule in one kernel per optimiser (faster on CPU and CUDA)
-        fused = self.device.type in ("cpu", "cuda")
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=fused)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, fused=fused)
+        self.actor_optimizer = fused_adam(self.actor.parameters(), cfg.lr, self.device)
+        self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
         alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
-        self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=alpha_lr, fused=fused)
+        self.alpha_optimizer = fused_adam([self.log_alpha], alpha_lr, self.device)
 
     @property
     def alpha(self) -> float:
         """The entropy coefficient lambda_e = exp(log alpha)."""
         return float(self.log_alpha.detach().exp())
 
-    @torch.no_grad()
-    def act(self, obs, deterministic: bool = False) -> Tensor:
-        """Action(s) in [-1, 1] for observation(s) [O] or [B, O]: a sample, or tanh(mu) if
-        ``deterministic``. Always float32 (acting is cheap; autocast is for training)."""
-        obs = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
-        single = obs.dim() == 1
-        obs = obs.reshape(-1, self.obs_dim)
+    def metrics_without_update(self) -> dict[str, float]:
+        """alpha: it means something before the first update too (warm-up epochs log it)."""
+        return {"alpha": self.alpha}
+
+    def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
+        """Actions in [-1, 1], [B, A]: a sample, or tanh(mu) if ``deterministic``. Always float32
+        (acting is cheap; autocast is for training)."""
         if deterministic:
-            action = self.actor.deterministic(obs)
-        else:
-            action, _ = self.actor.sample(obs, self.generator)
-        return action[0] if single else action
+            return self.actor.deterministic(obs)
+        action, _ = self.actor.sample(obs, self.generator)
+        return action
 
     def update(self, data: Batch) -> dict[str, Tensor]:
         """One training iteration of Algorithm 2: critics (22)-(23), policy (24), alpha (25),
@@ -680,17 +382,13 @@ class SAC:
         qf_loss.backward()
         self.critic_optimizer.step()
 
-        # --- policy: loss (24), through the just-updated Q-networks (paper's order, as SB3).
-        # The critics are frozen for this backward: (24) trains vartheta only, and skipping the
-        # critics' weight gradients saves a third of that backward.
-        self.critic.requires_grad_(False)
-        try:
+        # --- policy: loss (24), through the just-updated Q-networks (paper's order, as SB3),
+        # frozen for this backward: (24) trains vartheta only
+        with frozen(self.critic):
             with autocast(self.device, amp):
                 pi, log_pi = self.actor.sample(data.obs, self.generator)
                 qf_pi = self.critic(data.obs, pi).float()
             pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
-        finally:
-            self.critic.requires_grad_(True)
         check_finite("actor_loss", pi_loss)
         self.actor_optimizer.zero_grad(set_to_none=True)
         pi_loss.backward()
@@ -748,10 +446,11 @@ class SAC:
 
     def parameters_vector(self) -> Tensor:
         """All learnable values (actor, critics, targets, log alpha) as one flat float64 vector."""
-        tensors = [
-            *self.actor.state_dict().values(),
-            *self.critic.state_dict().values(),
-            *self.critic_target.state_dict().values(),
-            self.log_alpha.detach().reshape(1),
-        ]
-        return torch.cat([t.detach().reshape(-1).double().cpu() for t in tensors])
+        return flat_float64(
+            [
+                *self.actor.state_dict().values(),
+                *self.critic.state_dict().values(),
+                *self.critic_target.state_dict().values(),
+                self.log_alpha.detach().reshape(1),
+            ]
+        )

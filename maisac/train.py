@@ -13,13 +13,13 @@ an epoch) holds the networks, optimisers, alpha, replay buffer, every generator 
 torch/numpy/python RNG states, and the epoch counter, so a resumed run finishes with the same
 parameters, bit for bit, as an uninterrupted run with the same seed and thread count.
 
-Reused by the other learners: `train` runs any agent registered in `ALGORITHMS` that has the
-`SAC` interface (``act``, ``update`` or ``learn_epoch``, ``metric_names``, ``generator``,
-``state_dict``, ``load_state_dict``); the pieces `collect_epoch`, `run_updates`,
+Reused by the other learners: `train` runs any agent registered in `ALGORITHMS`, through the
+interface of `maisac.agent`: an `OffPolicyAgent` (SAC, DDPG) gets the replay buffer and K
+``update(batch)`` calls per epoch, an `OnPolicyAgent` (PPO, CMA-ES) a `RolloutBuffer` of just the
+epoch's T transitions and one ``learn_epoch(rollout)`` call, the rollout saying where its
+episodes ended and its reward sum. The pieces `collect_epoch`, `run_updates`,
 `save_checkpoint` / `load_checkpoint`, `MetricsWriter`, `Progress`, `evaluate`, `make_env` and
-`to_env_action` also stand alone. On-policy agents (PPO, CMA-ES: class attribute
-``on_policy = True``) get a `RolloutBuffer` instead of the replay buffer: just the epoch's T
-transitions in time order, with the epoch's `EpochStats` (where episodes ended, the return).
+`to_env_action` also stand alone.
 
 Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
 scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
@@ -49,10 +49,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from maisac.agent import OffPolicyAgent, OnPolicyAgent
+from maisac.buffers import ReplayBuffer, RolloutBuffer
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
+from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
-from maisac.sac import SAC, NonFiniteError, ReplayBuffer, SACConfig
+from maisac.sac import SAC, SACConfig
 
 __all__ = [
     "ALGORITHMS",
@@ -286,18 +289,6 @@ class EpochStats:
             "sensing_ok_frac": ok_frac,
             "sensing_all_ok_frac": all_ok,
         }
-
-
-class RolloutBuffer(ReplayBuffer):
-    """An on-policy learner's storage (PPO, CMA-ES): the epoch's T transitions in time order.
-
-    `train` clears it before each epoch (capacity T, so the ring never wraps) and sets ``stats``
-    to that epoch's `EpochStats` once collected: ``stats.episode_ends`` says where the stored
-    sequence breaks, ``stats.reward_sum`` is the epoch's return. Checkpoints hold it as they hold
-    the replay buffer.
-    """
-
-    stats: EpochStats | None = None
 
 
 def epoch_steps(cfg: Any, env: gym.Env) -> int:
@@ -595,18 +586,15 @@ def _versions() -> dict[str, str]:
 
 # ----------------------------------------------------------------------------- the loop
 def run_updates(
-    agent: Any, buffer: ReplayBuffer, n_updates: int, batch_size: int | None
+    agent: OffPolicyAgent, buffer: ReplayBuffer, n_updates: int, batch_size: int | None
 ) -> tuple[dict[str, float], int]:
-    """The K training iterations of Algorithm 2: ``agent.update`` on K sampled batches.
+    """The K training iterations of Algorithm 2: ``agent.update`` on K sampled batches (an
+    `OffPolicyAgent`; an `OnPolicyAgent` trains by ``learn_epoch`` instead).
 
-    An agent that defines ``learn_epoch(buffer, n_updates, batch_size)`` (an on-policy learner
-    training on the epoch's own transitions) is called instead. Returns the mean over the
-    iterations of everything ``update`` reports, and the number of gradient steps taken. A
-    `NonFiniteError` from the agent propagates with ``.update`` set to the iteration (1-based).
+    Returns the mean over the iterations of everything ``update`` reports, and the number of
+    gradient steps taken. A `NonFiniteError` from the agent propagates with ``.update`` set to the
+    iteration (1-based).
     """
-    learn_epoch = getattr(agent, "learn_epoch", None)
-    if learn_epoch is not None:
-        return learn_epoch(buffer, n_updates, batch_size)
     sums: dict[str, torch.Tensor] = {}
     for k in range(n_updates):
         try:
@@ -657,7 +645,7 @@ def train(
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(env.action_space.shape[0])
     steps = epoch_steps(cfg, env)
-    on_policy = bool(getattr(agent_cls, "on_policy", False))
+    on_policy = issubclass(agent_cls, OnPolicyAgent)
     # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
     updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
     n_updates = updates_per_epoch if updates_per_epoch is not None else steps
@@ -743,14 +731,16 @@ def train(
         if on_policy:
             buffer.clear()
         stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
-        if on_policy:
-            buffer.stats = stats
         t1 = time.perf_counter()
 
         means: dict[str, float] = {}
         if global_step >= learning_starts:
             try:
-                means, k_done = run_updates(agent, buffer, n_updates, batch_size)
+                if on_policy:
+                    rollout = buffer.rollout(stats.episode_ends, stats.reward_sum)
+                    means, k_done = agent.learn_epoch(rollout)
+                else:
+                    means, k_done = run_updates(agent, buffer, n_updates, batch_size)
             except NonFiniteError as exc:
                 where = f"update {getattr(exc, 'update', '?')}/{n_updates}"
                 last = f"; the last good checkpoint is {ckpt_path}" if ckpt_path else ""
@@ -761,10 +751,9 @@ def train(
         row: dict[str, Any] = {"epoch": epoch, "env_steps": global_step, "updates": n_updates_done}
         row.update(stats.summary())
         row["episodes"] = stats.episodes
+        standing = agent.metrics_without_update() if not means else {}  # warm-up epochs
         for name in agent.metric_names:
-            row[name] = means.get(name, float("nan"))
-        if not means and hasattr(agent, "alpha"):  # warm-up epochs: alpha still means something
-            row["alpha"] = float(agent.alpha)
+            row[name] = means.get(name, standing.get(name, float("nan")))
         row["collect_s"] = t1 - t0
         row["update_s"] = t2 - t1
         row["wall_time_s"] = wall_before + (time.perf_counter() - t_start) - eval_s_total

@@ -14,6 +14,7 @@ import pytest
 import torch
 from helpers import CrashAt
 
+from maisac.buffers import Batch
 from maisac.config import ScenarioConfig
 from maisac.ddpg import (
     DDPG,
@@ -23,7 +24,7 @@ from maisac.ddpg import (
     ddpg_target,
 )
 from maisac.env import MAISACEnv
-from maisac.sac import Batch, NonFiniteError
+from maisac.nets import NonFiniteError
 from maisac.train import RunConfig, load_checkpoint, train
 
 TINY = DDPGConfig(hidden=(8, 8), batch_size=4, buffer_size=64, learning_starts=0)

@@ -17,6 +17,7 @@ import torch
 from helpers import CrashAt
 
 import maisac.ppo
+from maisac.buffers import Batch
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
 from maisac.ppo import (
@@ -28,7 +29,6 @@ from maisac.ppo import (
     gaussian_log_prob,
     value_loss,
 )
-from maisac.sac import Batch
 from maisac.train import RunConfig, TrainingDiverged, load_checkpoint, to_env_action, train
 
 SMALL = dict(hidden=(16, 16), rollout_steps=16, minibatch_size=8, update_epochs=2, epochs=4)

@@ -1,5 +1,6 @@
 """SAC: each loss of (22)-(25) against a hand computation, the squashed Gaussian, the update
-against an independent re-derivation, buffer, determinism, state round trips, NaN guard."""
+against an independent re-derivation, determinism, state round trips, NaN guard. (The replay
+buffer and Polyak averaging, shared by the learners: test_learner_common.py.)"""
 
 from __future__ import annotations
 
@@ -11,18 +12,16 @@ import numpy as np
 import pytest
 import torch
 
+from maisac.buffers import Batch
+from maisac.nets import NonFiniteError
 from maisac.sac import (
     SAC,
     Actor,
-    Batch,
-    NonFiniteError,
-    ReplayBuffer,
     SACConfig,
     TwinQ,
     actor_loss,
     alpha_loss,
     critic_loss,
-    polyak_update,
     soft_q_target,
     tanh_log_abs_det_jacobian,
 )
@@ -78,12 +77,6 @@ def test_alpha_loss_by_hand_and_its_gradient_direction():
     loss.backward()
     # entropy -mean(log pi) = 2 is above the target -2: descent lowers alpha
     assert log_alpha.grad.item() == pytest.approx(2.0)
-
-
-def test_polyak_update_by_hand():
-    p, p_target = [torch.tensor([1.0, 3.0])], [torch.tensor([0.0, 1.0])]
-    polyak_update(p, p_target, tau=0.25)  # 0.25 * p + 0.75 * p'
-    torch.testing.assert_close(p_target[0], torch.tensor([0.25, 1.5]))
 
 
 # ----------------------------------------------------------------------------- squashed Gaussian
@@ -302,41 +295,6 @@ def test_state_dict_of_another_shape_is_refused():
     state = SAC(3, 2, TINY).state_dict()
     with pytest.raises(RuntimeError):
         SAC(4, 2, TINY).load_state_dict(state)
-
-
-# ----------------------------------------------------------------------------- replay buffer
-def test_replay_buffer_ring_sample_and_round_trip():
-    buf = ReplayBuffer(2, 1, capacity=5)
-    for i in range(3):
-        buf.add([i, i], [0.1 * i], float(i), [i + 1, i + 1], 0.0)
-    assert len(buf) == 3 and buf.pos == 3
-    buf.add(np.full((4, 2), 9.0), np.zeros((4, 1)), np.arange(4), np.zeros((4, 2)), np.ones(4))
-    assert len(buf) == 5 and buf.pos == 2  # wrapped: rows 3, 4, 0, 1 overwritten
-    assert buf.rewards.tolist() == [2.0, 3.0, 2.0, 0.0, 1.0]
-    assert buf.obs.dtype == torch.float32
-
-    batch = buf.sample(7, torch.Generator().manual_seed(0))
-    assert batch.obs.shape == (7, 2) and batch.actions.shape == (7, 1)
-    assert batch.rewards.shape == (7,) and batch.terminated.shape == (7,)
-    again = buf.sample(7, torch.Generator().manual_seed(0))
-    assert all(torch.equal(x, y) for x, y in zip(batch, again, strict=True))
-
-    clone = ReplayBuffer(2, 1, capacity=5)
-    clone.load_state_dict(buf.state_dict())
-    assert (clone.pos, clone.size) == (buf.pos, buf.size)
-    assert torch.equal(clone.obs, buf.obs) and torch.equal(clone.terminated, buf.terminated)
-    with pytest.raises(ValueError, match="capacity"):
-        ReplayBuffer(2, 1, capacity=6).load_state_dict(buf.state_dict())
-    with pytest.raises(ValueError, match="empty"):
-        ReplayBuffer(2, 1, capacity=3).sample(1)
-
-
-def test_buffer_state_holds_only_the_filled_rows():
-    buf = ReplayBuffer(4, 2, capacity=1000)
-    buf.add(np.zeros((3, 4)), np.zeros((3, 2)), np.zeros(3), np.zeros((3, 4)), np.zeros(3))
-    state = buf.state_dict()
-    assert state["rows"].shape == (3, 2 * 4 + 2 + 2)
-    assert state["rows"].untyped_storage().nbytes() == 3 * 12 * 4  # a copy, not the whole store
 
 
 # ----------------------------------------------------------------------------- config

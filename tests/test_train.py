@@ -19,6 +19,7 @@ import torch
 from helpers import CrashAt
 
 import maisac.sac
+from maisac.agent import OnPolicyAgent
 from maisac.sac import SACConfig
 from maisac.train import (
     CheckpointError,
@@ -355,19 +356,20 @@ def test_unbounded_or_discrete_actions_are_refused():
 
 
 # ----------------------------------------------------------------------------- other learners
-class CountingAgent:
+class CountingAgent(OnPolicyAgent):
     """The smallest agent `train` runs: acts 0, trains by ``learn_epoch`` (the on-policy hook)."""
 
+    algorithm = "counting"
     metric_names = ("epochs_learned",)
 
     def __init__(self, obs_dim, act_dim, cfg, *, seed, device):
-        self.act_dim, self.learned = act_dim, 0
-        self.generator = torch.Generator().manual_seed(seed)
+        super().__init__(obs_dim, act_dim, device)
+        self.learned = 0
 
-    def act(self, obs, deterministic=False):
-        return torch.zeros(self.act_dim)
+    def act_batch(self, obs, deterministic):
+        return torch.zeros(obs.shape[0], self.act_dim)
 
-    def learn_epoch(self, buffer, n_updates, batch_size):
+    def learn_epoch(self, rollout):
         self.learned += 1
         return {"epochs_learned": float(self.learned)}, 0
 
@@ -376,6 +378,9 @@ class CountingAgent:
 
     def load_state_dict(self, state):
         self.learned = state["learned"]
+
+    def parameters_vector(self):
+        return torch.tensor([float(self.learned)])
 
 
 def test_the_loop_runs_any_registered_learner(tmp_path, monkeypatch):

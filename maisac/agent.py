@@ -1,0 +1,225 @@
+"""The learner interface that `maisac.train.train` runs, and what every learner's set-up shares.
+
+Learner layer, shared: it imports no learner, no training loop, no physics or environment module
+(from `maisac.config` only the two checks every config makes).
+
+The interface: a learner subclasses one of
+
+- `OffPolicyAgent` (SAC, DDPG): after each epoch's T environment steps the loop calls
+  ``update(batch)`` K times, on batches it samples from the replay buffer with the agent's
+  ``generator``;
+- `OnPolicyAgent` (PPO, CMA-ES): after each epoch the loop calls ``learn_epoch(rollout)`` once,
+  on that epoch's own transitions (`maisac.buffers.Rollout`);
+
+and so is an `Agent`: built as ``cls(obs_dim, act_dim, cfg, seed=..., device=...)``, with
+``act`` (through its ``act_batch``), ``state_dict`` / ``load_state_dict`` (the checkpoint),
+``parameters_vector``, the class attributes ``algorithm`` and ``metric_names``, and
+``metrics_without_update`` (what the loop logs in an epoch without a training step).
+
+Set-up pieces: `seed_streams` and `seeded_init` (each learner's weights and its own generator come
+from the run's seed, the global torch RNG untouched); `HyperparameterDict` and
+`check_common_fields` (every learner's hyperparameter dataclass).
+"""
+
+from __future__ import annotations
+
+import abc
+import contextlib
+import math
+from collections.abc import Iterator
+from dataclasses import asdict, fields
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from maisac.buffers import Batch, Rollout
+from maisac.config import check_known_fields, check_rule
+
+__all__ = [
+    "Agent",
+    "OffPolicyAgent",
+    "OnPolicyAgent",
+    "seed_streams",
+    "seeded_init",
+    "HyperparameterDict",
+    "check_common_fields",
+    "check_field_types",
+    "check_hidden",
+]
+
+
+# ----------------------------------------------------------------------------- the interface
+class Agent(abc.ABC):
+    """A learner as `maisac.train.train`, `maisac.train.evaluate` and the checkpoints use it.
+
+    Actions live in [-1, 1]^dim(A) (`maisac.train.to_env_action` maps them onto the environment's
+    bounds and clips what lies outside, e.g. PPO's Gaussian samples).
+    """
+
+    algorithm: ClassVar[str]
+    """The name `maisac.train.ALGORITHMS` lists the learner under (saved in run.json)."""
+    metric_names: ClassVar[tuple[str, ...]]
+    """What its training step reports: the columns of metrics.csv after the environment's."""
+
+    def __init__(self, obs_dim: int, act_dim: int, device: str | torch.device) -> None:
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.device = torch.device(device)
+
+    @torch.no_grad()
+    def act(self, obs: Any, deterministic: bool = False) -> Tensor:
+        """Action(s) for observation(s) [O] or [B, O] (an array or a tensor): `act_batch` on them
+        as a float32 [B, O] batch on the agent's device; [A] for a single observation."""
+        batch = torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=self.device)
+        action = self.act_batch(batch.reshape(-1, self.obs_dim), deterministic)
+        return action[0] if batch.dim() == 1 else action
+
+    @abc.abstractmethod
+    def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
+        """[B, O] -> [B, A]: the exploring action (sampled where the policy is stochastic), or the
+        policy's deterministic one (evaluation) if ``deterministic``. Called without autograd."""
+
+    def metrics_without_update(self) -> dict[str, float]:
+        """Values of `metric_names` that mean something before any training step; the loop logs
+        them in epochs without one (warm-up). None by default; SAC's alpha."""
+        return {}
+
+    @abc.abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything that decides the learner's future (weights, optimisers, generators)."""
+
+    @abc.abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from `state_dict` (strict: another network size raises)."""
+
+    @abc.abstractmethod
+    def parameters_vector(self) -> Tensor:
+        """The learned values as one flat float64 vector (compared bit for bit by the tests)."""
+
+
+class OffPolicyAgent(Agent):
+    """A learner trained on batches sampled from a replay buffer (SAC, DDPG)."""
+
+    generator: torch.Generator
+    """The agent's own random stream (policy noise); the loop draws the replay batches with it."""
+
+    @abc.abstractmethod
+    def update(self, batch: Batch) -> dict[str, Tensor]:
+        """One training iteration on ``batch``; returns the `metric_names` as detached scalars.
+        Raises `maisac.nets.NonFiniteError` before applying a non-finite loss."""
+
+
+class OnPolicyAgent(Agent):
+    """A learner trained once per epoch on that epoch's own transitions (PPO, CMA-ES)."""
+
+    @abc.abstractmethod
+    def learn_epoch(self, rollout: Rollout) -> tuple[dict[str, float], int]:
+        """Train on the epoch's ``rollout``; returns the `metric_names` and the number of updates
+        made (gradient steps; CMA-ES: generations told). Raises `maisac.nets.NonFiniteError`
+        before applying a non-finite loss."""
+
+
+# ----------------------------------------------------------------------------- seeding
+def seed_streams(seed: int, tag: int) -> tuple[int, int]:
+    """Two independent seeds from the run's ``seed`` and a learner's own ``tag``: one for the
+    initial weights (`seeded_init`), one for the learner's generator (its noise)."""
+    init_seed, stream_seed = np.random.SeedSequence([seed, tag]).generate_state(2)
+    return int(init_seed), int(stream_seed)
+
+
+@contextlib.contextmanager
+def seeded_init(seed: int) -> Iterator[None]:
+    """Networks built inside the block get their initial weights from ``seed``; the global torch
+    RNG is as it was before the block (``torch.random.fork_rng``)."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+# ----------------------------------------------------------------------------- hyperparameters
+def check_field_types(cfg: Any, skip: tuple[str, ...] = ()) -> None:
+    """Check (and normalise) a hyperparameter dataclass's fields against their annotations.
+
+    ``bool`` fields must be bools; ``int`` fields ints (9.0 from JSON becomes 9); ``float`` fields
+    finite numbers (stored as float); ``X | None`` also takes None. Raises ``ValueError`` naming
+    the field.
+    """
+    for f in fields(cfg):
+        name, value, kind = f.name, getattr(cfg, f.name), str(f.type)
+        if name in skip or (value is None and "None" in kind):
+            continue
+        if kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}: must be a bool, got {value!r}")
+        elif kind.startswith("int"):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+                object.__setattr__(cfg, name, value)
+            if not isinstance(value, int) or isinstance(value, bool):
+                raise ValueError(f"{name}: must be an int, got {value!r}")
+        elif kind.startswith("float"):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{name}: must be a number, got {value!r}")
+            value = float(value)
+            object.__setattr__(cfg, name, value)
+            if not math.isfinite(value):
+                raise ValueError(f"{name}: must be finite, got {value!r}")
+
+
+def check_hidden(cfg: Any) -> None:
+    """Normalise ``cfg.hidden`` to a tuple of positive ints (an int or a JSON list works too);
+    ``ValueError`` otherwise."""
+    hidden = (cfg.hidden,) if isinstance(cfg.hidden, int) else cfg.hidden
+    if isinstance(hidden, (list, tuple)):
+        hidden = tuple(hidden)
+        object.__setattr__(cfg, "hidden", hidden)
+    if (
+        not isinstance(hidden, tuple)
+        or not hidden
+        or not all(isinstance(h, int) and not isinstance(h, bool) and h >= 1 for h in hidden)
+    ):
+        raise ValueError(f"hidden: must be a sequence of positive ints, got {cfg.hidden!r}")
+
+
+class HyperparameterDict:
+    """``to_dict`` / ``from_dict`` for a frozen hyperparameter dataclass with a ``hidden`` tuple
+    (every learner's config)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dict of the fields (``hidden`` as a list)."""
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]):
+        """Build from a dict; unknown keys raise ``ValueError`` naming them."""
+        check_known_fields(cls, data, cls.__name__)
+        return cls(**data)
+
+
+_LOOP_RULES = (
+    ("lr", lambda v: v > 0, "must be > 0"),
+    ("batch_size", lambda v: v >= 1, "must be >= 1"),
+    ("epochs", lambda v: v >= 1, "must be >= 1"),
+    ("steps_per_epoch", lambda v: v is None or v >= 1, "must be None or >= 1"),
+    ("updates_per_epoch", lambda v: v is None or v >= 0, "must be None or >= 0"),
+    ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
+    ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
+    ("learning_starts", lambda v: v >= 0, "must be >= 0"),
+)
+
+
+def check_common_fields(cfg: Any) -> None:
+    """The checks every learner's config shares (hidden sizes, field types, and the fields of
+    `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
+    steps_per_epoch, updates_per_epoch, gamma, tau, learning_starts, buffer_size), applied to the
+    fields that ``cfg`` has. Each learner adds the checks of its own fields."""
+    check_hidden(cfg)
+    check_field_types(cfg, skip=("hidden",))
+    for name, ok, rule in _LOOP_RULES:
+        if hasattr(cfg, name):
+            check_rule(cfg, ok(getattr(cfg, name)), name, rule)
+    if hasattr(cfg, "buffer_size") and hasattr(cfg, "batch_size"):
+        check_rule(cfg, cfg.buffer_size >= cfg.batch_size, "buffer_size", "must be >= batch_size")

@@ -1,0 +1,171 @@
+"""The learners' transition storage: `ReplayBuffer` (off-policy: SAC, DDPG) and `RolloutBuffer`
+(on-policy: PPO, CMA-ES), the `Batch` they hand out, and the `Rollout` on-policy learners train on.
+
+Learner layer, shared: it imports no learner, no training loop, no physics or environment module.
+Both buffers store the agent's actions (in [-1, 1]^A for the tanh policies), and checkpoints
+hold either one through ``state_dict`` / ``load_state_dict``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = ["Batch", "ReplayBuffer", "RolloutBuffer", "Rollout"]
+
+
+# ----------------------------------------------------------------------------- off-policy
+class Batch(NamedTuple):
+    """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1)."""
+
+    obs: Tensor
+    actions: Tensor
+    rewards: Tensor
+    next_obs: Tensor
+    terminated: Tensor
+
+
+class ReplayBuffer:
+    """The experience replay buffer M: a ring of preallocated float32 rows.
+
+    One row per transition, packed as [s (O) | a (A) | r | d | s' (O)], so that drawing a batch is
+    a single gather; ``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs`` are column
+    views of the store (and of a sampled `Batch`). ``add`` takes one transition or a batch of
+    them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
+    using the given ``torch.Generator``; ``state_dict`` holds only the filled rows.
+    """
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, capacity: int, device: str | torch.device = "cpu"
+    ) -> None:
+        if capacity < 1:
+            raise ValueError(f"capacity: must be >= 1 (got {capacity})")
+        self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
+        self.device = torch.device(device)
+        self.width = 2 * self.obs_dim + self.act_dim + 2
+        # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
+        self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def _split(self, rows: Tensor) -> Batch:
+        O, A = self.obs_dim, self.act_dim
+        obs, actions, rewards, terminated, next_obs = rows.split([O, A, 1, 1, O], dim=-1)
+        return Batch(obs, actions, rewards.squeeze(-1), next_obs, terminated.squeeze(-1))
+
+    @property
+    def obs(self) -> Tensor:
+        return self._split(self.rows).obs
+
+    @property
+    def actions(self) -> Tensor:
+        return self._split(self.rows).actions
+
+    @property
+    def rewards(self) -> Tensor:
+        return self._split(self.rows).rewards
+
+    @property
+    def next_obs(self) -> Tensor:
+        return self._split(self.rows).next_obs
+
+    @property
+    def terminated(self) -> Tensor:
+        return self._split(self.rows).terminated
+
+    def add(self, obs, action, reward, next_obs, terminated) -> None:
+        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them."""
+
+        def column(x, width: int) -> Tensor:
+            return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
+
+        obs = column(obs, self.obs_dim)
+        n = obs.shape[0]
+        parts = [
+            obs,
+            column(action, self.act_dim),
+            column(reward, 1),
+            column(terminated, 1),
+            column(next_obs, self.obs_dim),
+        ]
+        if any(p.shape[0] != n for p in parts):
+            raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
+        rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
+        n = rows.shape[0]
+        idx = (self.pos + torch.arange(n)) % self.capacity
+        self.rows[idx.to(self.device)] = rows.to(self.device)
+        self.pos = (self.pos + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
+        """B transitions drawn uniformly with replacement from the filled part."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        return self._split(self.rows[idx])
+
+    def state_dict(self) -> dict[str, Any]:
+        """Sizes, ring position and the filled rows (a copy, not a view of the whole store)."""
+        return {
+            "obs_dim": self.obs_dim,
+            "act_dim": self.act_dim,
+            "capacity": self.capacity,
+            "pos": self.pos,
+            "size": self.size,
+            "rows": self.rows[: self.size].clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
+        for key in ("obs_dim", "act_dim", "capacity"):
+            if state[key] != getattr(self, key):
+                raise ValueError(
+                    f"replay buffer {key} mismatch: checkpoint {state[key]}, "
+                    f"this run {getattr(self, key)}"
+                )
+        size, rows = int(state["size"]), state["rows"]
+        if tuple(rows.shape) != (size, self.width):
+            raise ValueError(f"replay buffer rows: shape {tuple(rows.shape)} is wrong")
+        self.rows[:size] = rows.to(self.device)
+        self.pos, self.size = int(state["pos"]), size
+
+
+# ----------------------------------------------------------------------------- on-policy
+class Rollout(NamedTuple):
+    """What an on-policy learner trains on after an epoch (`OnPolicyAgent.learn_epoch`)."""
+
+    transitions: Batch
+    """The epoch's T transitions in time order, each field [T, ...]."""
+    episode_ends: list[int]
+    """Steps t (0-based) at which an episode ended, terminated or truncated: where the stored
+    sequence breaks (its last step always does, listed or not)."""
+    reward_sum: float
+    """The epoch's cumulative reward (the return of its episode when it is one episode)."""
+
+
+class RolloutBuffer(ReplayBuffer):
+    """An on-policy learner's storage (PPO, CMA-ES): the epoch's T transitions in time order.
+
+    `maisac.train.train` clears it before each epoch (capacity T, so the ring never wraps),
+    fills it, and hands the learner `rollout` of it.
+    """
+
+    def clear(self) -> None:
+        """Forget every stored transition (before each epoch)."""
+        self.pos = self.size = 0
+
+    def contents(self) -> Batch:
+        """The filled rows as one `Batch` of views, in the order added while the ring has not
+        wrapped (`clear`, then at most ``capacity`` transitions)."""
+        return self._split(self.rows[: self.size])
+
+    def rollout(self, episode_ends: list[int], reward_sum: float) -> Rollout:
+        """The stored transitions with where their episodes ended and their reward sum (the
+        epoch's `maisac.train.EpochStats`)."""
+        return Rollout(self.contents(), list(episode_ends), float(reward_sum))

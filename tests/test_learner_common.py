@@ -1,0 +1,134 @@
+"""The pieces every learner shares: maisac.nets, maisac.buffers, maisac.agent (the interface)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from maisac.agent import Agent, OffPolicyAgent, OnPolicyAgent, seed_streams, seeded_init
+from maisac.buffers import Batch, ReplayBuffer, Rollout, RolloutBuffer
+from maisac.nets import (
+    NonFiniteError,
+    check_finite,
+    frozen,
+    gaussian_log_density,
+    mlp,
+    polyak_update,
+)
+
+
+# ----------------------------------------------------------------------------- nets
+def test_polyak_update_by_hand():
+    p, p_target = [torch.tensor([1.0, 3.0])], [torch.tensor([0.0, 1.0])]
+    polyak_update(p, p_target, tau=0.25)  # 0.25 * p + 0.75 * p'
+    torch.testing.assert_close(p_target[0], torch.tensor([0.25, 1.5]))
+
+
+def test_gaussian_log_density_matches_torch_distributions():
+    g = torch.Generator().manual_seed(0)
+    mean, log_std = torch.randn(5, 3, generator=g), torch.randn(5, 3, generator=g)
+    u = torch.randn(5, 3, generator=g)
+    ref = torch.distributions.Normal(mean, log_std.exp()).log_prob(u).sum(-1)
+    z = (u - mean) * torch.exp(-log_std)
+    torch.testing.assert_close(gaussian_log_density(z, log_std), ref)
+
+
+def test_frozen_restores_gradients_even_after_an_error():
+    net = mlp(3, (4,), 1)
+    with frozen(net):
+        assert not any(p.requires_grad for p in net.parameters())
+    assert all(p.requires_grad for p in net.parameters())
+    with pytest.raises(RuntimeError), frozen(net):
+        raise RuntimeError("inside")
+    assert all(p.requires_grad for p in net.parameters())
+
+
+def test_check_finite_names_the_quantity():
+    check_finite("loss", torch.tensor(1.0))
+    with pytest.raises(NonFiniteError, match="loss is nan"):
+        check_finite("loss", torch.tensor(float("nan")))
+
+
+def test_seeded_init_is_reproducible_and_leaves_the_global_rng_alone():
+    state = torch.get_rng_state()
+    init_seed, _ = seed_streams(3, 0x5AC)
+    with seeded_init(init_seed):
+        a = mlp(3, (4,), 2)
+    with seeded_init(init_seed):
+        b = mlp(3, (4,), 2)
+    assert torch.equal(torch.get_rng_state(), state)
+    pairs = zip(a.state_dict().values(), b.state_dict().values(), strict=True)
+    assert all(torch.equal(x, y) for x, y in pairs)
+    assert seed_streams(3, 0x5AC) != seed_streams(4, 0x5AC) != seed_streams(3, 0x990)
+
+
+# ----------------------------------------------------------------------------- the interface
+def test_the_agent_interface_is_explicit():
+    from maisac.train import ALGORITHMS
+
+    kinds = {name: cls for name, (_, cls) in ALGORITHMS.items()}
+    assert issubclass(kinds["sac"], OffPolicyAgent) and issubclass(kinds["ddpg"], OffPolicyAgent)
+    assert issubclass(kinds["ppo"], OnPolicyAgent) and issubclass(kinds["cmaes"], OnPolicyAgent)
+    for name, cls in kinds.items():
+        assert issubclass(cls, Agent) and cls.algorithm == name and cls.metric_names
+    with pytest.raises(TypeError, match="abstract"):
+        OnPolicyAgent(3, 2, "cpu")  # learn_epoch, act_batch, state_dict... must be defined
+
+
+def test_act_takes_one_observation_or_a_batch():
+    from maisac.ddpg import DDPG
+
+    agent = DDPG(3, 2, seed=0)
+    one, batch = agent.act(np.zeros(3), True), agent.act(np.zeros((4, 3)), True)
+    assert one.shape == (2,) and batch.shape == (4, 2) and one.dtype == torch.float32
+    torch.testing.assert_close(batch[0], one)  # up to the rounding of a batched matmul
+    assert not batch.requires_grad
+
+
+# ----------------------------------------------------------------------------- buffers
+# ----------------------------------------------------------------------------- replay buffer
+def test_replay_buffer_ring_sample_and_round_trip():
+    buf = ReplayBuffer(2, 1, capacity=5)
+    for i in range(3):
+        buf.add([i, i], [0.1 * i], float(i), [i + 1, i + 1], 0.0)
+    assert len(buf) == 3 and buf.pos == 3
+    buf.add(np.full((4, 2), 9.0), np.zeros((4, 1)), np.arange(4), np.zeros((4, 2)), np.ones(4))
+    assert len(buf) == 5 and buf.pos == 2  # wrapped: rows 3, 4, 0, 1 overwritten
+    assert buf.rewards.tolist() == [2.0, 3.0, 2.0, 0.0, 1.0]
+    assert buf.obs.dtype == torch.float32
+
+    batch = buf.sample(7, torch.Generator().manual_seed(0))
+    assert batch.obs.shape == (7, 2) and batch.actions.shape == (7, 1)
+    assert batch.rewards.shape == (7,) and batch.terminated.shape == (7,)
+    again = buf.sample(7, torch.Generator().manual_seed(0))
+    assert all(torch.equal(x, y) for x, y in zip(batch, again, strict=True))
+
+    clone = ReplayBuffer(2, 1, capacity=5)
+    clone.load_state_dict(buf.state_dict())
+    assert (clone.pos, clone.size) == (buf.pos, buf.size)
+    assert torch.equal(clone.obs, buf.obs) and torch.equal(clone.terminated, buf.terminated)
+    with pytest.raises(ValueError, match="capacity"):
+        ReplayBuffer(2, 1, capacity=6).load_state_dict(buf.state_dict())
+    with pytest.raises(ValueError, match="empty"):
+        ReplayBuffer(2, 1, capacity=3).sample(1)
+
+
+def test_buffer_state_holds_only_the_filled_rows():
+    buf = ReplayBuffer(4, 2, capacity=1000)
+    buf.add(np.zeros((3, 4)), np.zeros((3, 2)), np.zeros(3), np.zeros((3, 4)), np.zeros(3))
+    state = buf.state_dict()
+    assert state["rows"].shape == (3, 2 * 4 + 2 + 2)
+    assert state["rows"].untyped_storage().nbytes() == 3 * 12 * 4  # a copy, not the whole store
+
+
+def test_rollout_buffer_hands_out_the_epoch_in_time_order():
+    buf = RolloutBuffer(2, 1, capacity=4)
+    for i in range(3):
+        buf.add([i, i], [0.0], float(i), [i + 1, i + 1], 0.0)
+    rollout = buf.rollout([1], 3.0)
+    assert isinstance(rollout, Rollout) and isinstance(rollout.transitions, Batch)
+    assert rollout.transitions.rewards.tolist() == [0.0, 1.0, 2.0]
+    assert rollout.episode_ends == [1] and rollout.reward_sum == 3.0
+    buf.clear()
+    assert len(buf) == 0 and buf.contents().rewards.shape == (0,)

@@ -45,6 +45,7 @@ from torch import Tensor
 
 from maisac.antenna import aperture_action, aperture_positions, ma_action, ma_positions
 from maisac.env import MAISACEnv, ScenarioCore
+from maisac.sensing import sensing_ok_fraction
 
 __all__ = ["OptimiserSettings", "optimise_slot", "search_layouts", "upper_reference"]
 
@@ -74,6 +75,12 @@ class OptimiserSettings:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not self.lr > 0:
             raise ValueError(f"lr: must be > 0, got {self.lr}")
+
+
+def _ok_fraction(info: dict) -> float:
+    """A slot's fraction of targets meeting Gamma_thr (`maisac.sensing.sensing_ok_fraction`)."""
+    ok = info["sensing_ok"]
+    return sensing_ok_fraction(ok.sum(), ok.size)
 
 
 def _atanh(x: Tensor) -> Tensor:
@@ -353,7 +360,7 @@ def upper_reference(
         obs, r, _, trunc, info = env.step(a)
         pol["reward"].append(r)
         pol["sum_rate_mbps"].append(info["sum_rate_mbps"])
-        pol["sensing_ok"].append(info["sensing_ok"].mean() if info["sensing_ok"].size else 1.0)
+        pol["sensing_ok"].append(_ok_fraction(info))
         if trunc:
             break
 
@@ -373,7 +380,7 @@ def upper_reference(
         _, r, _, _, info = env.step(act[0].numpy())
         out["reward"].append(r)
         out["sum_rate_mbps"].append(info["sum_rate_mbps"])
-        out["sensing_ok"].append(info["sensing_ok"].mean() if info["sensing_ok"].size else 1.0)
+        out["sensing_ok"].append(_ok_fraction(info))
         out["heur"].append(float(se - pen))
         out["opt"].append(float(obj[0]))
     return {
@@ -469,7 +476,6 @@ def ma_gain_episode(
                 sec = time.perf_counter() - t0
             _, r, _, _, info = env.step(act)
             if t in want:
-                ok = info["sensing_ok"]
                 se, pen = float(info["spectral_efficiency"]), float(info["sensing_penalty"])
                 rows.append(
                     {
@@ -480,7 +486,7 @@ def ma_gain_episode(
                         "objective": se - pen,
                         "reward": float(r),
                         "sum_rate_mbps": float(info["sum_rate_mbps"]),
-                        "sensing_ok": float(ok.mean()) if ok.size else 1.0,
+                        "sensing_ok": _ok_fraction(info),
                         "seconds": sec,
                     }
                 )

@@ -48,7 +48,6 @@ zero SINR, which has no dB value).
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -62,6 +61,7 @@ import torch
 from maisac.antenna import cos_steering, steering_vector
 from maisac.config import lin_to_db
 from maisac.env import MAISACEnv
+from maisac.sensing import sensing_ok_fraction
 
 __all__ = ["record_episode", "POLICIES", "DB_FLOOR"]
 
@@ -255,9 +255,10 @@ def record_episode(
         application_id : Rerun application id of the recording.
     Returns
         summary : dict with ``slots`` (slots logged), ``mean_sum_rate_mbps``,
-            ``sensing_satisfaction`` (fraction of (slot, target) pairs with Gamma >= Gamma_thr;
-            NaN without targets), ``mean_reward``, ``total_reward``, ``collisions`` (summed over
-            slots), ``scheme``, ``seed`` and ``path``.
+            ``sensing_satisfaction`` (fraction of (slot, target) pairs with Gamma >= Gamma_thr,
+            `maisac.sensing.sensing_ok_fraction`: 1 without targets), ``mean_reward``,
+            ``total_reward``, ``collisions`` (summed over slots), ``scheme``, ``seed`` and
+            ``path``.
 
     Raises ``ValueError`` for an env that is not a single `MAISACEnv`, an unknown policy name, a
     path that is not a writable ``.rrd`` file name, or a bad ``max_slots``; before anything is
@@ -336,7 +337,7 @@ def record_episode(
     return {
         "slots": len(rates),
         "mean_sum_rate_mbps": float(np.mean(rates)),
-        "sensing_satisfaction": float(ok.mean()) if ok.size else math.nan,
+        "sensing_satisfaction": sensing_ok_fraction(ok.sum(), ok.size),
         "mean_reward": float(np.mean(rewards)),
         "total_reward": float(np.sum(rewards)),
         "collisions": collisions,

@@ -27,6 +27,7 @@ __all__ = [
     "target_sensing_sinr",
     "clutter_aware_beam",
     "select_receiver",
+    "sensing_ok_fraction",
 ]
 
 
@@ -339,3 +340,14 @@ def select_receiver(
     allowed = torch.where(use_shared, pref, not_tx)
     cost = cost.masked_fill(~allowed, torch.inf)
     return cost.argmin(dim=-1)
+
+
+def sensing_ok_fraction(met: float, pairs: int) -> float:
+    """The fraction of targets meeting Gamma_thr: ``met`` of ``pairs`` (slot, target) pairs with
+    Gamma_ks >= Gamma_thr (an info's ``sensing_ok`` gives ``ok.sum()`` and ``ok.size``).
+
+    No targets (``pairs == 0``): 1.0. No requirement is missed, just as the reward's sensing
+    penalty (20) is then 0 and "every target met" is true; the one definition of training metrics
+    (`maisac.train.EpochStats`), evaluation, the recorder and the optimiser's reports.
+    """
+    return float(met) / pairs if pairs else 1.0

@@ -56,6 +56,7 @@ from maisac.ddpg import DDPG, DDPGConfig
 from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
 from maisac.sac import SAC, SACConfig
+from maisac.sensing import sensing_ok_fraction
 
 __all__ = [
     "ALGORITHMS",
@@ -274,14 +275,15 @@ class EpochStats:
 
     def summary(self) -> dict[str, float]:
         """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
-        (slot, target) pairs with Gamma >= Gamma_thr); sensing_all_ok_frac (fraction of slots in
-        which every target meets it). NaN where the environment does not report them."""
+        (slot, target) pairs with Gamma >= Gamma_thr, `maisac.sensing.sensing_ok_fraction`: 1
+        without targets); sensing_all_ok_frac (fraction of slots in which every target meets it).
+        NaN where the environment does not report them."""
         nan = float("nan")
         rate = self.sum_rate_sum / self.sum_rate_count if self.sum_rate_count else nan
-        if self.sensing_ok_count:
-            ok_frac = self.sensing_ok_sum / self.sensing_ok_count
+        if self.sensing_steps:
+            ok_frac = sensing_ok_fraction(self.sensing_ok_sum, self.sensing_ok_count)
         else:
-            ok_frac = 1.0 if self.sensing_steps else nan
+            ok_frac = nan
         all_ok = self.sensing_all_ok_sum / self.sensing_steps if self.sensing_steps else nan
         return {
             "cumulative_reward": self.reward_sum,

@@ -23,6 +23,7 @@ from maisac.sensing import (
     receive_beam,
     select_receiver,
     sensing_channel,
+    sensing_ok_fraction,
     sensing_sinr,
     target_sensing_sinr,
 )
@@ -596,3 +597,35 @@ def test_target_sensing_sinr_takes_a_precomputed_scene():
     g1, m1 = target_sensing_sinr(*args, scene=scene)
     torch.testing.assert_close(g0, g1)
     assert torch.equal(m0, m1) and torch.equal(m1, scene.mask)
+
+
+# ----------------------------------------------------------------------------- the sensing metric
+def test_sensing_ok_fraction_is_met_over_pairs_and_one_without_targets():
+    assert sensing_ok_fraction(3, 4) == 0.75
+    assert sensing_ok_fraction(0, 0) == 1.0  # no targets: nothing missed
+    ok = np.array([[True, False], [True, True]])
+    assert sensing_ok_fraction(ok.sum(), ok.size) == pytest.approx(ok.mean())
+    empty = np.zeros((5, 0), dtype=bool)
+    assert sensing_ok_fraction(empty.sum(), empty.size) == 1.0
+
+
+def test_every_report_uses_the_one_sensing_definition_without_targets(tmp_path):
+    """Training metrics, evaluation, the recorder and the optimiser all report 1.0 for a scenario
+    without targets (they used to say 1.0, NaN and 1.0)."""
+    from maisac.env import MAISACEnv
+    from maisac.optimise import _ok_fraction
+    from maisac.record import record_episode
+    from maisac.train import EpochStats, evaluate
+
+    stats = EpochStats()
+    stats.add_info({"sensing_ok": np.zeros(0, dtype=bool)})
+    assert stats.summary()["sensing_ok_frac"] == 1.0
+    assert _ok_fraction({"sensing_ok": np.zeros(0, dtype=bool)}) == 1.0
+    cfg = ScenarioConfig(k_targets=0, episode_slots=3)
+    env = MAISACEnv(cfg)
+    heuristic = lambda obs, env: env.unwrapped.heuristic_action()  # noqa: E731
+    res = evaluate(env, heuristic, episodes=2, seed=0)
+    assert res["sensing_ok_frac"] == 1.0 and res["sensing_all_ok_frac"] == 1.0
+    summary = record_episode(MAISACEnv(cfg), "heuristic", tmp_path / "e.rrd", seed=0)
+    assert summary["sensing_satisfaction"] == 1.0
+    assert not math.isnan(summary["sensing_satisfaction"])

@@ -386,9 +386,11 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"environment id: {MAISAC_ENV_ID} (default) or any gymnasium id with a bounded Box "
         "action space, e.g. Pendulum-v1 (with --resume, the run's)",
     )
+    from maisac.config import SCHEMES
+
     p.add_argument(
         "--scheme",
-        choices=("proposed", "scheme1", "scheme2", "scheme3", "scheme4"),
+        choices=SCHEMES,
         help="scheme of model.md §8 (default: the scenario's, 'proposed')",
     )
     p.add_argument(

@@ -57,7 +57,7 @@ def run_demo(
     ``scenario_overrides`` changes ScenarioConfig fields (default: the default scenario).
     """
     from maisac.config import ScenarioConfig
-    from maisac.env import MAISACEnv
+    from maisac.env import ENV_ID, MAISACEnv
     from maisac.record import record_episode
     from maisac.sac import SACConfig
     from maisac.train import RunConfig, agent_policy, evaluate, train
@@ -71,7 +71,7 @@ def run_demo(
         env,
         SACConfig(epochs=epochs),
         RunConfig(seed=seed, out_dir=str(out), checkpoint_every=1, threads=1, progress=progress),
-        env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
+        env_spec={"id": ENV_ID, "scenario": scenario.to_dict()},
         resume=resume,
         overwrite=force,
         command=["maisac", "demo"],

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from maisac.config import SCHEMES, ScenarioConfig
+from maisac.env import ENV_ID
 
 __all__ = [
     "FIGURES",
@@ -304,7 +305,7 @@ def run_one(
             hp,
             RunConfig(seed=spec.seed, out_dir=str(out), checkpoint_every=5, threads=1),
             algorithm=spec.algo,
-            env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
+            env_spec={"id": ENV_ID, "scenario": scenario.to_dict()},
             resume=resume,
             overwrite=not resume,
             command=["maisac", "reproduce", f"--profile={profile_name}"]

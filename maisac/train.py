@@ -53,6 +53,7 @@ from maisac.agent import OffPolicyAgent, OnPolicyAgent
 from maisac.buffers import ReplayBuffer, RolloutBuffer
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
+from maisac.env import ENV_ID
 from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
 from maisac.sac import SAC, SACConfig
@@ -87,7 +88,8 @@ __all__ = [
     "CHECKPOINT_NAME",
 ]
 
-MAISAC_ENV_ID = "maisac/MAISAC-v0"
+MAISAC_ENV_ID = ENV_ID
+"""`maisac.env.ENV_ID` (the one definition of the id), under the name the CLI imports."""
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
 _MAGIC = b"MAISAC-CHECKPOINT\n"
@@ -101,7 +103,7 @@ ALGORITHMS: dict[str, tuple[type, type]] = {
 """Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
 
 TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    MAISAC_ENV_ID: {"gamma": 0.9},
+    ENV_ID: {"gamma": 0.9},
 }
 """Defaults a task sets for every learner whose config has the field, under a profile's and the
 user's own settings (`maisac train`, `maisac reproduce`). maisac: a discount of 0.9 instead of
@@ -194,7 +196,7 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
     `maisac.env.MAISACEnv`; any other id goes to ``gymnasium.make(id, **kwargs)``.
     """
     env_id = env_spec["id"]
-    if env_id == MAISAC_ENV_ID:
+    if env_id == ENV_ID:
         from maisac.config import ScenarioConfig
         from maisac.env import MAISACEnv
 
@@ -445,7 +447,7 @@ def _with_defaults(meta: dict[str, Any]) -> dict[str, Any]:
         except (ValueError, TypeError):
             pass  # compared as saved: the difference is then reported field by field
     env = meta.get("env")
-    if isinstance(env, dict) and env.get("id") == MAISAC_ENV_ID and env.get("scenario"):
+    if isinstance(env, dict) and env.get("id") == ENV_ID and env.get("scenario"):
         from maisac.config import ScenarioConfig
 
         try:
@@ -795,7 +797,7 @@ def train(
 def _eval_copy(env: gym.Env, env_spec: dict[str, Any]) -> gym.Env:
     """A second environment like ``env`` for the periodic evaluation: rebuilt from ``env_spec``
     where it names a registered environment, else a deep copy."""
-    if env_spec.get("id") == MAISAC_ENV_ID or env_spec.get("id") in gym.registry:
+    if env_spec.get("id") == ENV_ID or env_spec.get("id") in gym.registry:
         return make_env(env_spec)
     return copy.deepcopy(env)
 

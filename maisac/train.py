@@ -13,13 +13,13 @@ an epoch) holds the networks, optimisers, alpha, replay buffer, every generator 
 torch/numpy/python RNG states, and the epoch counter, so a resumed run finishes with the same
 parameters, bit for bit, as an uninterrupted run with the same seed and thread count.
 
-Reused by the other learners: `train` runs any agent registered in `ALGORITHMS` that has the
-`SAC` interface (``act``, ``update`` or ``learn_epoch``, ``metric_names``, ``generator``,
-``state_dict``, ``load_state_dict``); the pieces `collect_epoch`, `run_updates`,
+Reused by the other learners: `train` runs any agent registered in `ALGORITHMS`, through the
+interface of `maisac.agent`: an `OffPolicyAgent` (SAC, DDPG) gets the replay buffer and K
+``update(batch)`` calls per epoch, an `OnPolicyAgent` (PPO, CMA-ES) a `RolloutBuffer` of just the
+epoch's T transitions and one ``learn_epoch(rollout)`` call, the rollout saying where its
+episodes ended and its reward sum. The pieces `collect_epoch`, `run_updates`,
 `save_checkpoint` / `load_checkpoint`, `MetricsWriter`, `Progress`, `evaluate`, `make_env` and
-`to_env_action` also stand alone. On-policy agents (PPO, CMA-ES: class attribute
-``on_policy = True``) get a `RolloutBuffer` instead of the replay buffer: just the epoch's T
-transitions in time order, with the epoch's `EpochStats` (where episodes ended, the return).
+`to_env_action` also stand alone.
 
 Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
 scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
@@ -49,10 +49,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from maisac.agent import OffPolicyAgent, OnPolicyAgent
+from maisac.buffers import ReplayBuffer, RolloutBuffer
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
+from maisac.env import ENV_ID
+from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
-from maisac.sac import SAC, NonFiniteError, ReplayBuffer, SACConfig
+from maisac.sac import SAC, SACConfig
+from maisac.sensing import sensing_ok_fraction
 
 __all__ = [
     "ALGORITHMS",
@@ -83,7 +88,8 @@ __all__ = [
     "CHECKPOINT_NAME",
 ]
 
-MAISAC_ENV_ID = "maisac/MAISAC-v0"
+MAISAC_ENV_ID = ENV_ID
+"""`maisac.env.ENV_ID` (the one definition of the id), under the name the CLI imports."""
 CHECKPOINT_NAME = "checkpoint.pt"
 CHECKPOINT_FORMAT = 1
 _MAGIC = b"MAISAC-CHECKPOINT\n"
@@ -97,7 +103,7 @@ ALGORITHMS: dict[str, tuple[type, type]] = {
 """Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
 
 TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    MAISAC_ENV_ID: {"gamma": 0.9},
+    ENV_ID: {"gamma": 0.9},
 }
 """Defaults a task sets for every learner whose config has the field, under a profile's and the
 user's own settings (`maisac train`, `maisac reproduce`). maisac: a discount of 0.9 instead of
@@ -190,7 +196,7 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
     `maisac.env.MAISACEnv`; any other id goes to ``gymnasium.make(id, **kwargs)``.
     """
     env_id = env_spec["id"]
-    if env_id == MAISAC_ENV_ID:
+    if env_id == ENV_ID:
         from maisac.config import ScenarioConfig
         from maisac.env import MAISACEnv
 
@@ -271,14 +277,15 @@ class EpochStats:
 
     def summary(self) -> dict[str, float]:
         """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
-        (slot, target) pairs with Gamma >= Gamma_thr); sensing_all_ok_frac (fraction of slots in
-        which every target meets it). NaN where the environment does not report them."""
+        (slot, target) pairs with Gamma >= Gamma_thr, `maisac.sensing.sensing_ok_fraction`: 1
+        without targets); sensing_all_ok_frac (fraction of slots in which every target meets it).
+        NaN where the environment does not report them."""
         nan = float("nan")
         rate = self.sum_rate_sum / self.sum_rate_count if self.sum_rate_count else nan
-        if self.sensing_ok_count:
-            ok_frac = self.sensing_ok_sum / self.sensing_ok_count
+        if self.sensing_steps:
+            ok_frac = sensing_ok_fraction(self.sensing_ok_sum, self.sensing_ok_count)
         else:
-            ok_frac = 1.0 if self.sensing_steps else nan
+            ok_frac = nan
         all_ok = self.sensing_all_ok_sum / self.sensing_steps if self.sensing_steps else nan
         return {
             "cumulative_reward": self.reward_sum,
@@ -286,18 +293,6 @@ class EpochStats:
             "sensing_ok_frac": ok_frac,
             "sensing_all_ok_frac": all_ok,
         }
-
-
-class RolloutBuffer(ReplayBuffer):
-    """An on-policy learner's storage (PPO, CMA-ES): the epoch's T transitions in time order.
-
-    `train` clears it before each epoch (capacity T, so the ring never wraps) and sets ``stats``
-    to that epoch's `EpochStats` once collected: ``stats.episode_ends`` says where the stored
-    sequence breaks, ``stats.reward_sum`` is the epoch's return. Checkpoints hold it as they hold
-    the replay buffer.
-    """
-
-    stats: EpochStats | None = None
 
 
 def epoch_steps(cfg: Any, env: gym.Env) -> int:
@@ -452,7 +447,7 @@ def _with_defaults(meta: dict[str, Any]) -> dict[str, Any]:
         except (ValueError, TypeError):
             pass  # compared as saved: the difference is then reported field by field
     env = meta.get("env")
-    if isinstance(env, dict) and env.get("id") == MAISAC_ENV_ID and env.get("scenario"):
+    if isinstance(env, dict) and env.get("id") == ENV_ID and env.get("scenario"):
         from maisac.config import ScenarioConfig
 
         try:
@@ -595,18 +590,15 @@ def _versions() -> dict[str, str]:
 
 # ----------------------------------------------------------------------------- the loop
 def run_updates(
-    agent: Any, buffer: ReplayBuffer, n_updates: int, batch_size: int | None
+    agent: OffPolicyAgent, buffer: ReplayBuffer, n_updates: int, batch_size: int | None
 ) -> tuple[dict[str, float], int]:
-    """The K training iterations of Algorithm 2: ``agent.update`` on K sampled batches.
+    """The K training iterations of Algorithm 2: ``agent.update`` on K sampled batches (an
+    `OffPolicyAgent`; an `OnPolicyAgent` trains by ``learn_epoch`` instead).
 
-    An agent that defines ``learn_epoch(buffer, n_updates, batch_size)`` (an on-policy learner
-    training on the epoch's own transitions) is called instead. Returns the mean over the
-    iterations of everything ``update`` reports, and the number of gradient steps taken. A
-    `NonFiniteError` from the agent propagates with ``.update`` set to the iteration (1-based).
+    Returns the mean over the iterations of everything ``update`` reports, and the number of
+    gradient steps taken. A `NonFiniteError` from the agent propagates with ``.update`` set to the
+    iteration (1-based).
     """
-    learn_epoch = getattr(agent, "learn_epoch", None)
-    if learn_epoch is not None:
-        return learn_epoch(buffer, n_updates, batch_size)
     sums: dict[str, torch.Tensor] = {}
     for k in range(n_updates):
         try:
@@ -657,7 +649,7 @@ def train(
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(env.action_space.shape[0])
     steps = epoch_steps(cfg, env)
-    on_policy = bool(getattr(agent_cls, "on_policy", False))
+    on_policy = issubclass(agent_cls, OnPolicyAgent)
     # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
     updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
     n_updates = updates_per_epoch if updates_per_epoch is not None else steps
@@ -743,14 +735,16 @@ def train(
         if on_policy:
             buffer.clear()
         stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
-        if on_policy:
-            buffer.stats = stats
         t1 = time.perf_counter()
 
         means: dict[str, float] = {}
         if global_step >= learning_starts:
             try:
-                means, k_done = run_updates(agent, buffer, n_updates, batch_size)
+                if on_policy:
+                    rollout = buffer.rollout(stats.episode_ends, stats.reward_sum)
+                    means, k_done = agent.learn_epoch(rollout)
+                else:
+                    means, k_done = run_updates(agent, buffer, n_updates, batch_size)
             except NonFiniteError as exc:
                 where = f"update {getattr(exc, 'update', '?')}/{n_updates}"
                 last = f"; the last good checkpoint is {ckpt_path}" if ckpt_path else ""
@@ -761,10 +755,9 @@ def train(
         row: dict[str, Any] = {"epoch": epoch, "env_steps": global_step, "updates": n_updates_done}
         row.update(stats.summary())
         row["episodes"] = stats.episodes
+        standing = agent.metrics_without_update() if not means else {}  # warm-up epochs
         for name in agent.metric_names:
-            row[name] = means.get(name, float("nan"))
-        if not means and hasattr(agent, "alpha"):  # warm-up epochs: alpha still means something
-            row["alpha"] = float(agent.alpha)
+            row[name] = means.get(name, standing.get(name, float("nan")))
         row["collect_s"] = t1 - t0
         row["update_s"] = t2 - t1
         row["wall_time_s"] = wall_before + (time.perf_counter() - t_start) - eval_s_total
@@ -804,7 +797,7 @@ def train(
 def _eval_copy(env: gym.Env, env_spec: dict[str, Any]) -> gym.Env:
     """A second environment like ``env`` for the periodic evaluation: rebuilt from ``env_spec``
     where it names a registered environment, else a deep copy."""
-    if env_spec.get("id") == MAISAC_ENV_ID or env_spec.get("id") in gym.registry:
+    if env_spec.get("id") == ENV_ID or env_spec.get("id") in gym.registry:
         return make_env(env_spec)
     return copy.deepcopy(env)
 

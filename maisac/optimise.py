@@ -119,7 +119,7 @@ def search_layouts(core: ScenarioCore, b: int, settings: OptimiserSettings) -> T
         return fa[:0].clone()
     if cfg.antenna_action == "aperture":
         a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt)
-        # one spacing per UAV: score the grid for each UAV in turn (the others held at -1)
+        # one spacing per UAV: score the grid for each UAV in turn, the others held (from -1)
         cur = torch.full((N,), -1.0, dtype=dt)
         for _ in range(max(settings.sweeps, 1)):
             for n in range(N):

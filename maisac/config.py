@@ -96,6 +96,67 @@ _STR_FIELDS = {
 }
 
 
+# Physical ranges of the numeric fields: (low, high, unit, why); low is exclusive where the
+# name is in _OPEN_LOW. Generous: they hold the paper's values (Table I), every value the tests,
+# examples, README and experiments use, and exclude only what overflows or has no physical
+# meaning (a 1e4 dB threshold, a carrier of 1e-300 Hz, UAVs that can never be D_0 apart). A
+# field of None (the optional ones) is not checked. model.md §1.
+RANGES: dict[str, tuple[float, float, str, str]] = {
+    "area_m": (10.0, 100_000.0, " m", "a service area 10 m to 100 km wide"),
+    "n_uav": (
+        2,
+        100,
+        "",
+        ">= 2: bistatic sensing needs a receiver; the paper has 3, more untested",
+    ),
+    "z_min_m": (0.0, 10_000.0, " m", "above the ground, below 10 km"),
+    "z_max_m": (0.0, 10_000.0, " m", "above the ground, below 10 km"),
+    "v_max_m": (0.0, 100.0, " m per slot", "up to 100 m/s with 1 s slots"),
+    "d0_m": (0.0, 10_000.0, " m", "a separation of at most 10 km"),
+    "circle_radius_m": (0.0, 50_000.0, " m", "half the largest area"),
+    "circle_height_m": (0.0, 10_000.0, " m", "above the ground, below 10 km"),
+    "guidance_gain": (0.0, 10.0, "", "a weight on unit-length guidance forces"),
+    "p_max_dbm": (-30.0, 60.0, " dBm", "1 uW to 1 kW"),
+    "n_antennas": (1, 256, "", "the paper has 4; larger arrays are untested and slow"),
+    "d_off_m": (0.0, 10.0, " m", "an antenna rail at most 20 m long"),
+    "d_min_m": (0.0, 10.0, " m", "a spacing of at most 10 m"),
+    "carrier_hz": (1e8, 3e11, " Hz", "100 MHz to 300 GHz"),
+    "bandwidth_hz": (1e3, 1e10, " Hz", "1 kHz to 10 GHz"),
+    "noise_dbm": (-200.0, 0.0, " dBm", "total noise power, thermal noise over 1 Hz is -174 dBm"),
+    "noise_psd_dbm_hz": (-230.0, -60.0, " dBm/Hz", "thermal noise at 290 K is -174 dBm/Hz"),
+    "beta0_db": (-150.0, 0.0, " dB", "a passive channel's gain at 1 m"),
+    "kappa2_db": (-200.0, 0.0, " dB", "a passive bistatic reference gain"),
+    "target_rcs_m2": (0.0, 1e5, " m^2", "up to a large ship's"),
+    "clutter_rcs_mean_m2": (0.0, 1e5, " m^2", "up to a large ship's"),
+    "gamma_thr_db": (-60.0, 60.0, " dB", "a sensing SINR threshold; Fig. 7 sweeps 0-20 dB"),
+    "attitude_std_deg": (0.0, 20.0, " degrees", "attitude noise of a flying UAV"),
+    "iota_rad": (-2 * math.pi, 2 * math.pi, " rad", "an azimuth"),
+    "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
+    "power_logit_scale": (0.0, 50.0, "", "softmax logits of the power split"),
+    "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
+    "k_targets": (0, 1000, "", "the paper has 3"),
+    "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
+    "user_resample_slots": (1, 1_000_000, "", "slots"),
+    "n_hotspots": (1, 1000, "", "hotspots"),
+    "hotspot_sigma_m": (0.0, 100_000.0, " m", "at most the largest area"),
+    "episode_slots": (1, 1_000_000, "", "slots"),
+    "recluster_slots": (1, 1_000_000, "", "slots"),
+    "max_load": (1, 10_000, "", "entities per UAV"),
+    "hdbscan_min_cluster_size": (2, 10_000, "", "HDBSCAN needs at least 2"),
+    "hdbscan_min_samples": (1, 10_000, "", "entities"),
+    "hdbscan_epsilon_frac": (0.0, 1.0, "", "a fraction of the area side"),
+    "repulsion_range_factor": (0.0, 100.0, "", "D_rep in units of D_0"),
+    "f1": (0.0, 1e4, "", "a reward weight"),
+    "f_col": (0.0, 1e4, "", "a reward weight"),
+    "f2": (0.0, 1e4, "", "a reward weight"),
+    "sensing_ratio_cap": (0.0, 1e6, "", "a cap on Gamma_thr / Gamma"),
+}
+_OPEN_LOW = {
+    "z_min_m", "z_max_m", "v_max_m", "circle_height_m", "d_off_m", "d_min_m", "target_rcs_m2",
+    "flight_residual_scale", "power_logit_scale", "sensing_ratio_cap",
+}  # fmt: skip
+
+
 @dataclass(frozen=True)
 class ScenarioConfig:
     """The scenario of model.md §1: geometry, radio, mobility, association and reward settings.
@@ -249,6 +310,7 @@ class ScenarioConfig:
     """Unused by the physics; free-form notes saved with the config (e.g. an experiment label)."""
 
     # ------------------------------------------------------------------ validation
+    # Every numeric field is also bounded by RANGES (its physical range, named in the error).
     def __post_init__(self) -> None:
         for f in fields(self):
             name = f.name
@@ -327,6 +389,14 @@ class ScenarioConfig:
             "power_action",
             f"must be one of {POWER_ACTIONS}",
         )
+        for name, (low, high, unit, why) in RANGES.items():
+            value = getattr(self, name)
+            if value is None:
+                continue
+            lo_ok = value > low if name in _OPEN_LOW else value >= low
+            if not (lo_ok and value <= high):
+                bracket = "(" if name in _OPEN_LOW else "["
+                need(False, name, f"must be in {bracket}{low:g}, {high:g}]{unit} ({why})")
         need(self.area_m > 0, "area_m", "must be > 0")
         need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")
         need(self.z_min_m > 0, "z_min_m", "must be > 0 (UAVs fly above the ground)")
@@ -383,6 +453,15 @@ class ScenarioConfig:
             need(getattr(self, name) >= 0, name, "must be >= 0")
         need(self.sensing_ratio_cap > 0, "sensing_ratio_cap", "must be > 0")
         need(0 < self.power_logit_scale <= 50, "power_logit_scale", "must be in (0, 50]")
+        # N UAVs D_0 apart must fit in the area (a grid of ceil(sqrt N) per side does, with
+        # spacing area / (ceil(sqrt N) - 1)); beyond it every slot would count collisions
+        side = math.ceil(math.sqrt(self.n_uav))
+        need(
+            self.d0_m <= self.area_m / side,
+            "d0_m",
+            f"must be <= area_m / ceil(sqrt(n_uav)) = {self.area_m / side:g} m, or the "
+            f"{self.n_uav} UAVs could never be D_0 apart",
+        )
 
     # ------------------------------------------------------------------ derived values
     @property

@@ -6,6 +6,7 @@ Expected numbers are written out from model.md §1 (and paper Table I), not read
 import dataclasses
 import json
 import math
+import re
 
 import pytest
 from hypothesis import given
@@ -367,3 +368,82 @@ def test_array_compensation_reading_is_validated():
     assert ScenarioConfig(array_compensation="body_normal").array_compensation == "body_normal"
     with pytest.raises(ValueError, match="array_compensation"):
         ScenarioConfig(array_compensation="gimbal")
+
+
+# ------------------------------------------------------------------ physical ranges (issue 13)
+from maisac.config import _OPEN_LOW, RANGES  # noqa: E402
+
+
+def _outside(name):
+    low, high, _, _ = RANGES[name]
+    step = 1 if isinstance(high, int) else max(abs(high), 1.0)
+    below = low if name in _OPEN_LOW else low - step
+    return [high + step, below]
+
+
+def test_every_numeric_field_has_a_physical_range():
+    numeric = {
+        f.name
+        for f in dataclasses.fields(ScenarioConfig)
+        if f.name != "extra" and not isinstance(getattr(ScenarioConfig(), f.name), str)
+    }
+    assert set(RANGES) == numeric
+    cfg = ScenarioConfig()
+    for name, (low, high, _, _) in RANGES.items():
+        value = getattr(cfg, name)
+        assert value is None or low <= value <= high, name  # the paper's defaults are inside
+
+
+@pytest.mark.parametrize("name", sorted(RANGES))
+def test_a_value_outside_its_physical_range_is_refused_naming_the_field_and_range(name):
+    low, high, unit, _ = RANGES[name]
+    for bad in _outside(name):
+        want = rf"^{name}: must be in .{re.escape(f'{low:g}, {high:g}]')}"
+        with pytest.raises(ValueError, match=want) as exc:
+            ScenarioConfig(**{name: bad})
+        assert unit.strip() in str(exc.value)
+
+
+@pytest.mark.parametrize(
+    ("changes", "field_name"),
+    [
+        ({"gamma_thr_db": 1e4}, "gamma_thr_db"),  # OverflowError before
+        ({"p_max_dbm": 1e4}, "p_max_dbm"),
+        ({"carrier_hz": 1e-300}, "carrier_hz"),  # NaN reward and observation before
+        ({"noise_dbm": -1e4}, "noise_dbm"),  # infinite SINR before
+        ({"d0_m": 1e6}, "d0_m"),
+        ({"d0_m": 300.0}, "d0_m"),  # 3 UAVs, 500 m: d0_m <= 500 / ceil(sqrt 3) = 250
+        ({"n_uav": 2000}, "n_uav"),  # 400 s a step before
+        ({"k_users": 10**6}, "k_users"),
+        ({"episode_slots": 10**12}, "episode_slots"),
+    ],
+)
+def test_the_values_of_issue_13_are_refused(changes, field_name):
+    with pytest.raises(ValueError, match=f"^{field_name}: must be"):
+        ScenarioConfig(**changes)
+
+
+def test_d0_must_leave_room_for_every_uav():
+    with pytest.raises(ValueError, match=r"d0_m: must be <= area_m / ceil\(sqrt\(n_uav\)\) = 250"):
+        ScenarioConfig(d0_m=251.0)
+    assert ScenarioConfig(d0_m=250.0).d0_m == 250.0
+    assert ScenarioConfig(n_uav=100, d0_m=50.0).n_uav == 100  # 10 x 10 grid, 50 m apart
+
+
+def test_every_value_the_project_uses_is_inside_the_ranges():
+    """The README's, examples' and experiments' values: the sweeps and the --set examples."""
+    from maisac.experiments import SWEEPS
+
+    for param, values in SWEEPS.values():
+        for v in values:
+            ScenarioConfig(**{param: v})
+    for changes in (
+        {"gamma_thr_db": 15},
+        {"episode_slots": 50},
+        {"k_users": 1000, "k_targets": 3},  # benchmarks/bench_assoc.py
+        {"noise_psd_dbm_hz": -174.0},
+        {"carrier_hz": 3e9, "beta0_db": -30.0, "kappa2_db": -50.0},
+        {"sensing_ratio_cap": 1e6, "f1": 0.5, "f_col": 0.0},
+        {"gamma_thr_db": -60.0},
+    ):
+        ScenarioConfig(**changes)

@@ -102,8 +102,10 @@ def _db(x: np.ndarray) -> np.ndarray:
     return np.maximum(lin_to_db(np.maximum(np.asarray(x, dtype=np.float64), 1e-300)), DB_FLOOR)
 
 
-def _check_path(path: str | os.PathLike) -> Path:
-    """A writable ``.rrd`` file path (parent folders are created); ValueError otherwise."""
+def _check_path(path: str | os.PathLike) -> tuple[Path, Path]:
+    """A writable ``.rrd`` file path (parent folders are created) and the temporary file beside
+    it that the recording is written to (created empty here, which proves the folder writable);
+    ValueError otherwise."""
     if not isinstance(path, (str, os.PathLike)):
         raise ValueError(f"path: expected a str or os.PathLike, got {type(path).__name__}")
     p = Path(path)
@@ -111,13 +113,24 @@ def _check_path(path: str | os.PathLike) -> Path:
         raise ValueError(f"path: a Rerun recording file must end in '.rrd', got {str(p)!r}")
     if p.is_dir():
         raise ValueError(f"path: {str(p)!r} is a directory, expected a file name")
+    for parent in p.parents:
+        if parent.exists() and not parent.is_dir():
+            raise ValueError(f"path: cannot create the folder of {str(p)!r}: {parent} is a file")
     try:
         p.parent.mkdir(parents=True, exist_ok=True)
-    except (FileExistsError, NotADirectoryError) as err:
-        raise ValueError(f"path: cannot create the folder of {str(p)!r}: {err}") from err
-    if not os.access(p.parent, os.W_OK):
-        raise ValueError(f"path: folder {str(p.parent)!r} is not writable")
-    return p
+    except OSError as err:
+        raise ValueError(
+            f"path: cannot create the folder of {str(p)!r}: {err.strerror or err}"
+        ) from err
+    tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.rrd")
+    try:
+        with open(tmp, "wb"):
+            pass
+    except OSError as err:
+        raise ValueError(
+            f"path: cannot write in the folder {str(p.parent)!r}: {err.strerror or err}"
+        ) from err
+    return p, tmp
 
 
 def _resolve_policy(policy: Any, env: Any, base: MAISACEnv, seed: int | None) -> Callable:
@@ -260,8 +273,11 @@ def record_episode(
             slots), ``scheme``, ``seed`` and ``path``.
 
     Raises ``ValueError`` for an env that is not a single `MAISACEnv`, an unknown policy name, a
-    path that is not a writable ``.rrd`` file name, or a bad ``max_slots``; before anything is
-    written. Entity paths and units: see the module docstring.
+    path that is not a writable ``.rrd`` file name, or a bad ``max_slots``, before anything is
+    written; and for a policy action of the wrong shape. The episode is written to a temporary
+    file beside ``path`` and renamed to it at the end, so an episode that fails (any error, an
+    interrupt) leaves no partial file and an earlier file at ``path`` as it was. Entity paths and
+    units: see the module docstring.
     """
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, MAISACEnv):
@@ -273,12 +289,23 @@ def record_episode(
     ):
         raise ValueError(f"max_slots: expected a positive int or None, got {max_slots!r}")
     act = _resolve_policy(policy, env, base, seed)
-    p = _check_path(path)
+    p, tmp = _check_path(path)
     cfg = base.config
     T = cfg.episode_slots if max_slots is None else min(max_slots, cfg.episode_slots)
+    try:
+        summary = _record(env, base, act, p, tmp, T, seed, spawn, application_id)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # a failed recording leaves no file behind
+        raise
+    os.replace(tmp, p)
+    return summary
 
+
+def _record(env, base, act, p, tmp, T, seed, spawn, application_id) -> dict[str, Any]:
+    """`record_episode`'s episode, logged to the file ``tmp`` (renamed to ``p`` after)."""
+    cfg = base.config
     rec = rr.RecordingStream(application_id)
-    sinks: list[Any] = [rr.FileSink(str(p))]
+    sinks: list[Any] = [rr.FileSink(str(tmp))]
     if spawn:
         rec.spawn(connect=False)
         sinks.append(rr.GrpcSink())
@@ -303,6 +330,12 @@ def record_episode(
             trail.append(uav)
 
             action = act(obs)
+            shape = np.shape(action)
+            if shape != env.action_space.shape:
+                raise ValueError(
+                    f"policy: returned an action of shape {shape} at slot {t}; the environment "
+                    f"takes {env.action_space.shape}"
+                )
             w, serving_t = _slot_beams(base, action)  # before step: it moves the association on
             obs, reward, _, truncated, info = env.step(action)
             r = info["antenna_positions"]

@@ -218,3 +218,21 @@ def test_bad_env_and_slots_raise(tmp_path):
     env = MAISACEnv(episode_slots=2)
     with pytest.raises(ValueError, match="NaN"):  # the env's own action check passes through
         record_episode(env, lambda obs: np.full(env.action_space.shape, np.nan), tmp_path / "n.rrd")
+
+
+def test_a_recording_that_cannot_be_written_or_fails_leaves_nothing(tmp_path):
+    """Issue 13: a folder that cannot be written is a ValueError before anything is written; a
+    policy of the wrong shape is named, and the episode, written to a temporary file renamed at
+    the end, leaves no partial .rrd and an earlier file as it was."""
+    env = MAISACEnv(episode_slots=3)
+    with pytest.raises(ValueError, match="path: cannot"):
+        record_episode(env, "heuristic", "/proc/maisac-test.rrd")
+    path = tmp_path / "ep.rrd"
+    path.write_bytes(b"an earlier recording")
+    with pytest.raises(ValueError, match=r"policy: returned an action of shape \(2,\)"):
+        record_episode(env, lambda obs: np.zeros(2, np.float32), path, seed=0)
+    assert path.read_bytes() == b"an earlier recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.rrd"]  # no partial temporary file
+    record_episode(env, "heuristic", path, seed=0)
+    assert path.stat().st_size > 1000
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep.rrd"]

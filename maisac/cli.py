@@ -3,14 +3,17 @@
 Examples::
 
     maisac demo --out runs/demo                                 # the main job, a few minutes
-    maisac reproduce fig2 --profile quick --seeds 0 1 2 --out results
-    maisac reproduce fig5 --profile quick --set beam_action=mr_residual --out results-mr
+    maisac reproduce fig2 --profile quick30 --seeds 0 1 2 --out results
+    maisac reproduce fig5 --profile quick30 --set beam_action=mr_residual --out results-mr
 
     maisac train --profile quick --seed 0 --out runs/quick-proposed-s0
     maisac train --scheme scheme2 --set gamma_thr_db=15 --epochs 300
     maisac train --out runs/quick-proposed-s0 --resume          # continue a stopped run
     maisac train --env Pendulum-v1 --hp lr=3e-4 --epochs 100    # any gymnasium Box-action task
     maisac evaluate runs/quick-proposed-s0 --episodes 10 --heuristic
+
+Profiles (``--profile``, one table for train and reproduce, `maisac.profiles`): smoke (2
+epochs, seconds), quick30 (30 epochs), quick (100 epochs), paper (1200 epochs).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from maisac.profiles import DEFAULT_TRAIN_PROFILE, PROFILES
 from maisac.train import (
     ALGORITHMS,
     MAISAC_ENV_ID,
@@ -36,23 +40,9 @@ from maisac.train import (
     train,
 )
 
-PROFILES: dict[str, dict[str, dict[str, Any]]] = {
-    "smoke": {
-        "hyperparameters": {
-            "epochs": 2,
-            "hidden": (32, 32),
-            "batch_size": 16,
-            "learning_starts": 5,
-            "buffer_size": 10_000,
-            "popsize": 2,  # CMA-ES: the 2 smoke epochs are one whole generation
-        },
-        "scenario": {"episode_slots": 5},
-    },
-    "quick": {"hyperparameters": {"epochs": 100}, "scenario": {}},
-    "paper": {"hyperparameters": {}, "scenario": {}},
-}
-"""Presets for ``--profile``: hyperparameter and scenario overrides (explicit options win).
-smoke: seconds (tests, CI); quick: minutes on a laptop CPU; paper: the paper's 1200 epochs."""
+
+def _profile_help() -> str:
+    return "; ".join(f"{name}: {p.summary}" for name, p in PROFILES.items())
 
 
 def _parse_value(text: str) -> Any:
@@ -136,24 +126,25 @@ def _cmd_train(args: argparse.Namespace) -> int:
         args.env = args.env or saved["env"]["id"]
     args.algo, args.env = args.algo or "sac", args.env or MAISAC_ENV_ID
     args.seed = 0 if args.seed is None else args.seed
-    profile = PROFILES[args.profile or "paper"]
+    profile_name = args.profile or DEFAULT_TRAIN_PROFILE
+    profile = PROFILES[profile_name]
+    profile_hp = {**dict(profile.hyperparameters), "epochs": profile.epochs}
+    profile_scenario = dict(profile.scenario)
     if saved is not None and args.profile is None:
-        profile = {"hyperparameters": dict(saved["hyperparameters"]), "scenario": {}}
+        profile_hp, profile_scenario = dict(saved["hyperparameters"]), {}
     is_maisac = args.env == MAISAC_ENV_ID
     if not is_maisac and (args.scheme or args.scenario or args.set):
         raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
-    cfg = _hyperparameters(
-        args, profile["hyperparameters"], task=saved is None or bool(args.profile)
-    )
+    cfg = _hyperparameters(args, profile_hp, task=saved is None or bool(args.profile))
     if is_maisac:
         saved_scenario = None if saved is None else saved["env"].get("scenario")
-        scenario = build_scenario(args, profile["scenario"], saved_scenario)
+        scenario = build_scenario(args, profile_scenario, saved_scenario)
         env_spec = {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}
         label = scenario.scheme
     else:
         env_spec = {"id": args.env}
         label = args.env.replace("/", "-")
-    name = f"{label}-{args.algo}-{args.profile or 'paper'}-seed{args.seed}"
+    name = f"{label}-{args.algo}-{profile_name}-seed{args.seed}"
     out = args.out or str(Path("runs") / name)
     # Run settings: given now, else the resumed run's own, else the defaults.
     saved_run = {} if saved is None else saved.get("run", {})
@@ -161,7 +152,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         "checkpoint_every": 10,
         "threads": 1,
         "eval_every": 10,
-        "eval_episodes": 100 if is_maisac else 10,
+        "eval_episodes": profile.eval_episodes if is_maisac else 10,
     }
     chosen = {
         k: getattr(args, k) if getattr(args, k) is not None else saved_run.get(k, v)
@@ -326,7 +317,6 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectories where the figure has them, and FIG.png drawn from those files only.",
     )
     from maisac.experiments import FIGURES
-    from maisac.experiments import PROFILES as FIG_PROFILES
 
     r.add_argument(
         "figure",
@@ -335,11 +325,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--profile",
-        default="smoke",
-        choices=list(FIG_PROFILES),
-        help="smoke: seconds (CI); quick: "
-        f"{FIG_PROFILES['quick'].epochs} epochs per run (minutes each); paper: "
-        f"{FIG_PROFILES['paper'].epochs} epochs (default: smoke)",
+        required=True,
+        choices=list(PROFILES),
+        help=f"how long each run trains (required; the same table as maisac train's): "
+        f"{_profile_help()}. The README's figures are quick30",
     )
     r.add_argument("--seeds", type=int, nargs="+", default=[0], help="run seeds (default: 0)")
     r.add_argument("--out", default="results", metavar="DIR", help="output folder")
@@ -408,9 +397,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--profile",
-        choices=sorted(PROFILES),
-        help="preset: smoke (seconds: 2 epochs of 5 slots, small nets), quick (100 epochs), "
-        "paper (1200 epochs, the default; with --resume, the run's saved settings)",
+        choices=list(PROFILES),
+        help=f"preset (the same table as maisac reproduce's): {_profile_help()}. Default: "
+        f"{DEFAULT_TRAIN_PROFILE}; with --resume, the run's saved settings",
     )
     p.add_argument("--epochs", type=int, help="number of epochs (overrides the profile)")
     p.add_argument("--seed", type=int, help="run seed (default: 0; with --resume, the run's)")
@@ -460,9 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         metavar="K",
-        help="episodes per periodic evaluation (default: 100 on maisac, played at once in a "
-        "vector environment; 10 elsewhere; on --resume the run's own, so that the eval_* "
-        "columns keep one meaning)",
+        help="episodes per periodic evaluation (default: the profile's on maisac, 100 but for "
+        "smoke, played at once in a vector environment; 10 elsewhere; on --resume the run's "
+        "own, so that the eval_* columns keep one meaning)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")

@@ -1,6 +1,7 @@
 """The paper's experiments (Section IV, model.md §9): one command per figure, raw numbers, plots.
 
-``maisac reproduce FIG --profile {smoke,quick,paper} --seeds 0 1 2`` runs what figure FIG needs,
+``maisac reproduce FIG --profile PROFILE --seeds 0 1 2`` runs what figure FIG needs (the profiles
+of `maisac.profiles`: smoke, quick30, quick, paper),
 each run in its own folder named by its parameters under ``OUT/runs/``, in parallel processes
 where runs are independent. A finished run (its ``eval.json`` exists) is skipped; an interrupted
 one resumes from its checkpoint, so a stopped sweep goes on where it stopped. Runs are shared
@@ -40,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from maisac.config import SCHEMES, ScenarioConfig
+from maisac.profiles import PROFILES, Profile
 
 __all__ = [
     "FIGURES",
@@ -53,44 +55,6 @@ __all__ = [
 ]
 
 EVAL_SEED = 10_000
-
-
-@dataclass(frozen=True)
-class Profile:
-    """How long a figure's runs train and how many episodes evaluate them."""
-
-    epochs: int
-    eval_episodes: int
-    scenario: tuple[tuple[str, Any], ...] = ()
-    """Scenario overrides (e.g. shorter episodes for smoke)."""
-    hyperparameters: tuple[tuple[str, Any], ...] = ()
-    """Hyperparameter overrides, applied where the learner's config has the field."""
-
-
-PROFILES: dict[str, Profile] = {
-    # Seconds: tiny networks and episodes; checks the plumbing, not the learning.
-    "smoke": Profile(
-        epochs=2,
-        eval_episodes=1,
-        scenario=(("episode_slots", 6),),
-        hyperparameters=(
-            ("hidden", (16, 16)),
-            ("batch_size", 8),
-            ("learning_starts", 4),
-            ("buffer_size", 1000),
-            ("popsize", 2),
-            ("rollout_steps", 6),
-            ("minibatch_size", 6),
-        ),
-    ),
-    # Minutes per run on a 2-core CPU: 30 episodes of the default scenario. CMA-ES gets 10
-    # candidates per generation (3 generations) instead of cma's default 40 (not one generation).
-    # 100 evaluation episodes (played at once, seconds): one episode's return ranges over
-    # thousands with its random layout, so fewer cannot rank policies (README, Training).
-    "quick": Profile(epochs=30, eval_episodes=100, hyperparameters=(("popsize", 10),)),
-    # The paper: 1200 epochs (hours per run on a CPU).
-    "paper": Profile(epochs=1200, eval_episodes=100),
-}
 
 
 @dataclass(frozen=True)
@@ -356,7 +320,7 @@ def _log(msg: str) -> None:
 
 def reproduce(
     fig: str,
-    profile: str = "smoke",
+    profile: str,
     seeds: Iterable[int] = (0,),
     out: str | os.PathLike = "results",
     jobs: int | None = None,

@@ -56,8 +56,8 @@ def test_train_then_evaluate_on_pendulum(tmp_path, capsys):
     assert [r["epoch"] for r in rows(out / "metrics.csv")] == ["1", "2"]
     run = json.loads((out / "run.json").read_text())
     assert run["command"][:2] == ["maisac", "train"] and run["hyperparameters"]["hidden"] == [
-        32,
-        32,
+        16,
+        16,
     ]
 
     report = tmp_path / "eval.json"
@@ -215,3 +215,41 @@ def test_reproduce_a_variant_from_the_command_line(tmp_path, capsys):
     assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "mr_residual"
     assert main([*args, "--hp", "alpha_lrr=0.001"]) == 2
     assert "alpha_lrr" in capsys.readouterr().err
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_one_table_of_profiles_for_train_and_reproduce(monkeypatch, tmp_path):
+    """Each profile name means the same in `maisac train` and `maisac reproduce`: the same
+    hyperparameters (task defaults, overrides, epochs), scenario and evaluation episodes."""
+    import maisac.cli as cli
+    import maisac.experiments as ex
+    from maisac.profiles import PROFILES
+
+    assert ex.PROFILES is PROFILES
+    assert {k: p.epochs for k, p in PROFILES.items()} == {
+        "smoke": 2,
+        "quick30": 30,
+        "quick": 100,
+        "paper": 1200,
+    }
+    seen = {}
+
+    def spy(env, cfg, run, **kw):
+        seen.update(cfg=cfg, run=run, scenario=kw["env_spec"]["scenario"])
+        raise _Stop  # before training
+
+    monkeypatch.setattr(cli, "train", spy)
+    for name, profile in PROFILES.items():
+        for algo in ("sac", "ppo", "cmaes"):
+            with pytest.raises(_Stop):
+                main(["train", "--profile", name, "--algo", algo, "--out", str(tmp_path / name)])
+            assert seen["cfg"] == ex._hyperparameters(algo, profile), (name, algo)
+            assert seen["run"].eval_episodes == profile.eval_episodes
+            spec = ex.RunSpec(algo, "proposed")
+            assert seen["scenario"] == spec.scenario(profile).to_dict()
+    with pytest.raises(_Stop):  # no --profile: the paper's settings
+        main(["train", "--out", str(tmp_path / "default")])
+    assert seen["cfg"].epochs == 1200

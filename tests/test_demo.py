@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from maisac.cli import main
 
 
@@ -22,8 +24,12 @@ def test_demo_writes_metrics_curve_recording_and_summary(tmp_path, capsys):
 
 
 def test_reproduce_command_line(tmp_path, capsys):
-    assert main(["reproduce", "fig4", "--out", str(tmp_path), "--jobs", "1"]) == 0
+    args = ["reproduce", "fig4", "--out", str(tmp_path), "--jobs", "1", "--profile", "smoke"]
+    assert main(args) == 0
     paths = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["fig4"]
     assert paths["png"].endswith("fig4.png")
-    assert main(["reproduce", "fig4", "--out", str(tmp_path), "--seeds", "-1"]) == 2
+    assert main([*args, "--seeds", "-1"]) == 2
     assert "seeds" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # no default profile: say how long the runs train
+        main(args[:-2])
+    assert exc.value.code == 2 and "--profile" in capsys.readouterr().err

@@ -69,7 +69,7 @@ def test_fig4_trajectory_has_every_slot_and_entity(smoke):
     rows = read(paths["fig4"]["trajectory"])
     seed0 = [r for r in rows if r["seed"] == "0"]
     slots = sorted({int(r["slot"]) for r in seed0})
-    assert slots == list(range(7))  # slots 0..T with T = 6 at the smoke profile
+    assert slots == list(range(6))  # slots 0..T with T = 5 at the smoke profile
     kinds = {(r["kind"], r["id"]) for r in seed0}
     assert {("uav", "0"), ("uav", "2"), ("user", "8"), ("target", "2")} <= kinds
 

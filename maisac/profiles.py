@@ -1,0 +1,88 @@
+"""Profiles: how long and how big a run is, one table for ``maisac train`` and ``maisac reproduce``.
+
+A profile names a training length, hyperparameter and scenario overrides, and the number of
+evaluation episodes; each name means the same in both commands (and in `maisac.experiments`):
+
+======== ======== ============================================================================
+name     epochs   what it is for
+======== ======== ============================================================================
+smoke    2        seconds: 5-slot episodes, 16x16 networks; checks the plumbing (tests, CI)
+quick30  30       the README's ``reproduce`` figures: about 2 minutes a SAC run on one core
+quick    100      the README's training runs: about 8 minutes a SAC run on one core
+paper    1200     the paper's budget: hours a run on a CPU
+======== ======== ============================================================================
+
+Explicit options win over a profile (``--epochs``, ``--hp``, ``--set``). ``maisac train``
+without ``--profile`` trains with the paper's settings; ``maisac reproduce`` asks for one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Profile", "PROFILES", "DEFAULT_TRAIN_PROFILE"]
+
+
+@dataclass(frozen=True)
+class Profile:
+    """How long a run trains, what it overrides, and how many episodes evaluate it."""
+
+    epochs: int
+    eval_episodes: int
+    """Episodes of each evaluation: ``maisac reproduce``'s final one, and the default of
+    ``maisac train --eval-episodes`` on the maisac environment (other tasks: 10)."""
+    scenario: tuple[tuple[str, Any], ...] = ()
+    """Scenario overrides (e.g. shorter episodes for smoke)."""
+    hyperparameters: tuple[tuple[str, Any], ...] = ()
+    """Hyperparameter overrides, applied where the learner's config has the field."""
+    summary: str = ""
+    """One line for ``--help``."""
+
+
+PROFILES: dict[str, Profile] = {
+    # Seconds: tiny networks and episodes; checks the plumbing, not the learning. PPO's rollout
+    # is the episode (5 slots, one minibatch); CMA-ES tells its one generation of 2.
+    "smoke": Profile(
+        epochs=2,
+        eval_episodes=1,
+        scenario=(("episode_slots", 5),),
+        hyperparameters=(
+            ("hidden", (16, 16)),
+            ("batch_size", 8),
+            ("learning_starts", 4),
+            ("buffer_size", 1000),
+            ("popsize", 2),
+        ),
+        summary="2 epochs of 5-slot episodes, 16x16 networks: seconds (tests, CI)",
+    ),
+    # Minutes per run on a 2-core CPU: 30 episodes of the default scenario; the README's
+    # `maisac reproduce` figures. CMA-ES gets 10 candidates per generation (3 generations)
+    # instead of cma's default 40 (not one generation). 100 evaluation episodes (played at once,
+    # seconds): one episode's return ranges over thousands with its random layout, so fewer
+    # cannot rank policies (README, Training).
+    "quick30": Profile(
+        epochs=30,
+        eval_episodes=100,
+        hyperparameters=(("popsize", 10),),
+        summary="30 epochs of the default scenario (the README's figures): minutes a run",
+    ),
+    # The README's training runs: 100 episodes of the default scenario, about 8 minutes of SAC
+    # on one core; CMA-ES 10 generations of 10.
+    "quick": Profile(
+        epochs=100,
+        eval_episodes=100,
+        hyperparameters=(("popsize", 10),),
+        summary="100 epochs of the default scenario (the README's training runs): ~8 min a run",
+    ),
+    # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
+    "paper": Profile(
+        epochs=1200,
+        eval_episodes=100,
+        summary="the paper's 1200 epochs, every setting the defaults': hours a run",
+    ),
+}
+"""The profiles, by name (module docstring)."""
+
+DEFAULT_TRAIN_PROFILE = "paper"
+"""``maisac train`` without ``--profile``: the paper's settings."""

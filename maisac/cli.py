@@ -2,7 +2,7 @@
 
 Examples::
 
-    maisac demo --out runs/demo                                 # the main job, a few minutes
+    maisac demo --out runs/demo                                 # the main job, about a minute
     maisac reproduce fig2 --profile quick30 --seeds 0 1 2 --out results
     maisac reproduce fig5 --profile quick30 --set beam_action=mr_residual --out results-mr
 
@@ -19,6 +19,8 @@ epochs, seconds), quick30 (30 epochs), quick (100 epochs), paper (1200 epochs).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
 import json
 import sys
 from dataclasses import fields
@@ -26,13 +28,24 @@ from pathlib import Path
 from typing import Any
 
 from maisac.profiles import DEFAULT_TRAIN_PROFILE, PROFILES
+from maisac.runfolder import (
+    RunFolderError,
+    make_folder,
+    read_run_json,
+    run_folder_lock,
+    to_json,
+    write_text_atomic,
+)
 from maisac.train import (
     ALGORITHMS,
+    CHECKPOINT_NAME,
     MAISAC_ENV_ID,
     CheckpointError,
     RunConfig,
     TrainingDiverged,
     agent_policy,
+    check_device,
+    check_spaces,
     evaluate,
     load_agent,
     make_env,
@@ -40,9 +53,29 @@ from maisac.train import (
     train,
 )
 
+NOT_MEASURED = ("mean_sum_rate_mbps", "sensing_ok_frac", "sensing_all_ok_frac")
+"""Evaluation metrics that are NaN where the environment does not report them (written as
+null in JSON); any other non-finite number is refused (`maisac.runfolder.to_json`)."""
 
-def _profile_help() -> str:
-    return "; ".join(f"{name}: {p.summary}" for name, p in PROFILES.items())
+
+def _int_at_least(low: int):
+    """An argparse type: an int >= ``low`` (argparse names the option in its error)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    parse.__name__ = f"int >= {low}"
+    return parse
+
+
+_positive = _int_at_least(1)
+_non_negative = _int_at_least(0)
 
 
 def _parse_value(text: str) -> Any:
@@ -67,6 +100,25 @@ def parse_overrides(pairs: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
+def _scenario_file(path: str):
+    """``--scenario FILE`` read and validated; errors name the option and the file."""
+    from maisac.config import ScenarioConfig
+
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = getattr(exc, "strerror", None) or exc
+        raise ValueError(f"--scenario: cannot read {path}: {reason}") from exc
+    try:
+        data = json.loads(text)
+    except ValueError as exc:
+        raise ValueError(f"--scenario {path}: not JSON ({exc})") from exc
+    try:
+        return ScenarioConfig.from_dict(data)
+    except ValueError as exc:
+        raise ValueError(f"--scenario {path}: {exc}") from exc
+
+
 def build_scenario(
     args: argparse.Namespace, profile_scenario: dict[str, Any], saved: dict[str, Any] | None = None
 ):
@@ -74,7 +126,7 @@ def build_scenario(
     --scenario FILE < --scheme < --set."""
     from maisac.config import ScenarioConfig
 
-    config = ScenarioConfig.from_json(args.scenario) if args.scenario else None
+    config = _scenario_file(args.scenario) if args.scenario else None
     if config is None and saved is not None:
         config = ScenarioConfig.from_dict(saved)
     if config is None:
@@ -82,7 +134,10 @@ def build_scenario(
     if args.scheme is not None:
         config = config.replace(scheme=args.scheme)
     overrides = parse_overrides(args.set, "--set")
-    return config.replace(**overrides) if overrides else config
+    try:
+        return config.replace(**overrides) if overrides else config
+    except ValueError as exc:
+        raise ValueError(f"--set: {exc}") from exc
 
 
 def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any], task: bool = True):
@@ -99,24 +154,60 @@ def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any], task:
     unknown = sorted(set(hp) - names)
     if unknown:
         raise ValueError(
-            f"unknown {args.algo} hyperparameter(s) {unknown}; known: {', '.join(sorted(names))}"
+            f"--hp: unknown {args.algo} hyperparameter(s) {unknown}; known: "
+            f"{', '.join(sorted(names))}"
         )
-    return config_cls(**hp)
+    try:
+        return config_cls(**hp)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"--hp: {exc}") from exc
 
 
 def _saved_settings(args: argparse.Namespace) -> dict[str, Any] | None:
-    """For --resume: the run.json of --out, whose settings are the defaults of this call."""
+    """For --resume: the run.json of --out, whose settings are the defaults of this call; a run
+    folder without one, or with a damaged one, is an error naming the file."""
     if not args.resume:
         return None
     if args.out is None:
         raise ValueError("--resume needs --out, the folder of the run to continue")
-    path = Path(args.out) / "run.json"
-    if not path.exists():
-        return None  # train() reports the missing checkpoint
-    return json.loads(path.read_text(encoding="utf-8"))
+    out = Path(args.out)
+    if not out.is_dir() or not any((out / n).exists() for n in (CHECKPOINT_NAME, "run.json")):
+        raise CheckpointError(
+            f"no checkpoint at {out / CHECKPOINT_NAME}: no run to resume in {out}"
+        )
+    saved = read_run_json(out)
+    if saved["algorithm"] not in ALGORITHMS:
+        raise RunFolderError(
+            f"{out / 'run.json'} is damaged: algorithm {saved['algorithm']!r} is not one of "
+            f"{sorted(ALGORITHMS)}"
+        )
+    return saved
+
+
+def _last_row(path: Path) -> dict[str, Any]:
+    """The last row of a metrics.csv, numbers parsed (empty: None)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError:
+        return {}
+    if not rows:
+        return {}
+    ints = {"epoch", "env_steps", "updates", "episodes"}
+    return {
+        k: None if v in ("", None) else int(v) if k in ints else float(v)
+        for k, v in rows[-1].items()
+    }
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    with contextlib.ExitStack() as stack:
+        if args.resume and args.out is not None and Path(args.out).is_dir():
+            stack.enter_context(run_folder_lock(args.out))  # before run.json is read
+        return _train_command(args)
+
+
+def _train_command(args: argparse.Namespace) -> int:
     # Defaults: the saved run's settings when resuming (so `--out DIR --resume` is enough, and
     # an option given now that contradicts the checkpoint is reported by train()), else these.
     saved = _saved_settings(args)
@@ -135,9 +226,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
     is_maisac = args.env == MAISAC_ENV_ID
     if not is_maisac and (args.scheme or args.scenario or args.set):
         raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
+    try:
+        check_device(args.device)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from exc
     cfg = _hyperparameters(args, profile_hp, task=saved is None or bool(args.profile))
     if is_maisac:
         saved_scenario = None if saved is None else saved["env"].get("scenario")
+        if saved_scenario is not None:
+            from maisac.config import ScenarioConfig
+
+            try:
+                ScenarioConfig.from_dict(saved_scenario)
+            except ValueError as exc:
+                where = Path(args.out) / "run.json"
+                raise RunFolderError(f"{where} is damaged: env.scenario: {exc}") from exc
         scenario = build_scenario(args, profile_scenario, saved_scenario)
         env_spec = {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}
         label = scenario.scheme
@@ -158,10 +261,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         k: getattr(args, k) if getattr(args, k) is not None else saved_run.get(k, v)
         for k, v in defaults.items()
     }
-    run = RunConfig(
-        seed=args.seed, out_dir=out, device=args.device, progress=not args.quiet, **chosen
-    )
-    env = make_env(env_spec)
+    try:
+        run = RunConfig(
+            seed=args.seed, out_dir=out, device=args.device, progress=not args.quiet, **chosen
+        )
+    except (TypeError, ValueError) as exc:  # the options are checked: a saved setting is bad
+        raise RunFolderError(f"{Path(out) / 'run.json'} is damaged: run: {exc}") from exc
+    try:
+        env = make_env(env_spec)
+        check_spaces(env)
+    except ValueError as exc:
+        raise ValueError(f"--env: {exc}") from exc
+    make_folder(out, "--out")
     command = ["maisac", *sys.argv[1:]] if args.argv is None else ["maisac", *args.argv]
     result = train(
         env,
@@ -173,21 +284,28 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overwrite=args.force,
         command=command,
     )
-    last = result.metrics[-1] if result.metrics else {}
+    if result.metrics:
+        last = result.metrics[-1]
+    else:
+        last = _last_row(Path(out) / "metrics.csv")
+        print(
+            f"maisac train: the run in {out} is already at epoch {result.epochs_done} of "
+            f"{cfg.epochs}; nothing to train (--epochs N to extend it)",
+            file=sys.stderr,
+        )
     summary = {
         "out_dir": out,
         "epochs": result.epochs_done,
         "last_epoch": {k: v for k, v in last.items() if not k.endswith("_s")},
     }
-    print(json.dumps(summary, indent=2, default=str))
+    print(to_json(summary, missing=True, indent=2, default=str))
     return 0
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
-    if args.threads is not None:
-        torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads)
     agent, state, ckpt_path = load_agent(args.run)
     meta = state["meta"]
     env_spec = dict(meta["env"])
@@ -196,7 +314,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if env_spec["id"] != MAISAC_ENV_ID:
             raise ValueError("--set applies only to the maisac environment")
         env_spec["scenario"] = {**env_spec["scenario"], **overrides}
-    env = make_env(env_spec)
+    try:
+        env = make_env(env_spec)
+    except ValueError as exc:
+        raise ValueError(f"--set: {exc}" if overrides else str(exc)) from exc
+    sizes = (int(env.observation_space.shape[0]), int(env.action_space.shape[0]))
+    if sizes != (meta["obs_dim"], meta["act_dim"]):
+        raise ValueError(
+            f"--set {' '.join(f'{k}={v}' for k, v in overrides.items())}: this scenario has "
+            f"{sizes[0]} observations and {sizes[1]} actions, the policy of {ckpt_path} was "
+            f"trained on {meta['obs_dim']} and {meta['act_dim']}; evaluate it on a scenario of "
+            "the same sizes"
+        )
 
     policies = {meta["algorithm"]: agent_policy(agent, env.action_space)}
     if args.heuristic:
@@ -206,33 +335,44 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.random:
         policies["random"] = lambda obs, e: e.action_space.sample()
         env.action_space.seed(args.seed)
+    if args.mr_heuristic and env_spec["id"] != MAISAC_ENV_ID:
+        raise ValueError("--mr-heuristic applies only to the maisac environment")
+    if args.record and env_spec["id"] != MAISAC_ENV_ID:
+        raise ValueError("--record applies only to the maisac environment")
 
     results: dict[str, Any] = {"checkpoint": str(ckpt_path), "epoch": state["epoch"]}
     for name, policy in policies.items():
         results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
     if args.mr_heuristic:
-        if env_spec["id"] != MAISAC_ENV_ID:
-            raise ValueError("--mr-heuristic applies only to the maisac environment")
         mr_env = make_env(
             {**env_spec, "scenario": {**env_spec["scenario"], "beam_action": "absolute"}}
         )
         results["heuristic_mr"] = evaluate(
             mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
         )
+    # Writing files comes last: a path that cannot be written is reported after the results.
+    errors = []
     if args.record:
-        if env_spec["id"] != MAISAC_ENV_ID:
-            raise ValueError("--record applies only to the maisac environment")
         from maisac.record import record_episode
 
         agent_act = policies[meta["algorithm"]]
-        results["recording"] = record_episode(
-            env, lambda obs: agent_act(obs, env), args.record, seed=args.seed
-        )
-    text = json.dumps(results, indent=2, default=str)
+        try:
+            results["recording"] = record_episode(
+                env, lambda obs: agent_act(obs, env), args.record, seed=args.seed
+            )
+        except (ValueError, OSError) as exc:
+            errors.append(f"--record: {exc}")
+    missing = (*NOT_MEASURED, "sensing_satisfaction")
+    text = to_json(results, missing=missing, indent=2, default=str)
     print(text)
     if args.json:
-        Path(args.json).write_text(text + "\n", encoding="utf-8")
-    return 0
+        try:
+            write_text_atomic(args.json, text + "\n")
+        except OSError as exc:
+            errors.append(f"--json: cannot write {args.json}: {exc.strerror or exc}")
+    for err in errors:
+        print(f"maisac evaluate: error: {err} (the results are printed above)", file=sys.stderr)
+    return 2 if errors else 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -248,7 +388,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         scenario_overrides=parse_overrides(args.set, "--set"),
     )
-    print(json.dumps(summary, indent=2))
+    print(to_json(summary, missing=NOT_MEASURED, indent=2))
     print(f"view the episode with: rerun {summary['files']['recording']}", file=sys.stderr)
     return 0
 
@@ -258,17 +398,25 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     figs = sorted(FIGURES) if args.figure == "all" else [args.figure]
     for fig in figs:
-        paths = reproduce(
-            fig,
-            args.profile,
-            args.seeds,
-            args.out,
-            jobs=args.jobs,
-            scenario=parse_overrides(args.set, "--set"),
-            hyperparameters=parse_overrides(args.hp, "--hp"),
-        )
+        try:
+            paths = reproduce(
+                fig,
+                args.profile,
+                args.seeds,
+                args.out,
+                jobs=args.jobs,
+                scenario=parse_overrides(args.set, "--set"),
+                hyperparameters=parse_overrides(args.hp, "--hp"),
+            )
+        except ValueError as exc:  # name the option: reproduce()'s argument is `out`
+            text = str(exc)
+            raise ValueError("--" + text if text.startswith("out: ") else text) from exc
         print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
     return 0
+
+
+def _profile_help() -> str:
+    return "; ".join(f"{name}: {p.summary}" for name, p in PROFILES.items())
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -279,6 +427,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=__doc__.split("Examples::", 1)[1],
     )
+    import maisac
+
+    parser.add_argument("--version", action="version", version=f"maisac {maisac.__version__}")
     sub = parser.add_subparsers(
         dest="command", required=True, metavar="{demo,train,evaluate,reproduce}"
     )
@@ -292,10 +443,13 @@ def build_parser() -> argparse.ArgumentParser:
         "episode (episode.rrd; view with `rerun FILE`). Prints a JSON summary.",
     )
     d.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder")
-    d.add_argument("--epochs", type=int, default=10, help="training epochs (default: 10)")
-    d.add_argument("--seed", type=int, default=0, help="run seed (default: 0)")
+    d.add_argument("--epochs", type=_positive, default=10, help="training epochs (default: 10)")
+    d.add_argument("--seed", type=_non_negative, default=0, help="run seed (default: 0)")
     d.add_argument(
-        "--episodes", type=int, default=2, help="evaluation episodes per policy (default: 2)"
+        "--episodes",
+        type=_positive,
+        default=2,
+        help="evaluation episodes per policy (default: 2)",
     )
     d.add_argument(
         "--set",
@@ -303,7 +457,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override one ScenarioConfig field, e.g. --set episode_slots=50 (repeatable)",
     )
-    d.add_argument("--resume", action="store_true", help="continue a stopped demo in --out")
+    d.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a stopped demo in --out (the default when --out holds one: a finished "
+        "demo is shown again, an unfinished one continued, one of other settings refused)",
+    )
     d.add_argument("--force", action="store_true", help="start afresh in a used folder")
     d.add_argument("--quiet", action="store_true", help="no progress line on stderr")
     d.set_defaults(func=_cmd_demo)
@@ -330,10 +489,18 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"how long each run trains (required; the same table as maisac train's): "
         f"{_profile_help()}. The README's figures are quick30",
     )
-    r.add_argument("--seeds", type=int, nargs="+", default=[0], help="run seeds (default: 0)")
+    r.add_argument(
+        "--seeds",
+        type=_non_negative,
+        nargs="+",
+        default=[0],
+        help="run seeds (default: 0; a seed given twice runs once)",
+    )
     r.add_argument("--out", default="results", metavar="DIR", help="output folder")
     r.add_argument(
-        "--jobs", type=int, help="worker processes (default: the number of CPUs; 1: in-process)"
+        "--jobs",
+        type=_positive,
+        help="worker processes (default: the number of CPUs; 1: in-process)",
     )
     r.add_argument(
         "--set",
@@ -401,8 +568,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"preset (the same table as maisac reproduce's): {_profile_help()}. Default: "
         f"{DEFAULT_TRAIN_PROFILE}; with --resume, the run's saved settings",
     )
-    p.add_argument("--epochs", type=int, help="number of epochs (overrides the profile)")
-    p.add_argument("--seed", type=int, help="run seed (default: 0; with --resume, the run's)")
+    p.add_argument(
+        "--epochs",
+        type=_positive,
+        help="number of epochs (overrides the profile; with --resume, the epochs to continue "
+        "to, default: the epochs last asked for)",
+    )
+    p.add_argument(
+        "--seed", type=_non_negative, help="run seed (default: 0; with --resume, the run's)"
+    )
     p.add_argument(
         "--out",
         metavar="DIR",
@@ -421,7 +595,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--checkpoint-every",
-        type=int,
+        type=_non_negative,
         default=None,
         metavar="N",
         help="write the checkpoint every N epochs and after the last (default: 10; on --resume "
@@ -429,7 +603,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--threads",
-        type=int,
+        type=_positive,
         default=None,
         help="torch CPU threads (default: 1, the fastest at these network sizes on a shared "
         "CPU, see benchmarks/bench_sac.py; on --resume the run's own, which keeps the results "
@@ -437,7 +611,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--eval-every",
-        type=int,
+        type=_non_negative,
         default=None,
         metavar="N",
         help="evaluate the deterministic policy every N epochs and after the last, on "
@@ -446,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--eval-episodes",
-        type=int,
+        type=_positive,
         default=None,
         metavar="K",
         help="episodes per periodic evaluation (default: the profile's on maisac, 100 but for "
@@ -465,9 +639,12 @@ def build_parser() -> argparse.ArgumentParser:
         "satisfaction as JSON.",
     )
     e.add_argument("run", help="a run folder (uses its checkpoint.pt) or a checkpoint file")
-    e.add_argument("--episodes", type=int, default=10, help="episodes (default: 10)")
+    e.add_argument("--episodes", type=_positive, default=10, help="episodes (default: 10)")
     e.add_argument(
-        "--seed", type=int, default=10_000, help="seed of the first episode (default: 10000)"
+        "--seed",
+        type=_non_negative,
+        default=10_000,
+        help="seed of the first episode (default: 10000)",
     )
     e.add_argument(
         "--heuristic",
@@ -498,7 +675,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="evaluate under a changed scenario field (same observation/action sizes)",
     )
-    e.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    e.add_argument("--threads", type=_positive, default=1, help="torch CPU threads (default: 1)")
     e.set_defaults(func=_cmd_evaluate)
     return parser
 
@@ -510,9 +687,15 @@ def main(argv: list[str] | None = None) -> int:
     args.argv = argv
     try:
         return args.func(args)
-    except (CheckpointError, TrainingDiverged, FileExistsError, ValueError) as exc:
+    except (RunFolderError, TrainingDiverged, ValueError, OSError) as exc:
+        # bad input and damaged run folders: a message naming the option, field or file
+        if isinstance(exc, OSError) and not isinstance(exc, FileExistsError) and exc.filename:
+            exc = f"{exc.filename}: {exc.strerror}"
         print(f"maisac {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"maisac {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

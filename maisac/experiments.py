@@ -42,6 +42,7 @@ import numpy as np
 
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.profiles import PROFILES, Profile
+from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
 __all__ = [
     "FIGURES",
@@ -217,9 +218,9 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def _write_json(path: Path, data: Any) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    """Standard JSON, written atomically; NaN only where a metric is not measured (null)."""
+    missing = ("mean_sum_rate_mbps", "sensing_ok_frac", "sensing_all_ok_frac")
+    write_text_atomic(path, to_json(data, missing=missing, indent=2, default=str) + "\n")
 
 
 def run_one(
@@ -234,12 +235,6 @@ def run_one(
     ``scenario_overrides`` and ``hp_overrides`` are the user's overrides on top of the profile (see
     `reproduce`). Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
     """
-    import torch
-
-    from maisac.env import MAISACEnv
-    from maisac.train import RunConfig, agent_policy, evaluate, train
-
-    torch.set_num_threads(1)
     s_over, hp_over = dict(scenario_overrides or {}), dict(hp_overrides or {})
     base = PROFILES[profile_name]
     profile = Profile(
@@ -249,10 +244,31 @@ def run_one(
         hyperparameters=base.hyperparameters + tuple(hp_over.items()),
     )
     out = _run_root(Path(root), profile_name, _variant_name(s_over, hp_over)) / spec.name
+    make_folder(out, "out")
+    with run_folder_lock(out):  # one process per run folder (a second is refused)
+        return _run_one(spec, profile_name, profile, out, s_over, hp_over)
+
+
+def _run_one(
+    spec: RunSpec,
+    profile_name: str,
+    profile: Profile,
+    out: Path,
+    s_over: dict[str, Any],
+    hp_over: dict[str, Any],
+) -> dict[str, Any]:
+    import torch
+
+    from maisac.env import MAISACEnv
+    from maisac.train import RunConfig, agent_policy, evaluate, train
+
+    stale = _stale(out, spec, profile_name, profile)
+    if stale:
+        raise ValueError(stale)
     done = out / "eval.json"
     if _is_done(out, profile.eval_episodes):
         return json.loads(done.read_text(encoding="utf-8"))
-    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(1)
     scenario = spec.scenario(profile)
     env = MAISACEnv(scenario)
     t0 = time.perf_counter()
@@ -301,6 +317,55 @@ def run_one(
     return record
 
 
+def _stale(run_dir: Path, spec: RunSpec, profile_name: str, profile: Profile) -> str | None:
+    """Why ``run_dir`` holds a run of other settings than ``profile`` gives ``spec`` now (a
+    profile whose meaning changed, a folder copied in), or None. Such a run is neither reused
+    nor resumed (that would extend or overwrite it): `reproduce` refuses before any work."""
+    from maisac.train import ALGORITHMS
+
+    want_scenario = spec.scenario(profile).to_dict()
+    want_hp = _hyperparameters(spec.algo, profile).to_dict() if spec.algo in ALGORITHMS else None
+    found: list[tuple[str, Any, Any]] = []
+    for name in ("eval.json", "run.json"):
+        path = run_dir / name
+        if not path.is_file():
+            continue
+        try:
+            rec = json.loads(path.read_text(encoding="utf-8"))
+            hp = rec.get("hyperparameters")
+            if name == "eval.json":
+                scenario = ScenarioConfig.from_dict(rec["scenario"]).to_dict()
+                epochs = rec["epochs"]
+            else:
+                scenario = ScenarioConfig.from_dict(rec["env"]["scenario"]).to_dict()
+                epochs = hp["epochs"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            return f"{path} is damaged ({exc}); move the folder away to redo the run"
+        if want_hp is not None and epochs != want_hp["epochs"]:
+            found.append(("epochs", epochs, want_hp["epochs"]))
+        found += [(f"scenario.{k}", scenario.get(k), v) for k, v in want_scenario.items()
+                  if scenario.get(k) != v]  # fmt: skip
+        if want_hp is not None and isinstance(hp, dict):
+            algo_cls = ALGORITHMS[spec.algo][0]
+            try:
+                hp = algo_cls.from_dict(hp).to_dict()
+            except (ValueError, TypeError) as exc:
+                return f"{path} is damaged ({exc}); move the folder away to redo the run"
+            found += [(f"hyperparameters.{k}", hp.get(k), v) for k, v in want_hp.items()
+                      if k != "epochs" and hp.get(k) != v]  # fmt: skip
+        if found:
+            diffs = ", ".join(f"{k}: run {a!r}, profile {b!r}" for k, a, b in found[:4])
+            hint = ""
+            if profile_name == "quick" and ("epochs", 30, 100) in found:
+                hint = " (the 30-epoch profile once called quick is now quick30)"
+            return (
+                f"{run_dir} holds a run of other settings than profile {profile_name} gives it "
+                f"({diffs}){hint}; it is left as it is: move it to the folder of its profile "
+                "or give another --out"
+            )
+    return None
+
+
 def _is_done(run_dir: Path, episodes: int) -> bool:
     """Whether a run folder holds a finished run: an ``eval.json`` of ``episodes`` episodes. One of
     another size (an older profile's) is not: `run_one` then evaluates the run again from its
@@ -330,7 +395,11 @@ def reproduce(
     """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
 
     Returns the paths written. ``jobs`` worker processes (default: the CPU count) run the
-    independent runs; finished runs are skipped and interrupted ones resume.
+    independent runs; finished runs are skipped and interrupted ones resume. A seed given more
+    than once runs once. Each run folder is locked while it is worked on, so a second process
+    on the same run (another ``reproduce`` into the same ``out``) is refused with
+    `maisac.runfolder.RunFolderBusy`; a run folder holding a run of other settings than the
+    profile gives it (a profile whose meaning changed) is refused before any work.
 
     ``scenario`` (ScenarioConfig fields) and ``hyperparameters`` (fields of the figure's
     learners; each learner takes those it has) override the profile for every run of a variant
@@ -342,8 +411,13 @@ def reproduce(
     if profile not in PROFILES:
         raise ValueError(f"profile: must be one of {sorted(PROFILES)}, got {profile!r}")
     seeds = list(seeds)
-    if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+    if not seeds or any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
         raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
+    if len(set(seeds)) < len(seeds):
+        _log(f"seeds: {seeds} has repeats; each seed runs once")
+        seeds = list(dict.fromkeys(seeds))
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise ValueError(f"jobs: must be an int >= 1 or None, got {jobs!r}")
     specs = figure_runs(fig, seeds)
     algos = sorted({s.algo for s in specs} - {"heuristic"})
     for algo in algos:
@@ -351,11 +425,22 @@ def reproduce(
     _check_overrides(fig, scenario, hyperparameters, algos)
     variant = _variant_name(scenario, hyperparameters)
     root = Path(out)
-    root.mkdir(parents=True, exist_ok=True)
     runs = _run_root(root, profile, variant)
+    full = Profile(
+        PROFILES[profile].epochs,
+        PROFILES[profile].eval_episodes,
+        PROFILES[profile].scenario + tuple(scenario.items()),
+        PROFILES[profile].hyperparameters + tuple(hyperparameters.items()),
+    )
+    stale = [m for m in (_stale(runs / s.name, s, profile, full) for s in specs) if m]
+    if stale:
+        more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
+        raise ValueError(stale[0] + more)
+    make_folder(root, "out")
     jobs = jobs or os.cpu_count() or 1
     episodes = PROFILES[profile].eval_episodes
     todo = [s for s in specs if not _is_done(runs / s.name, episodes)]
+    jobs = max(1, min(jobs, len(todo)))
     extra = (scenario, hyperparameters)
     _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
     t0 = time.perf_counter()
@@ -365,7 +450,12 @@ def reproduce(
         with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
             futures = {pool.submit(run_one, s, profile, str(root), *extra): s for s in todo}
             for i, fut in enumerate(as_completed(futures), 1):
-                rec = fut.result()
+                try:
+                    rec = fut.result()
+                except BaseException:
+                    for f in futures:  # runs not started yet are not started
+                        f.cancel()
+                    raise
                 _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
                      f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
     else:

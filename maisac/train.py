@@ -52,6 +52,15 @@ import torch
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
 from maisac.ppo import PPO, PPOConfig
+from maisac.runfolder import (
+    RunFolderBusy,
+    RunFolderError,
+    make_folder,
+    read_run_json,
+    run_folder_lock,
+    to_json,
+    write_text_atomic,
+)
 from maisac.sac import SAC, NonFiniteError, ReplayBuffer, SACConfig
 
 __all__ = [
@@ -62,6 +71,10 @@ __all__ = [
     "TrainResult",
     "TrainingDiverged",
     "CheckpointError",
+    "RunFolderError",
+    "RunFolderBusy",
+    "check_device",
+    "check_spaces",
     "train",
     "collect_epoch",
     "run_updates",
@@ -164,11 +177,15 @@ class TrainingDiverged(FloatingPointError):
         if detail:
             msg += f"; {detail}"
         super().__init__(msg)
-        self.epoch, self.name, self.value = epoch, name, value
+        self.epoch, self.name, self.value, self.detail = epoch, name, value, detail
+
+    def __reduce__(self):  # picklable, so a worker process of `maisac reproduce` can raise it
+        return (type(self), (self.epoch, self.name, self.value, self.detail))
 
 
-class CheckpointError(RuntimeError):
-    """A checkpoint is missing, damaged, or belongs to another run configuration."""
+class CheckpointError(RunFolderError):
+    """A checkpoint is missing, damaged, or belongs to another run configuration (a kind of
+    `RunFolderError`, which also covers a damaged run.json, scenario.json or metrics.csv)."""
 
 
 @dataclass
@@ -196,7 +213,35 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
 
         scenario = env_spec.get("scenario")
         return MAISACEnv(ScenarioConfig.from_dict(scenario) if scenario is not None else None)
-    return gym.make(env_id, **env_spec.get("kwargs", {}))
+    try:
+        return gym.make(env_id, **env_spec.get("kwargs", {}))
+    except gym.error.Error as exc:
+        raise ValueError(f"environment {env_id!r} cannot be made: {exc}") from exc
+
+
+def check_spaces(env: gym.Env) -> None:
+    """ValueError unless ``env`` has a bounded 1-D Box action space and a Box observation space
+    (what `train` and the agents need)."""
+    _action_bounds(env.action_space)
+    if not isinstance(env.observation_space, gym.spaces.Box):
+        raise ValueError(f"needs a Box observation space, got {env.observation_space}")
+
+
+def check_device(device: str) -> torch.device:
+    """``torch.device(device)`` if this machine can put a tensor there, else ValueError naming
+    it (a name torch does not know, or a CUDA/MPS device on a build or machine without one)."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as exc:
+        raise ValueError(
+            f"device: {device!r} is not a torch device (e.g. cpu, cuda, cuda:1, mps)"
+        ) from exc
+    if dev.type != "cpu":
+        try:
+            torch.empty(1, device=dev)
+        except Exception as exc:  # AssertionError on a CPU-only build, RuntimeError otherwise
+            raise ValueError(f"device: {device!r} is not available here ({exc})") from exc
+    return dev
 
 
 def episode_length(env: gym.Env) -> int:
@@ -489,6 +534,9 @@ def _compare_meta(saved: dict[str, Any], current: dict[str, Any], path: Path) ->
 class MetricsWriter:
     """metrics.csv, one row per epoch, flushed as it is written (columns from the first row)."""
 
+    REQUIRED = ("epoch", "env_steps", "updates", "cumulative_reward", "wall_time_s")
+    """Columns every run's metrics.csv has (a header without them is not one of ours)."""
+
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self.columns: list[str] | None = None
@@ -497,20 +545,75 @@ class MetricsWriter:
                 header = next(csv.reader(fh), None)
             self.columns = header or None
 
+    @classmethod
+    def check_for_resume(cls, path: str | os.PathLike, epoch: int) -> list[list[str]]:
+        """The rows of epochs 1 .. ``epoch`` (the checkpoint's) of ``path``, header first, after
+        checking them; rows after them (written after the checkpoint) are not returned.
+        `RunFolderError` naming the file and the line if the file is missing, its header is not
+        a metrics header, or one of those rows is damaged or out of order."""
+        path = Path(path)
+        fix = "restore it from a copy of the run, or start afresh with --force"
+        if not path.is_file():
+            raise RunFolderError(
+                f"{path} is missing (the checkpoint is at epoch {epoch}, so its rows of epochs "
+                f"1-{epoch} are gone); {fix}"
+            )
+        try:
+            with open(path, newline="", encoding="utf-8") as fh:
+                lines = list(csv.reader(fh))
+        except (OSError, UnicodeDecodeError, csv.Error) as exc:
+            raise RunFolderError(f"{path} cannot be read ({exc}); {fix}") from exc
+        header = lines[0] if lines else []
+        missing = [c for c in cls.REQUIRED if c not in header]
+        if missing or len(set(header)) != len(header) or "" in header:
+            raise RunFolderError(
+                f"{path}, line 1: not a metrics header (missing {', '.join(missing) or 'none'}"
+                f"{', duplicate or empty names' if not missing else ''}); {fix}"
+            )
+        rows = lines[1 : epoch + 1]
+        if len(rows) < epoch:
+            raise RunFolderError(
+                f"{path} holds {len(rows)} epoch rows, but the checkpoint is at epoch {epoch}; "
+                f"{fix}"
+            )
+        ints = {"epoch", "env_steps", "updates"}
+        for i, row in enumerate(rows, 1):
+            where = f"{path}, line {i + 1}"
+            if len(row) != len(header):
+                raise RunFolderError(
+                    f"{where}: {len(row)} fields, the header has {len(header)}; {fix}"
+                )
+            for name, value in zip(header, row, strict=True):
+                try:
+                    if name in ints:
+                        int(value)
+                    elif value != "":
+                        float(value)
+                except ValueError:
+                    raise RunFolderError(
+                        f"{where}: {name} is {value!r}, not a number; {fix}"
+                    ) from None
+            if int(row[header.index("epoch")]) != i:
+                raise RunFolderError(
+                    f"{where}: epoch {row[header.index('epoch')]} where epoch {i} belongs (rows "
+                    f"out of order or written twice); {fix}"
+                )
+        return [header, *rows]
+
+    def keep_rows(self, lines: list[list[str]]) -> None:
+        """Rewrite the file (atomically) as ``lines`` (header first, from `check_for_resume`),
+        dropping rows written after the checkpoint; untouched when there are none."""
+        with open(self.path, newline="", encoding="utf-8") as fh:
+            if sum(1 for _ in csv.reader(fh)) == len(lines):
+                return
+        text = io.StringIO()
+        csv.writer(text).writerows(lines)
+        write_text_atomic(self.path, text.getvalue(), fsync=True)
+        self.columns = lines[0]
+
     def truncate_after(self, epoch: int) -> None:
         """Keep only rows with epoch <= ``epoch`` (rows written after the checkpoint resumed)."""
-        if not self.path.exists():
-            return
-        with open(self.path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-        kept = [r for r in rows if int(r["epoch"]) <= epoch]
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            if self.columns:
-                writer = csv.DictWriter(fh, fieldnames=self.columns)
-                writer.writeheader()
-                writer.writerows(kept)
-        os.replace(tmp, self.path)
+        self.keep_rows(self.check_for_resume(self.path, epoch))
 
     def write(self, row: dict[str, Any]) -> None:
         new = self.columns is None
@@ -639,21 +742,49 @@ def train(
         run : seed, output folder, checkpoint period, device, threads, progress
         env_spec : how to rebuild ``env`` (saved in run.json and checked on resume), e.g.
             ``{"id": "maisac/MAISAC-v0", "scenario": config.to_dict()}``
-        resume : continue from ``run.out_dir/checkpoint.pt``; a missing, damaged or mismatched
-            checkpoint raises `CheckpointError` (never a silent fresh start)
+        resume : continue from ``run.out_dir/checkpoint.pt`` up to ``cfg.epochs`` (which may
+            grow; one at or below the checkpoint's epoch is refused, and one equal to it trains
+            nothing); a missing, damaged or mismatched checkpoint raises `CheckpointError`, a
+            damaged run.json, scenario.json or metrics.csv `RunFolderError` naming the file
+            (never a silent fresh start). run.json then records the epochs and run settings of
+            this call (``hyperparameters.epochs``, ``run``) and the resume.
         overwrite : allow a fresh run in a folder that already holds one
         callback : ``callback(epoch, row, agent)`` after each epoch's metrics and checkpoint
     Raises
         TrainingDiverged with the epoch and the loss (or reward) that became NaN/inf.
+        RunFolderBusy when another process trains in ``run.out_dir`` (`run_folder_lock`).
     """
+    run = run if run is not None else RunConfig()
+    check_device(run.device)  # what the run cannot do is refused before its folder is made
+    check_spaces(env)
+    if run.out_dir is None:
+        if resume:
+            raise CheckpointError("resume needs an output folder (RunConfig.out_dir)")
+        return _train(env, cfg, run, algorithm, env_spec, resume, overwrite, callback, command)
+    out = Path(run.out_dir)
+    if resume and not out.is_dir():
+        raise CheckpointError(f"no checkpoint at {out / CHECKPOINT_NAME} (no folder {out})")
+    make_folder(out, "out_dir")
+    with run_folder_lock(out):
+        return _train(env, cfg, run, algorithm, env_spec, resume, overwrite, callback, command)
+
+
+def _train(
+    env: gym.Env,
+    cfg: Any | None,
+    run: RunConfig,
+    algorithm: str,
+    env_spec: dict[str, Any] | None,
+    resume: bool,
+    overwrite: bool,
+    callback: Callable[[int, dict[str, Any], Any], None] | None,
+    command: list[str] | None,
+) -> TrainResult:
+    """`train`'s body, with the run folder (if any) created and locked."""
     config_cls, agent_cls = ALGORITHMS[algorithm]
     cfg = cfg if cfg is not None else config_cls()
-    run = run if run is not None else RunConfig()
     if run.threads is not None:
         torch.set_num_threads(run.threads)
-    _action_bounds(env.action_space)
-    if not isinstance(env.observation_space, gym.spaces.Box):
-        raise ValueError(f"needs a Box observation space, got {env.observation_space}")
     obs_dim = int(np.prod(env.observation_space.shape))
     act_dim = int(env.action_space.shape[0])
     steps = epoch_steps(cfg, env)
@@ -689,27 +820,44 @@ def train(
     ckpt_path = out / CHECKPOINT_NAME if out is not None else None
     metrics_writer = None
     start_epoch, global_step, n_updates_done, wall_before = 1, 0, 0, 0.0
+    checkpoint_epoch: int | None = None  # the epoch the checkpoint on disk holds
     if resume:
-        if ckpt_path is None:
-            raise CheckpointError("resume needs an output folder (RunConfig.out_dir)")
+        assert out is not None and ckpt_path is not None  # train() checked
+        if not ckpt_path.exists() and (out / "run.json").exists():
+            raise CheckpointError(
+                f"no checkpoint at {ckpt_path}: the run in {out} stopped before writing its "
+                "first one; start it afresh (--force)"
+            )
         state = load_checkpoint(ckpt_path)
+        done = int(state["epoch"])
+        if cfg.epochs < done:
+            raise ValueError(
+                f"epochs: the run in {out} has done {done} epochs; epochs = {cfg.epochs} would "
+                f"not continue it (give more than {done} to extend it)"
+            )
         _compare_meta(state["meta"], meta, ckpt_path)
+        read_run_json(out)
+        _check_scenario_json(out, env_spec)
+        metrics_path = out / "metrics.csv"
+        kept_rows = MetricsWriter.check_for_resume(metrics_path, done)
         try:
             agent.load_state_dict(state["agent"])
             buffer.load_state_dict(state["buffer"])
         except (RuntimeError, ValueError, KeyError) as exc:
             raise CheckpointError(f"{ckpt_path} does not fit this run: {exc}") from exc
+        checkpoint_epoch = done
+        if cfg.epochs == done:  # nothing to train: leave every file as it is
+            return TrainResult(agent, buffer, [], out, done)
         loop_generator.set_state(state["loop_generator"])
         _set_global_rng_state(state["global_rng"])
-        start_epoch = int(state["epoch"]) + 1
+        start_epoch = done + 1
         global_step = int(state["global_step"])
         n_updates_done = int(state["updates"])
         wall_before = float(state["wall_time_s"])
-        metrics_writer = MetricsWriter(out / "metrics.csv")
-        metrics_writer.truncate_after(int(state["epoch"]))
-        _note_resume(out, start_epoch, command)
+        metrics_writer = MetricsWriter(metrics_path)
+        metrics_writer.keep_rows(kept_rows)
+        _note_resume(out, start_epoch, cfg.epochs, run, command)
     elif out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         existing = [p for p in (ckpt_path, out / "metrics.csv") if p.exists()]
         if existing and not overwrite:
             raise FileExistsError(
@@ -720,8 +868,9 @@ def train(
             p.unlink()
         _write_run_json(out, meta, run, command)
         if env_spec.get("scenario") is not None:
-            (out / "scenario.json").write_text(
-                json.dumps(env_spec["scenario"], indent=2, sort_keys=True) + "\n", encoding="utf-8"
+            write_text_atomic(
+                out / "scenario.json",
+                to_json(env_spec["scenario"], indent=2, sort_keys=True) + "\n",
             )
         metrics_writer = MetricsWriter(out / "metrics.csv")
 
@@ -733,6 +882,17 @@ def train(
             return (torch.rand(act_dim, generator=loop_generator) * 2.0 - 1.0).numpy()
         return agent.act(obs).cpu().numpy()
 
+    def diverged(exc: TrainingDiverged, epoch: int, where: str = "") -> TrainingDiverged:
+        """The error with where it happened and what is left to resume from."""
+        if ckpt_path is None:
+            left = ""
+        elif checkpoint_epoch is None:
+            left = f"no checkpoint was written yet (the run stopped in epoch {epoch})"
+        else:
+            left = f"the last good checkpoint is {ckpt_path} (epoch {checkpoint_epoch})"
+        detail = "; ".join(x for x in (where, left) if x)
+        return TrainingDiverged(epoch, exc.name, exc.value, detail)
+
     progress = Progress(cfg.epochs, start_epoch - 1, enabled=run.progress)
     metrics: list[dict[str, Any]] = []
     eval_env = _eval_copy(env, env_spec) if run.eval_every else None
@@ -742,7 +902,10 @@ def train(
         t0 = time.perf_counter()
         if on_policy:
             buffer.clear()
-        stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
+        try:
+            stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
+        except TrainingDiverged as exc:
+            raise diverged(exc, epoch, exc.detail) from exc
         if on_policy:
             buffer.stats = stats
         t1 = time.perf_counter()
@@ -753,8 +916,7 @@ def train(
                 means, k_done = run_updates(agent, buffer, n_updates, batch_size)
             except NonFiniteError as exc:
                 where = f"update {getattr(exc, 'update', '?')}/{n_updates}"
-                last = f"; the last good checkpoint is {ckpt_path}" if ckpt_path else ""
-                raise TrainingDiverged(epoch, exc.name, exc.value, where + last) from exc
+                raise diverged(exc, epoch, where) from exc  # type: ignore[arg-type]
             n_updates_done += k_done
         t2 = time.perf_counter()
 
@@ -795,6 +957,7 @@ def train(
                     "global_rng": _global_rng_state(),
                 },
             )
+            checkpoint_epoch = epoch
         if callback is not None:
             callback(epoch, row, agent)
 
@@ -837,19 +1000,56 @@ def _write_run_json(out: Path, meta: dict, run: RunConfig, command: list[str] | 
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "resumes": [],
     }
-    (out / "run.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n")
 
 
-def _note_resume(out: Path, start_epoch: int, command: list[str] | None) -> None:
-    path = out / "run.json"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return
+def _note_resume(
+    out: Path, start_epoch: int, epochs: int, run: RunConfig, command: list[str] | None
+) -> None:
+    """Record a resume in run.json: its settings become the run's (the epochs asked for, so a
+    plain ``--resume`` continues to them; ``run``, so a copied folder names itself), and
+    ``resumes`` keeps each call's from_epoch, epochs and command."""
+    data = read_run_json(out)
+    data["hyperparameters"] = {**data["hyperparameters"], "epochs": epochs}
+    data["run"] = asdict(run)
     data.setdefault("resumes", []).append(
-        {"at": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "from_epoch": start_epoch, "command": command}
+        {
+            "at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "from_epoch": start_epoch,
+            "epochs": epochs,
+            "command": command,
+        }
     )
-    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n")
+
+
+def _check_scenario_json(out: Path, env_spec: dict[str, Any]) -> None:
+    """On resume: the folder's scenario.json must hold the run's scenario (run.json's); a
+    missing, unreadable or different one is reported, naming the file."""
+    scenario = env_spec.get("scenario")
+    if scenario is None:
+        return
+    path = out / "scenario.json"
+    fix = "it should hold run.json's env.scenario; restore it from a copy of the run"
+    if not path.is_file():
+        raise RunFolderError(f"{path} is missing; {fix}")
+    try:
+        saved = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise RunFolderError(f"{path} is damaged ({exc}); {fix}") from exc
+    from maisac.config import ScenarioConfig
+
+    try:  # fields added since the file was written count at their defaults
+        saved = ScenarioConfig.from_dict(saved).to_dict()
+        scenario = ScenarioConfig.from_dict(scenario).to_dict()
+    except (ValueError, TypeError) as exc:
+        raise RunFolderError(f"{path} is damaged ({exc}); {fix}") from exc
+    diffs = sorted(k for k in set(saved) | set(scenario) if saved.get(k) != scenario.get(k))
+    if diffs:
+        raise RunFolderError(
+            f"{path} differs from the run's scenario in {', '.join(diffs[:5])}"
+            f"{' ...' if len(diffs) > 5 else ''}; {fix}"
+        )
 
 
 def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:

@@ -24,12 +24,19 @@ def test_demo_writes_metrics_curve_recording_and_summary(tmp_path, capsys):
 
 
 def test_reproduce_command_line(tmp_path, capsys):
-    args = ["reproduce", "fig4", "--out", str(tmp_path), "--jobs", "1", "--profile", "smoke"]
-    assert main(args) == 0
+    args = ["reproduce", "fig4", "--out", str(tmp_path), "--jobs", "1"]
+    assert main([*args, "--profile", "smoke"]) == 0
     paths = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["fig4"]
     assert paths["png"].endswith("fig4.png")
-    assert main([*args, "--seeds", "-1"]) == 2
-    assert "seeds" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exc:  # no default profile: say how long the runs train
-        main(args[:-2])
-    assert exc.value.code == 2 and "--profile" in capsys.readouterr().err
+    for bad, option in (
+        ([], "--profile"),  # no default profile: the user says how long the runs train
+        (["--profile", "smoke", "--seeds", "-1"], "--seeds"),
+        (["--profile", "smoke", "--jobs", "0"], "--jobs"),
+        (["--profile", "smoke", "--jobs", "-3"], "--jobs"),
+        (["--profile", "huge"], "--profile"),
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main([*args, *bad])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert option in err and "Traceback" not in err

@@ -3,15 +3,19 @@
 Trains SAC (Algorithm 2) on the default scenario for a few epochs, evaluates the trained policy
 and the heuristic on the same episodes, draws the learning curve (``curve.png``, from the run's
 ``metrics.csv``) and records one evaluated episode of the trained policy for the Rerun viewer
-(``episode.rrd``). Everything lands in one output folder; ``--resume`` continues a stopped demo.
+(``episode.rrd``). Everything lands in one output folder; running it again on that folder
+continues a stopped demo, or shows a finished one again (``--force`` starts afresh).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 from typing import Any
+
+from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
 __all__ = ["run_demo", "plot_curve"]
 
@@ -54,28 +58,80 @@ def run_demo(
 ) -> dict[str, Any]:
     """Train, evaluate, plot and record; returns the summary (also written to summary.json).
 
-    ``scenario_overrides`` changes ScenarioConfig fields (default: the default scenario).
+    ``scenario_overrides`` changes ScenarioConfig fields (default: the default scenario). A
+    folder that already holds a demo is continued (``resume`` is implied; ``force`` starts
+    afresh): a finished one of the same settings returns its summary.json and rewrites nothing,
+    an unfinished one trains on from its checkpoint, one of other settings is refused, naming
+    the difference.
     """
     from maisac.config import ScenarioConfig
     from maisac.env import MAISACEnv
-    from maisac.record import record_episode
     from maisac.sac import SACConfig
-    from maisac.train import RunConfig, agent_policy, evaluate, train
+    from maisac.train import CHECKPOINT_NAME
 
     if epochs < 1:
         raise ValueError(f"epochs: must be >= 1, got {epochs}")
+    if eval_episodes < 1:
+        raise ValueError(f"episodes: must be >= 1, got {eval_episodes}")
     out = Path(out)
-    scenario = ScenarioConfig().replace(**(scenario_overrides or {}))
+    try:
+        scenario = ScenarioConfig().replace(**(scenario_overrides or {}))
+    except ValueError as exc:
+        raise ValueError(f"--set: {exc}") from exc
     env = MAISACEnv(scenario)
-    result = train(
-        env,
-        SACConfig(epochs=epochs),
-        RunConfig(seed=seed, out_dir=str(out), checkpoint_every=1, threads=1, progress=progress),
-        env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
-        resume=resume,
-        overwrite=force,
-        command=["maisac", "demo"],
-    )
+    make_folder(out, "--out")
+    with run_folder_lock(out):
+        implied = not force and not resume and (out / CHECKPOINT_NAME).exists()
+        if implied and progress:
+            print(
+                f"maisac demo: continuing the demo in {out} (--force starts afresh)",
+                file=sys.stderr,
+            )
+        return _demo(
+            out, env, scenario, SACConfig(epochs=epochs), seed, eval_episodes,
+            resume or implied, implied, force, progress, scenario_overrides or {},
+        )  # fmt: skip
+
+
+def _demo(
+    out, env, scenario, cfg, seed, eval_episodes, resume, implied, force, progress, overrides
+):
+    from maisac.record import record_episode
+    from maisac.train import CheckpointError, RunConfig, agent_policy, evaluate, train
+
+    try:
+        result = train(
+            env,
+            cfg,
+            RunConfig(
+                seed=seed, out_dir=str(out), checkpoint_every=1, threads=1, progress=progress
+            ),
+            env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
+            resume=resume,
+            overwrite=force,
+            command=["maisac", "demo"],
+        )
+    except (CheckpointError, ValueError) as exc:
+        if not implied:
+            raise
+        raise ValueError(
+            f"{out} holds another demo ({exc}); start afresh with --force or give another --out"
+        ) from exc
+    summary_path = out / "summary.json"
+    request = {
+        "epochs": cfg.epochs,
+        "seed": seed,
+        "scenario_overrides": overrides,
+        "eval_episodes": eval_episodes,
+    }
+    if not result.metrics and summary_path.is_file():  # finished before: show it again
+        try:
+            old = json.loads(summary_path.read_text(encoding="utf-8"))
+            same = {k: old.get(k) for k in request} == request
+            if same and all(Path(f).is_file() for f in old["files"].values()):
+                return old
+        except (OSError, ValueError, KeyError, AttributeError):
+            pass  # damaged or partial: made again below
     policy = agent_policy(result.agent, env.action_space)
     sac_eval = evaluate(env, policy, episodes=eval_episodes)
     heur_eval = evaluate(env, lambda obs, e: e.unwrapped.heuristic_action(), episodes=eval_episodes)
@@ -83,10 +139,7 @@ def run_demo(
     rec = record_episode(env, lambda obs: policy(obs, env), out / "episode.rrd", seed=10_000)
     keys = ("mean_sum_rate_mbps", "sensing_ok_frac", "mean_return")
     summary = {
-        "epochs": epochs,
-        "seed": seed,
-        "scenario_overrides": scenario_overrides or {},
-        "eval_episodes": eval_episodes,
+        **request,
         "sac": {k: sac_eval[k] for k in keys},
         "heuristic": {k: heur_eval[k] for k in keys},
         "files": {
@@ -96,5 +149,6 @@ def run_demo(
             "checkpoint": str(out / "checkpoint.pt"),
         },
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    missing = ("mean_sum_rate_mbps", "sensing_ok_frac")
+    write_text_atomic(summary_path, to_json(summary, missing=missing, indent=2) + "\n")
     return summary

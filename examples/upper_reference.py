@@ -4,7 +4,7 @@ Replays one episode of a trained run (or the heuristic) with its flight unchange
 power split and antenna positions of every slot replaced by `maisac.optimise.optimise_slot`'s
 gradient ascent through the differentiable physics; prints both and their ratio.
 
-    python examples/upper_reference.py results/runs/quick/sac-proposed-seed0 --slots 20
+    python examples/upper_reference.py results/runs/quick30/sac-proposed-seed0 --slots 20
     python examples/upper_reference.py heuristic --slots 20 --search full
 
 ``--search full`` lets the optimiser choose free beams and antenna positions as well as the power

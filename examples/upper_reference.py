@@ -5,7 +5,7 @@ power split and antenna positions of every slot replaced by `maisac.optimise.opt
 (a line search over antenna positions, then gradient ascent on beams and power through the
 differentiable physics); prints both, their ratio and the optimiser's seconds per slot.
 
-    python examples/upper_reference.py results/runs/quick/sac-proposed-seed0 --slots 20
+    python examples/upper_reference.py results/runs/quick30/sac-proposed-seed0 --slots 20
     python examples/upper_reference.py heuristic --slots 20 --search full
 
 ``--search full`` lets the optimiser choose free beams and antenna positions as well as the power

@@ -37,7 +37,9 @@ ASSOCIATION = {"assoc"}
 ENVIRONMENT = {"env"}
 SHARED = {"nets", "buffers", "agent"}
 LEARNERS = {"sac", "ddpg", "ppo", "cmaes"}
-ORCHESTRATION = {"train", "cli", "experiments", "demo", "record", "optimise", "__init__"}
+ORCHESTRATION = {
+    "train", "cli", "experiments", "demo", "record", "optimise", "profiles", "runfolder", "__init__"
+}  # fmt: skip
 
 ALLOWED = {
     **{m: PHYSICS for m in PHYSICS},

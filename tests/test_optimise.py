@@ -193,7 +193,7 @@ def test_reproduce_optimum_smoke_resumes_and_refuses_mixing(tmp_path):
     got = paths["slots"].read_text(encoding="utf-8").splitlines()
     key = lambda line: line.split(",")[:4]  # noqa: E731
     assert sorted(map(key, got)) == sorted(map(key, raw.splitlines()))
-    with pytest.raises(ValueError, match="another profile"):
+    with pytest.raises(ValueError, match="other slots, scenario"):
         reproduce_optimum("smoke", tmp_path, jobs=1, scenario={"k_users": 6})
     with pytest.raises(ValueError, match="n_antennas"):
         reproduce_optimum("smoke", tmp_path / "x", scenario={"n_antennas": 3})

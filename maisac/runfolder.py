@@ -36,6 +36,7 @@ __all__ = [
     "RunFolderError",
     "RunFolderBusy",
     "run_folder_lock",
+    "read_json_file",
     "read_run_json",
     "write_text_atomic",
     "make_folder",
@@ -183,6 +184,20 @@ REQUIRED_RUN_FIELDS = {
 }
 
 
+def read_json_file(path: str | os.PathLike, missing: str, fix: str) -> Any:
+    """The JSON in ``path``, or `RunFolderError` naming the file and ``fix``: ``missing`` says
+    what a missing file means; an unreadable or non-JSON one is reported as damaged."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunFolderError(f"{path} is missing{missing}; {fix}")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RunFolderError(f"{path} cannot be read ({exc}); {fix}") from exc
+    except ValueError as exc:
+        raise RunFolderError(f"{path} is damaged (not JSON: {exc}); {fix}") from exc
+
+
 def read_run_json(folder: str | os.PathLike) -> dict[str, Any]:
     """The ``run.json`` of a run folder, checked: `RunFolderError` naming the file when it is
     missing, unreadable, not a JSON object, or lacks one of the settings a resume takes from it
@@ -190,14 +205,7 @@ def read_run_json(folder: str | os.PathLike) -> dict[str, Any]:
     present)."""
     path = Path(folder) / "run.json"
     restore = "restore it from a copy of the run, or start afresh with --force"
-    if not path.is_file():
-        raise RunFolderError(f"{path} is missing: the run's settings are gone; {restore}")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RunFolderError(f"{path} cannot be read ({exc}); {restore}") from exc
-    except ValueError as exc:
-        raise RunFolderError(f"{path} is damaged (not JSON: {exc}); {restore}") from exc
+    data = read_json_file(path, ": the run's settings are gone", restore)
     if not isinstance(data, dict):
         raise RunFolderError(f"{path} is damaged (not a JSON object); {restore}")
     for name, kind in REQUIRED_RUN_FIELDS.items():

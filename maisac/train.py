@@ -33,7 +33,6 @@ import csv
 import dataclasses
 import hashlib
 import io
-import json
 import math
 import os
 import platform
@@ -60,6 +59,7 @@ from maisac.runfolder import (
     RunFolderBusy,
     RunFolderError,
     make_folder,
+    read_json_file,
     read_run_json,
     run_folder_lock,
     to_json,
@@ -1024,12 +1024,7 @@ def _check_scenario_json(out: Path, env_spec: dict[str, Any]) -> None:
         return
     path = out / "scenario.json"
     fix = "it should hold run.json's env.scenario; restore it from a copy of the run"
-    if not path.is_file():
-        raise RunFolderError(f"{path} is missing; {fix}")
-    try:
-        saved = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise RunFolderError(f"{path} is damaged ({exc}); {fix}") from exc
+    saved = read_json_file(path, "", fix)
     from maisac.config import ScenarioConfig
 
     try:  # fields added since the file was written count at their defaults

@@ -173,8 +173,8 @@ def _hyperparameters(algo: str, profile: Profile):
     config_cls = ALGORITHMS[algo][0]
     names = {f.name for f in fields(config_cls)}
     hp = task_hyperparameters(algo, MAISAC_ENV_ID)  # the task's defaults, then the profile's
+    hp["epochs"] = profile.epochs  # before the overrides, so that --hp epochs=N is honoured
     hp.update({k: v for k, v in profile.hyperparameters if k in names})
-    hp["epochs"] = profile.epochs
     return config_cls(**hp)
 
 

@@ -208,3 +208,12 @@ def test_figures_name_their_reading():
     assert reading_label(literal.to_dict()) == (
         "beams absolute, power slot, flight absolute, antennas positions"
     )
+
+
+def test_an_epochs_override_is_honoured(tmp_path):
+    """--hp epochs=N trains N epochs (it was accepted, then overwritten by the profile's)."""
+    paths = reproduce("fig4", "smoke", [0], tmp_path, jobs=1, hyperparameters={"epochs": 3})
+    rows = read(paths["csv"])
+    assert [r["epochs"] for r in rows] == ["3"]
+    run = tmp_path / rows[0]["run_dir"]
+    assert [int(r["epoch"]) for r in read(run / "metrics.csv")] == [1, 2, 3]

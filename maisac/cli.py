@@ -266,6 +266,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from maisac.experiments import FIGURES, reproduce
 
     figs = sorted(FIGURES) if args.figure == "all" else [args.figure]
+    if args.dry_run:
+        from maisac.plan import format_plan, plan
+
+        runs = plan(
+            figs,
+            args.profile,
+            args.seeds,
+            args.out,
+            scenario=parse_overrides(args.set, "--set"),
+            hyperparameters=parse_overrides(args.hp, "--hp"),
+        )
+        print(format_plan(runs, args.profile, args.seeds))
+        return 0
     for fig in figs:
         paths = reproduce(
             fig,
@@ -361,6 +374,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override one hyperparameter in every run whose learner has the field, e.g. --hp "
         "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
+    )
+    r.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list the runs the figure(s) need, which are done or started, and the CPU hours "
+        "left (measured per-epoch costs, maisac.plan); runs nothing, writes nothing",
     )
     r.set_defaults(func=_cmd_reproduce)
 

@@ -1,0 +1,224 @@
+"""What a figure's runs cost: ``maisac reproduce ... --dry-run`` and the ETA of ``--backend ray``.
+
+`plan` lists the runs that figures need (shared runs once), which are done, which have started
+(epochs in their ``metrics.csv``) and which are pending, and estimates the CPU seconds left from a
+per-epoch cost. That cost is, in this order of preference:
+
+1. the run's own: its ``metrics.csv`` wall time per epoch, when it has started;
+2. measured in the same runs folder: the median of that learner's finished or started runs there
+   (same profile and variant, so the same networks and episode length);
+3. the table `EPOCH_SECONDS`, measured on the development machine (below).
+
+Each run also costs `RUN_SECONDS` (start-up, building the environment, the final evaluation on the
+profile's episodes and, for fig4's runs, the trajectory episode); a heuristic run costs that only.
+One run uses one CPU (one torch thread), so CPU seconds are the run's wall seconds. The estimate
+knows a figure's scenario only through the profile: fig3's and fig6's larger M and K_c cost more
+per epoch than the defaults that the table was measured at.
+"""
+
+from __future__ import annotations
+
+import csv
+import statistics
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from maisac.experiments import (
+    PROFILES,
+    Profile,
+    RunSpec,
+    _check_overrides,
+    _hyperparameters,
+    _is_done,
+    _run_root,
+    _variant_name,
+    figure_runs,
+)
+
+__all__ = ["EPOCH_SECONDS", "RUN_SECONDS", "PlannedRun", "plan", "format_plan", "seconds_left"]
+
+EPOCH_SECONDS: dict[str, dict[str, float]] = {
+    "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
+    "quick": {"sac": 3.97, "ddpg": 2.66, "ppo": 0.76, "cmaes": 0.69},
+    "paper": {"sac": 3.97, "ddpg": 2.66, "ppo": 0.76, "cmaes": 0.64},
+}
+"""Seconds per training epoch, one torch thread, at each profile's settings and the default
+scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
+development machine while two other paper-length training runs (nice 5) kept both cores busy;
+quick has the paper's networks and episodes (an epoch costs the same). SAC and DDPG: mean of the
+epochs after the warm-up; CMA-ES: one whole generation of 40 episodes, its tell included. The two
+paper-profile SAC runs of `maisac train` on that machine, each on one core beside the other,
+took 5.6 and 6.0 s per epoch over their last 100 epochs: the table is a lower bound there."""
+
+RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick": 8.0, "paper": 8.0}
+"""Seconds per run besides its epochs: starting the worker and building the environment, the
+final evaluation (1 episode at smoke, 100 at quick and paper, played at once: 3.4 s measured by
+benchmarks/epoch_cost.py) and the trajectory episode of fig4's runs."""
+
+
+@dataclass
+class PlannedRun:
+    figures: list[str]
+    """The figures (of those planned) that need this run."""
+    spec: RunSpec
+    run_dir: Path
+    status: str
+    """"done", "started" (epochs in metrics.csv, not finished) or "pending"."""
+    epochs: int
+    """Epochs the run trains (0: heuristic)."""
+    epochs_done: int
+    epoch_seconds: float
+    cost_source: str
+    """Where `epoch_seconds` comes from: "run", "folder" or "table"."""
+    run_seconds: float
+
+    @property
+    def seconds_left(self) -> float:
+        if self.status == "done":
+            return 0.0
+        return (self.epochs - self.epochs_done) * self.epoch_seconds + self.run_seconds
+
+
+def _profile(name: str, scenario: dict[str, Any], hyperparameters: dict[str, Any]) -> Profile:
+    base = PROFILES[name]
+    return Profile(
+        base.epochs,
+        base.eval_episodes,
+        scenario=base.scenario + tuple(scenario.items()),
+        hyperparameters=base.hyperparameters + tuple(hyperparameters.items()),
+    )
+
+
+def _metrics(run_dir: Path) -> tuple[int, float | None]:
+    """(epochs in metrics.csv, measured seconds per epoch or None)."""
+    path = run_dir / "metrics.csv"
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except OSError:
+        return 0, None
+    if not rows:
+        return 0, None
+    try:
+        wall = float(rows[-1]["wall_time_s"])
+        wall += sum(float(r.get("eval_s") or 0.0) for r in rows)  # periodic evaluation, if any
+    except (KeyError, ValueError):
+        return len(rows), None
+    return len(rows), wall / len(rows)
+
+
+def plan(
+    figs: Iterable[str],
+    profile: str,
+    seeds: Iterable[int],
+    out: str | Path,
+    scenario: dict[str, Any] | None = None,
+    hyperparameters: dict[str, Any] | None = None,
+) -> list[PlannedRun]:
+    """The distinct runs figures ``figs`` need under ``out`` with their state and cost left.
+    Reads the run folders only; writes nothing. The arguments are checked as `reproduce` does."""
+    scenario, hyperparameters = dict(scenario or {}), dict(hyperparameters or {})
+    if profile not in PROFILES:
+        raise ValueError(f"profile: must be one of {sorted(PROFILES)}, got {profile!r}")
+    seeds = list(seeds)
+    if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
+    prof = _profile(profile, scenario, hyperparameters)
+    runs_root = _run_root(Path(out), profile, _variant_name(scenario, hyperparameters))
+    planned: dict[str, PlannedRun] = {}
+    for fig in figs:
+        specs = figure_runs(fig, seeds)
+        algos = sorted({s.algo for s in specs} - {"heuristic"})
+        _check_overrides(fig, scenario, hyperparameters, algos)
+        for s in specs:
+            if s.name in planned:
+                planned[s.name].figures.append(fig)
+                continue
+            run_dir = runs_root / s.name
+            epochs = 0 if s.algo == "heuristic" else _hyperparameters(s.algo, prof).epochs
+            done_epochs, rate = _metrics(run_dir)
+            if _is_done(run_dir, prof.eval_episodes):
+                status, done_epochs = "done", epochs
+            else:
+                status = "started" if done_epochs else "pending"
+            planned[s.name] = PlannedRun(
+                [fig], s, run_dir, status, epochs, min(done_epochs, epochs),
+                rate if rate is not None else float("nan"),
+                "run" if rate is not None else "",
+                RUN_SECONDS[profile],
+            )  # fmt: skip
+    by_algo: dict[str, list[float]] = {}
+    for p in planned.values():
+        if p.cost_source == "run":
+            by_algo.setdefault(p.spec.algo, []).append(p.epoch_seconds)
+    for p in planned.values():
+        if p.status == "started" and p.cost_source == "run":
+            continue  # its own rate
+        if p.spec.algo in by_algo:
+            p.epoch_seconds, p.cost_source = statistics.median(by_algo[p.spec.algo]), "folder"
+        elif p.spec.algo == "heuristic":
+            p.epoch_seconds, p.cost_source = 0.0, "-"
+        else:
+            p.epoch_seconds, p.cost_source = EPOCH_SECONDS[profile][p.spec.algo], "table"
+    return list(planned.values())
+
+
+def seconds_left(p: PlannedRun) -> float:
+    """`PlannedRun.seconds_left` read again from the run folder (for a progress ETA): epochs
+    written since, at the run's own measured rate once it has one."""
+    n, rate = _metrics(p.run_dir)
+    if n:
+        p.epochs_done = min(n, p.epochs)
+        if rate is not None:
+            p.epoch_seconds, p.cost_source = rate, "run"
+    return p.seconds_left
+
+
+def hms(seconds: float) -> str:
+    s = int(round(seconds))
+    if s >= 3600:
+        return f"{s // 3600}h{s % 3600 // 60:02d}m"
+    return f"{s // 60}m{s % 60:02d}s"
+
+
+def format_plan(runs: list[PlannedRun], profile: str, seeds: Iterable[int]) -> str:
+    """The dry-run report: one line per run, a total per figure and for all of them."""
+    seeds = " ".join(str(s) for s in seeds)
+    lines: list[str] = []
+    figs = list(dict.fromkeys(f for p in runs for f in p.figures))
+    for fig in figs:
+        mine = [p for p in runs if fig in p.figures]
+        count = {k: sum(p.status == k for p in mine) for k in ("done", "started", "pending")}
+        hours = sum(p.seconds_left for p in mine) / 3600
+        lines.append(
+            f"{fig} (profile {profile}, seeds {seeds}): {len(mine)} runs, {count['done']} done, "
+            f"{count['started']} started, {count['pending']} pending; "
+            f"{hours:.2f} CPU hours left"
+        )
+        for p in mine:
+            shared = [f for f in p.figures if f != fig]
+            if p.status == "done":
+                state = "done"
+            elif p.status == "started":
+                state = f"started {p.epochs_done}/{p.epochs}"
+            else:
+                state = "pending"
+            cost = (
+                f"{p.epochs - p.epochs_done} epochs x {p.epoch_seconds:.3g} s ({p.cost_source})"
+                if p.epochs and p.status != "done"
+                else ""
+            )
+            lines.append(
+                f"  {p.spec.name:42s} {state:18s} {cost:36s} {p.seconds_left / 3600:7.3f} h"
+                + (f"  (shared with {', '.join(shared)})" if shared else "")
+            )
+    total = sum(p.seconds_left for p in runs)
+    longest = max((p.seconds_left for p in runs), default=0.0)
+    left = sum(p.status != "done" for p in runs)
+    lines.append(
+        f"total: {len(runs)} distinct runs (a run shared by figures counted once), {left} to do: "
+        f"{total / 3600:.2f} CPU hours (one CPU per run; the longest run {hms(longest)})"
+    )
+    return "\n".join(lines)

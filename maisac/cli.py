@@ -263,7 +263,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from maisac.experiments import FIGURES, reproduce
+    from maisac.experiments import FIGURES, RunsFailed, reproduce
 
     figs = sorted(FIGURES) if args.figure == "all" else [args.figure]
     if args.dry_run:
@@ -279,18 +279,51 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         )
         print(format_plan(runs, args.profile, args.seeds))
         return 0
+    failed, failed_runs = [], set()
+    if args.backend == "ray" and len(figs) > 1:  # every figure's runs at once, then each figure
+        from maisac.experiments import figure_runs
+        from maisac.ray_backend import DEFAULT_MAX_RETRIES, run_figures
+
+        try:
+            run_figures(
+                figs,
+                args.profile,
+                args.seeds,
+                args.out,
+                scenario=parse_overrides(args.set, "--set"),
+                hyperparameters=parse_overrides(args.hp, "--hp"),
+                address=args.address,
+                num_cpus=args.jobs,
+                max_retries=DEFAULT_MAX_RETRIES if args.max_retries is None else args.max_retries,
+            )
+        except RunsFailed as exc:
+            print(f"maisac reproduce: error: {exc}", file=sys.stderr)
+            failed_runs = set(exc.failures)
+        failed = [f for f in figs if {s.name for s in figure_runs(f, args.seeds)} & failed_runs]
+        if failed:
+            print(f"maisac reproduce: not drawn: {', '.join(failed)}", file=sys.stderr)
     for fig in figs:
-        paths = reproduce(
-            fig,
-            args.profile,
-            args.seeds,
-            args.out,
-            jobs=args.jobs,
-            scenario=parse_overrides(args.set, "--set"),
-            hyperparameters=parse_overrides(args.hp, "--hp"),
-        )
+        if fig in failed:
+            continue
+        try:
+            paths = reproduce(
+                fig,
+                args.profile,
+                args.seeds,
+                args.out,
+                jobs=args.jobs,
+                scenario=parse_overrides(args.set, "--set"),
+                hyperparameters=parse_overrides(args.hp, "--hp"),
+                backend=args.backend,
+                address=args.address,
+                max_retries=args.max_retries,
+            )
+        except RunsFailed as exc:  # the other figures still run (on a cluster: hours of work)
+            print(f"maisac reproduce: error: {exc}", file=sys.stderr)
+            failed.append(fig)
+            continue
         print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
-    return 0
+    return 2 if failed else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -374,6 +407,28 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override one hyperparameter in every run whose learner has the field, e.g. --hp "
         "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
+    )
+    r.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: --jobs processes on this machine (default); ray: one Ray task (one CPU) "
+        "per run on the cluster at --address, or on a local Ray instance of --jobs CPUs; a run "
+        "whose worker or node dies is retried and resumes from its checkpoint (needs "
+        'pip install "maisac[ray]"; --out must be a path every node mounts)',
+    )
+    r.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --backend ray: the cluster to join, run on one of its nodes (auto, HOST:6379; "
+        "default: start a local Ray instance)",
+    )
+    r.add_argument(
+        "--max-retries",
+        type=int,
+        metavar="N",
+        help="with --backend ray: retries of a run whose worker or node died (default: 3); a "
+        "run that fails by itself (bad configuration, divergence) is reported, never retried",
     )
     r.add_argument(
         "--dry-run",

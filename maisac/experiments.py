@@ -50,9 +50,29 @@ __all__ = [
     "run_one",
     "reproduce",
     "plot_figure",
+    "BACKENDS",
+    "RunsFailed",
 ]
 
 EVAL_SEED = 10_000
+BACKENDS = ("local", "ray")
+"""Where `reproduce` runs a figure's runs: local processes (``jobs``) or Ray tasks
+(`maisac.ray_backend`, the optional extra ``maisac[ray]``)."""
+
+
+class RunsFailed(RuntimeError):
+    """Runs of a figure failed for a reason of their own (reported, not retried); the figure's
+    other runs finished. ``failures``: run name -> (error, attempts)."""
+
+    def __init__(self, fig: str, failures: dict[str, tuple[str, int]]) -> None:
+        self.fig, self.failures = fig, dict(failures)
+        lines = [
+            f"  {name} ({n} attempt{'s' * (n > 1)}): {err}" for name, (err, n) in failures.items()
+        ]
+        super().__init__(
+            f"{fig}: {len(failures)} run(s) failed; fix the cause and run again (finished runs "
+            "are kept, the others resume):\n" + "\n".join(lines)
+        )
 
 
 @dataclass(frozen=True)
@@ -264,11 +284,13 @@ def run_one(
     root: str | os.PathLike,
     scenario_overrides: dict[str, Any] | None = None,
     hp_overrides: dict[str, Any] | None = None,
+    callback=None,
 ) -> dict[str, Any]:
     """Train (or resume) and evaluate one run; writes ``eval.json`` last, as its done-marker.
 
     ``scenario_overrides`` and ``hp_overrides`` are the user's overrides on top of the profile (see
-    `reproduce`). Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
+    `reproduce`). ``callback`` goes to `maisac.train.train` (``callback(epoch, row, agent)``).
+    Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
     """
     import torch
 
@@ -307,6 +329,7 @@ def run_one(
             env_spec={"id": "maisac/MAISAC-v0", "scenario": scenario.to_dict()},
             resume=resume,
             overwrite=not resume,
+            callback=callback,
             command=["maisac", "reproduce", f"--profile={profile_name}"]
             + [f"--set={k}={v}" for k, v in s_over.items()]
             + [f"--hp={k}={v}" for k, v in hp_over.items()],
@@ -362,6 +385,10 @@ def reproduce(
     jobs: int | None = None,
     scenario: dict[str, Any] | None = None,
     hyperparameters: dict[str, Any] | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    max_retries: int | None = None,
+    progress_every: float = 30.0,
 ) -> dict[str, Path]:
     """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
 
@@ -373,6 +400,12 @@ def reproduce(
     of the figure, e.g. ``scenario={"beam_action": "mr_residual"}``. A variant's runs live in
     their own folder, ``OUT/runs/PROFILE+NAME``; its figure files replace those in ``OUT``, so
     give each variant its own ``out`` to keep both.
+
+    ``backend="ray"`` runs them as Ray tasks instead (`maisac.ray_backend.run_on_ray`): on the
+    cluster at ``address``, else on a local Ray instance of ``jobs`` CPUs; a task whose worker
+    dies is retried up to ``max_retries`` times (default 3) and resumes from its checkpoint; a
+    run that raises is reported (`RunsFailed`, after the other runs) and not retried; a progress
+    line every ``progress_every`` seconds. ``out`` must then be storage every node mounts.
     """
     scenario, hyperparameters = dict(scenario or {}), dict(hyperparameters or {})
     if profile not in PROFILES:
@@ -380,6 +413,14 @@ def reproduce(
     seeds = list(seeds)
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: must be one of {list(BACKENDS)}, got {backend!r}")
+    if backend != "ray" and (address is not None or max_retries is not None):
+        raise ValueError("address and max_retries apply to the ray backend only")
+    if backend == "ray":
+        from maisac.ray_backend import check_out
+
+        check_out(out)  # before any folder is made: a URI is not a path
     specs = figure_runs(fig, seeds)
     algos = sorted({s.algo for s in specs} - {"heuristic"})
     for algo in algos:
@@ -389,6 +430,18 @@ def reproduce(
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     runs = _run_root(root, profile, variant)
+    if backend == "ray":
+        from maisac.ray_backend import DEFAULT_MAX_RETRIES, run_on_ray
+
+        todo = [s for s in specs if not _is_done(runs / s.name, PROFILES[profile].eval_episodes)]
+        _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, on Ray")
+        if todo:
+            run_on_ray(
+                fig, todo, profile, root, scenario, hyperparameters, address=address,
+                num_cpus=jobs, progress_every=progress_every,
+                max_retries=DEFAULT_MAX_RETRIES if max_retries is None else max_retries,
+            )  # fmt: skip
+        return collect(fig, specs, profile, seeds, root, variant)
     jobs = jobs or os.cpu_count() or 1
     episodes = PROFILES[profile].eval_episodes
     todo = [s for s in specs if not _is_done(runs / s.name, episodes)]

@@ -1,0 +1,140 @@
+"""``reproduce --backend ray`` on a local Ray instance of 2 CPUs, started and stopped here.
+
+CI installs the ``ray`` extra (``.ci/run``), so these run there; without Ray they skip."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import pytest
+
+from maisac.experiments import RunsFailed, reproduce
+
+ray = pytest.importorskip("ray")
+
+TIMING = {"collect_s", "update_s", "wall_time_s", "eval_s"}
+
+
+def read(path):
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """A new local Ray instance of 2 CPUs for this module (never a cluster already running)."""
+    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    try:
+        yield
+    finally:
+        ray.shutdown()
+
+
+def test_a_figure_on_ray_gives_the_local_backends_numbers(local_ray, tmp_path):
+    """fig5 (one run of each learner) at the smoke profile: the same CSV files, field for field,
+    as in-process runs with the same seed."""
+    local = reproduce("fig5", "smoke", [0], tmp_path / "local", jobs=1)
+    on_ray = reproduce("fig5", "smoke", [0], tmp_path / "ray", backend="ray")
+    for key in ("csv", "curves"):
+        a, b = read(local[key]), read(on_ray[key])
+        assert len(a) == len(b) > 0
+        assert a == b, key
+    assert on_ray["png"].stat().st_size > 10_000
+    meta = json.loads(on_ray["json"].read_text())
+    assert [r["run"] for r in meta["runs"]] == [
+        "sac-proposed-seed0", "ddpg-proposed-seed0", "ppo-proposed-seed0", "cmaes-proposed-seed0",
+    ]  # fmt: skip
+
+
+def test_a_killed_worker_is_retried_and_resumes_from_its_checkpoint(local_ray, tmp_path, capfd):
+    """The worker of a 7-epoch run dies (SIGKILL) at the end of epoch 6, after its checkpoint of
+    epoch 5 and its metrics row of epoch 6. Ray retries the task; the retry resumes from epoch 5
+    (not from zero), rewrites epoch 6 once, and ends on the uninterrupted run's numbers."""
+    from maisac.ray_backend import KILL_ENV
+
+    hp = {"epochs": 7}
+    ref = reproduce("fig4", "smoke", [0], tmp_path / "local", jobs=1, hyperparameters=hp)
+    capfd.readouterr()
+    os.environ[KILL_ENV] = "sac-proposed-seed0@6"
+    try:
+        got = reproduce("fig4", "smoke", [0], tmp_path / "ray", backend="ray", hyperparameters=hp)
+    finally:
+        del os.environ[KILL_ENV]
+    err = capfd.readouterr().err
+    assert "sac-proposed-seed0: " in err and "2 attempts" in err
+    assert read(got["csv"]) == read(ref["csv"])
+    assert read(got["trajectory"]) == read(ref["trajectory"])
+    run = tmp_path / "ray" / read(got["csv"])[0]["run_dir"]
+    resumes = json.loads((run / "run.json").read_text())["resumes"]
+    assert [r["from_epoch"] for r in resumes] == [6]  # the checkpoint of epoch 5, once
+    rows = read(run / "metrics.csv")
+    ref_rows = read(tmp_path / "local" / read(ref["csv"])[0]["run_dir"] / "metrics.csv")
+    assert [int(r["epoch"]) for r in rows] == list(range(1, 8))  # no duplicate row
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in TIMING} for r in rs]  # noqa: E731
+    assert strip(rows) == strip(ref_rows)
+
+
+def test_a_run_failing_by_itself_is_reported_not_retried(local_ray, tmp_path):
+    """A diverging configuration raises in the worker: reported with the run's name and error
+    after one attempt (application errors are not retried), and no figure file is written."""
+    with pytest.raises(RunsFailed) as info:
+        reproduce("fig4", "smoke", [0], tmp_path, backend="ray", hyperparameters={"lr": 1e30})
+    assert info.value.fig == "fig4"
+    (error, attempts), = info.value.failures.values()  # fmt: skip
+    assert list(info.value.failures) == ["sac-proposed-seed0"]
+    assert attempts == 1
+    assert "TrainingDiverged" in error and "sac-proposed-seed0 (1 attempt)" in str(info.value)
+    assert not (tmp_path / "fig4.csv").exists()
+
+
+def test_a_bad_configuration_is_refused_before_any_task(local_ray, tmp_path):
+    with pytest.raises(ValueError, match="batch_size"):
+        reproduce("fig4", "smoke", [0], tmp_path, backend="ray", hyperparameters={"batch_size": 0})
+    assert not (tmp_path / "runs").exists()
+
+
+def test_storage_must_be_a_path(tmp_path, monkeypatch):
+    """A storage URI is refused before anything is made (no ``s3:`` folder appears here)."""
+    from maisac.ray_backend import _probe
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="shared file system path"):
+        reproduce("fig4", "smoke", [0], "s3://bucket/results", backend="ray")
+    assert list(tmp_path.iterdir()) == []
+    # the per-node check: a node that sees another file, or none, is named
+    probe = tmp_path / "probe"
+    probe.write_text("abc")
+    assert _probe(str(probe), "abc")["error"] is None
+    assert "another token" in _probe(str(probe), "xyz")["error"]
+    assert "FileNotFoundError" in _probe(str(tmp_path / "missing"), "abc")["error"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["probe"]
+
+
+def test_backend_options_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="backend"):
+        reproduce("fig4", "smoke", [0], tmp_path, backend="slurm")
+    with pytest.raises(ValueError, match="ray backend only"):
+        reproduce("fig4", "smoke", [0], tmp_path, address="auto")
+    with pytest.raises(ValueError, match="--jobs"):
+        reproduce("fig4", "smoke", [0], tmp_path, backend="ray", jobs=2, address="auto")
+
+
+def test_reproduce_all_runs_every_figures_runs_as_one_batch(local_ray, tmp_path, capfd):
+    """``maisac reproduce all --backend ray``: the distinct runs of the six figures are one batch
+    of tasks (shared runs once), then each figure is only collected."""
+    from maisac.cli import main
+    from maisac.experiments import FIGURES, figure_runs
+
+    out = tmp_path / "results"
+    argv = ["reproduce", "all", "--profile", "smoke", "--seeds", "0", "--out", str(out)]
+    assert main([*argv, "--backend", "ray"]) == 0
+    err = capfd.readouterr().err
+    distinct = {s.name for f in FIGURES for s in figure_runs(f, [0])}
+    assert f"{','.join(sorted(FIGURES))}: {len(distinct)} distinct runs, 0 already done" in err
+    for fig in FIGURES:
+        n = len(figure_runs(fig, [0]))
+        assert f"{fig}: {n} runs, {n} already done, on Ray" in err
+        assert len(read(out / f"{fig}.csv")) == n
+    assert {p.name for p in (out / "runs" / "smoke").iterdir()} == distinct

@@ -67,3 +67,18 @@ def test_the_cli_dry_run_lists_and_writes_nothing(tmp_path, capsys):
     assert re.search(r"^total: 10 distinct runs .* [0-9.]+ CPU hours", text, re.M)
     assert not out.exists()
     assert main(["reproduce", "fig6", "--dry-run", "--out", str(out), "--set", "k_users=5"]) == 2
+
+
+def test_the_readme_states_the_paper_total():
+    """The README quotes `reproduce all --profile paper --seeds 0 1 2 --dry-run` on an empty
+    folder: the number of runs and the CPU hours of the table."""
+    from pathlib import Path
+
+    from maisac.experiments import FIGURES
+
+    text = format_plan(plan(sorted(FIGURES), "paper", [0, 1, 2], "/nonexistent"), "paper", [0])
+    total = text.splitlines()[-1]
+    runs, hours = re.search(r"total: (\d+) distinct runs.* ([0-9.]+) CPU hours", total).groups()
+    readme = (Path(__file__).parents[1] / "README.md").read_text(encoding="utf-8")
+    assert f"{runs} distinct runs" in readme and f"**{hours} CPU hours**" in readme
+    assert total in readme  # the dry-run's own last line

@@ -394,33 +394,97 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, reproduce, reproduce_optimum
+    from maisac.experiments import (
+        FIGURES,
+        OPTIMUM_FIGURE,
+        RunsFailed,
+        reproduce,
+        reproduce_optimum,
+    )
 
     figs = [*sorted(FIGURES), OPTIMUM_FIGURE] if args.figure == "all" else [args.figure]
+    trained = [f for f in figs if f != OPTIMUM_FIGURE]  # the optimum figure trains nothing
+    if args.backend != "ray" and (args.address is not None or args.max_retries is not None):
+        raise ValueError("--address and --max-retries apply to --backend ray only")
+    if OPTIMUM_FIGURE in figs and args.hp:
+        raise ValueError(f"--hp: {OPTIMUM_FIGURE} trains no learner")
+    if args.dry_run:
+        from maisac.plan import format_plan, plan
+
+        if trained:
+            runs = plan(
+                trained,
+                args.profile,
+                args.seeds,
+                args.out,
+                scenario=parse_overrides(args.set, "--set"),
+                hyperparameters=parse_overrides(args.hp, "--hp"),
+            )
+            print(format_plan(runs, args.profile, args.seeds))
+        if OPTIMUM_FIGURE in figs:
+            print(
+                f"{OPTIMUM_FIGURE}: no training runs; the per-slot optimiser on its profile's "
+                "slots, in local processes (README, MA at the optimum, for its wall time)"
+            )
+        return 0
+    failed, failed_runs = [], set()
+    if args.backend == "ray" and len(trained) > 1:  # every figure's runs at once, then each
+        from maisac.experiments import figure_runs
+        from maisac.ray_backend import DEFAULT_MAX_RETRIES, run_figures
+
+        try:
+            run_figures(
+                trained,
+                args.profile,
+                args.seeds,
+                args.out,
+                scenario=parse_overrides(args.set, "--set"),
+                hyperparameters=parse_overrides(args.hp, "--hp"),
+                address=args.address,
+                num_cpus=args.jobs,
+                max_retries=DEFAULT_MAX_RETRIES if args.max_retries is None else args.max_retries,
+            )
+        except RunsFailed as exc:
+            print(f"maisac reproduce: error: {exc}", file=sys.stderr)
+            failed_runs = set(exc.failures)
+        failed = [f for f in trained if {s.name for s in figure_runs(f, args.seeds)} & failed_runs]
+        if failed:
+            print(f"maisac reproduce: not drawn: {', '.join(failed)}", file=sys.stderr)
     for fig in figs:
         if fig == OPTIMUM_FIGURE:
-            if args.hp:
-                raise ValueError(f"--hp: {OPTIMUM_FIGURE} trains no learner")
+            if args.backend == "ray":
+                print(f"{OPTIMUM_FIGURE}: runs in local processes, not on Ray", file=sys.stderr)
             paths = reproduce_optimum(
                 args.profile, args.out, jobs=args.jobs, scenario=parse_overrides(args.set, "--set")
             )
             print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
             continue
+        if fig in failed:
+            continue
+        common = dict(
+            jobs=args.jobs,
+            scenario=parse_overrides(args.set, "--set"),
+            hyperparameters=parse_overrides(args.hp, "--hp"),
+        )
         try:
-            paths = reproduce(
-                fig,
-                args.profile,
-                args.seeds,
-                args.out,
-                jobs=args.jobs,
-                scenario=parse_overrides(args.set, "--set"),
-                hyperparameters=parse_overrides(args.hp, "--hp"),
-            )
+            if args.backend == "ray":
+                from maisac.ray_backend import reproduce as reproduce_on_ray
+
+                paths = reproduce_on_ray(
+                    fig, args.profile, args.seeds, args.out, **common,
+                    address=args.address, max_retries=args.max_retries,
+                )  # fmt: skip
+            else:
+                paths = reproduce(fig, args.profile, args.seeds, args.out, **common)
+        except RunsFailed as exc:  # the other figures still run (on a cluster: hours of work)
+            print(f"maisac reproduce: error: {exc}", file=sys.stderr)
+            failed.append(fig)
+            continue
         except ValueError as exc:  # name the option: reproduce()'s argument is `out`
             text = str(exc)
             raise ValueError("--" + text if text.startswith("out: ") else text) from exc
         print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
-    return 0
+    return 2 if failed else 0
 
 
 def _profile_help() -> str:
@@ -526,6 +590,34 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override one hyperparameter in every run whose learner has the field, e.g. --hp "
         "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
+    )
+    r.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="local: --jobs processes on this machine (default); ray: one Ray task (one CPU) "
+        "per run on the cluster at --address, or on a local Ray instance of --jobs CPUs; a run "
+        "whose worker or node dies is retried and resumes from its checkpoint (needs "
+        'pip install "maisac[ray]"; --out must be a path every node mounts)',
+    )
+    r.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --backend ray: the cluster to join, run on one of its nodes (auto, HOST:6379; "
+        "default: start a local Ray instance)",
+    )
+    r.add_argument(
+        "--max-retries",
+        type=int,
+        metavar="N",
+        help="with --backend ray: retries of a run whose worker or node died (default: 3); a "
+        "run that fails by itself (bad configuration, divergence) is reported, never retried",
+    )
+    r.add_argument(
+        "--dry-run",
+        action="store_true",
+        help="list the runs the figure(s) need, which are done or started, and the CPU hours "
+        "left (measured per-epoch costs, maisac.plan); runs nothing, writes nothing",
     )
     r.set_defaults(func=_cmd_reproduce)
 

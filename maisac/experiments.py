@@ -32,7 +32,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -54,9 +54,29 @@ __all__ = [
     "run_one",
     "reproduce",
     "plot_figure",
+    "BACKENDS",
+    "RunsFailed",
 ]
 
 EVAL_SEED = 10_000
+BACKENDS = ("local", "ray")
+"""Where `reproduce` runs a figure's runs: local processes (``jobs``) or Ray tasks
+(`maisac.ray_backend`, the optional extra ``maisac[ray]``)."""
+
+
+class RunsFailed(RuntimeError):
+    """Runs of a figure failed for a reason of their own (reported, not retried); the figure's
+    other runs finished. ``failures``: run name -> (error, attempts)."""
+
+    def __init__(self, fig: str, failures: dict[str, tuple[str, int]]) -> None:
+        self.fig, self.failures = fig, dict(failures)
+        lines = [
+            f"  {name} ({n} attempt{'s' * (n > 1)}): {err}" for name, (err, n) in failures.items()
+        ]
+        super().__init__(
+            f"{fig}: {len(failures)} run(s) failed; fix the cause and run again (finished runs "
+            "are kept, the others resume):\n" + "\n".join(lines)
+        )
 
 
 @dataclass(frozen=True)
@@ -139,8 +159,8 @@ def _hyperparameters(algo: str, profile: Profile):
     config_cls = ALGORITHMS[algo][0]
     names = {f.name for f in fields(config_cls)}
     hp = task_hyperparameters(algo, MAISAC_ENV_ID)  # the task's defaults, then the profile's
+    hp["epochs"] = profile.epochs  # before the overrides, so that --hp epochs=N is honoured
     hp.update({k: v for k, v in profile.hyperparameters if k in names})
-    hp["epochs"] = profile.epochs
     return config_cls(**hp)
 
 
@@ -230,11 +250,13 @@ def run_one(
     root: str | os.PathLike,
     scenario_overrides: dict[str, Any] | None = None,
     hp_overrides: dict[str, Any] | None = None,
+    callback=None,
 ) -> dict[str, Any]:
     """Train (or resume) and evaluate one run; writes ``eval.json`` last, as its done-marker.
 
     ``scenario_overrides`` and ``hp_overrides`` are the user's overrides on top of the profile (see
-    `reproduce`). Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
+    `reproduce`). ``callback`` goes to `maisac.train.train` (``callback(epoch, row, agent)``).
+    Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
     """
     s_over, hp_over = dict(scenario_overrides or {}), dict(hp_overrides or {})
     base = PROFILES[profile_name]
@@ -247,7 +269,7 @@ def run_one(
     out = _run_root(Path(root), profile_name, _variant_name(s_over, hp_over)) / spec.name
     make_folder(out, "out")
     with run_folder_lock(out):  # one process per run folder (a second is refused)
-        return _run_one(spec, profile_name, profile, out, s_over, hp_over)
+        return _run_one(spec, profile_name, profile, out, s_over, hp_over, callback)
 
 
 def _run_one(
@@ -257,6 +279,7 @@ def _run_one(
     out: Path,
     s_over: dict[str, Any],
     hp_over: dict[str, Any],
+    callback=None,
 ) -> dict[str, Any]:
     import torch
 
@@ -288,6 +311,7 @@ def _run_one(
             env_spec={"id": ENV_ID, "scenario": scenario.to_dict()},
             resume=resume,
             overwrite=not resume,
+            callback=callback,
             command=["maisac", "reproduce", f"--profile={profile_name}"]
             + [f"--set={k}={v}" for k, v in s_over.items()]
             + [f"--hp={k}={v}" for k, v in hp_over.items()],
@@ -392,6 +416,7 @@ def reproduce(
     jobs: int | None = None,
     scenario: dict[str, Any] | None = None,
     hyperparameters: dict[str, Any] | None = None,
+    runner: Callable[..., None] | None = None,
 ) -> dict[str, Path]:
     """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
 
@@ -407,6 +432,11 @@ def reproduce(
     of the figure, e.g. ``scenario={"beam_action": "mr_residual"}``. A variant's runs live in
     their own folder, ``OUT/runs/PROFILE+NAME``; its figure files replace those in ``OUT``, so
     give each variant its own ``out`` to keep both.
+
+    ``runner(fig, todo, profile, root, scenario, hyperparameters)``, if given, runs the runs
+    still to do (a list of `RunSpec`) instead of the local processes, and raises `RunsFailed` for
+    runs that failed; the figure is then collected here as usual. `maisac.ray_backend.reproduce`
+    passes one that runs them as Ray tasks (this module never imports Ray or its backend).
     """
     scenario, hyperparameters = dict(scenario or {}), dict(hyperparameters or {})
     if profile not in PROFILES:
@@ -419,6 +449,8 @@ def reproduce(
         seeds = list(dict.fromkeys(seeds))
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ValueError(f"jobs: must be an int >= 1 or None, got {jobs!r}")
+    if runner is not None and not callable(runner):
+        raise ValueError(f"runner: must be callable or None, got {runner!r}")
     specs = figure_runs(fig, seeds)
     algos = sorted({s.algo for s in specs} - {"heuristic"})
     for algo in algos:
@@ -438,6 +470,13 @@ def reproduce(
         more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
         raise ValueError(stale[0] + more)
     make_folder(root, "out")
+    if runner is not None:
+        todo = [s for s in specs if not _is_done(runs / s.name, PROFILES[profile].eval_episodes)]
+        where = getattr(runner, "where", "the given runner")
+        _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, on {where}")
+        if todo:
+            runner(fig, todo, profile, root, scenario, hyperparameters)
+        return collect(fig, specs, profile, seeds, root, variant)
     jobs = jobs or os.cpu_count() or 1
     episodes = PROFILES[profile].eval_episodes
     todo = [s for s in specs if not _is_done(runs / s.name, episodes)]

@@ -35,6 +35,7 @@ def test_done_and_started_runs_and_their_measured_rates(tmp_path):
     the rate measured by the same learner's runs in the folder."""
     reproduce("fig4", "smoke", [0], tmp_path, jobs=1, hyperparameters={"epochs": 4})
     run = tmp_path / "runs" / "smoke+epochs=4" / "sac-proposed-seed0"
+    finished = {name: (run / name).read_bytes() for name in ("eval.json", "metrics.csv")}
     (run / "eval.json").unlink()  # as if stopped after epoch 2: two rows left
     with open(run / "metrics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
@@ -53,7 +54,8 @@ def test_done_and_started_runs_and_their_measured_rates(tmp_path):
     text = format_plan(runs, "smoke", [0, 1])
     assert "fig4 (profile smoke, seeds 0 1): 2 runs, 0 done, 1 started, 1 pending" in text
     assert re.search(r"sac-proposed-seed0 +started 2/4", text)
-    reproduce("fig4", "smoke", [0], tmp_path, jobs=1, hyperparameters={"epochs": 4})
+    for name, data in finished.items():  # the run finished after all (its checkpoint is at 4)
+        (run / name).write_bytes(data)
     done = plan(["fig4"], "smoke", [0], tmp_path, hyperparameters={"epochs": 4})[0]
     assert (done.status, done.seconds_left) == ("done", 0.0)
 
@@ -66,7 +68,8 @@ def test_the_cli_dry_run_lists_and_writes_nothing(tmp_path, capsys):
     assert "heuristic-proposed-gamma_thr_db=0.0-seed0" in text
     assert re.search(r"^total: 10 distinct runs .* [0-9.]+ CPU hours", text, re.M)
     assert not out.exists()
-    assert main(["reproduce", "fig6", "--dry-run", "--out", str(out), "--set", "k_users=5"]) == 2
+    argv = ["reproduce", "fig6", "--profile", "quick", "--dry-run", "--out", str(out)]
+    assert main([*argv, "--set", "k_users=5"]) == 2
 
 
 def test_the_readme_states_the_paper_total():

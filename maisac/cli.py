@@ -145,9 +145,7 @@ def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any], task:
     is False: a resumed run's saved settings already hold them) < the profile < --hp, --epochs."""
     config_cls, _ = ALGORITHMS[args.algo]
     names = {f.name for f in fields(config_cls)}
-    hp = task_hyperparameters(args.algo, args.env) if task else {}
-    # a profile's presets apply where the learner has the field (PPO has no replay buffer)
-    hp.update({k: v for k, v in profile_hp.items() if k in names})
+    hp = task_hyperparameters(args.algo, args.env, profile_hp, task=task)
     hp.update(parse_overrides(args.hp, "--hp"))
     if args.epochs is not None:
         hp["epochs"] = args.epochs

@@ -157,11 +157,9 @@ def _hyperparameters(algo: str, profile: Profile):
     if algo not in ALGORITHMS:
         raise ValueError(f"algorithm: {algo!r} is not available (have {sorted(ALGORITHMS)})")
     config_cls = ALGORITHMS[algo][0]
-    names = {f.name for f in fields(config_cls)}
-    hp = task_hyperparameters(algo, MAISAC_ENV_ID)  # the task's defaults, then the profile's
-    hp["epochs"] = profile.epochs  # before the overrides, so that --hp epochs=N is honoured
-    hp.update({k: v for k, v in profile.hyperparameters if k in names})
-    return config_cls(**hp)
+    # the epochs before the overrides, so that --hp epochs=N is honoured
+    presets = {"epochs": profile.epochs, **dict(profile.hyperparameters)}
+    return config_cls(**task_hyperparameters(algo, MAISAC_ENV_ID, presets))
 
 
 def _check_overrides(

@@ -125,11 +125,18 @@ reward: with 0.99 the critic's Q is about 100 rewards and the part those actions
 1 % of it, with 0.9 about 10 % (model.md §10, the README's measurements)."""
 
 
-def task_hyperparameters(algorithm: str, env_id: str) -> dict[str, Any]:
-    """The `TASK_HYPERPARAMETERS` of ``env_id`` that ``algorithm``'s config has."""
+def task_hyperparameters(
+    algorithm: str, env_id: str, presets: dict[str, Any] | None = None, task: bool = True
+) -> dict[str, Any]:
+    """The `TASK_HYPERPARAMETERS` of ``env_id`` (unless ``task`` is False: a resumed run's saved
+    settings already hold them), then a profile's ``presets``, each where ``algorithm``'s config
+    has the field (PPO has no replay buffer): the one base of ``maisac train``'s and
+    ``maisac reproduce``'s learner settings, before the user's ``--hp``."""
     config_cls, _ = ALGORITHMS[algorithm]
     names = {f.name for f in dataclasses.fields(config_cls)}
-    return {k: v for k, v in TASK_HYPERPARAMETERS.get(env_id, {}).items() if k in names}
+    hp = dict(TASK_HYPERPARAMETERS.get(env_id, {})) if task else {}
+    hp.update(presets or {})
+    return {k: v for k, v in hp.items() if k in names}
 
 
 # ----------------------------------------------------------------------------- settings

@@ -21,6 +21,10 @@ episodes ended and its reward sum. The pieces `collect_epoch`, `run_updates`,
 `save_checkpoint` / `load_checkpoint`, `MetricsWriter`, `Progress`, `evaluate`, `make_env` and
 `to_env_action` also stand alone.
 
+The checkpoint file and the RNG states it carries live in `maisac.checkpoint`, the metrics
+(`EpochStats`, metrics.csv, the progress line) in `maisac.metrics`; their names are importable
+from here too.
+
 Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
 scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
 ``metrics.csv`` (one row per epoch, written as it ends), ``checkpoint.pt`` (the latest).
@@ -29,15 +33,10 @@ scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--sc
 from __future__ import annotations
 
 import copy
-import csv
 import dataclasses
-import hashlib
-import io
 import math
 import os
 import platform
-import random
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -50,9 +49,20 @@ import torch
 
 from maisac.agent import OffPolicyAgent, OnPolicyAgent
 from maisac.buffers import ReplayBuffer, RolloutBuffer
+from maisac.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_NAME,
+    CheckpointError,
+    compare_meta,
+    global_rng_state,
+    load_checkpoint,
+    save_checkpoint,
+    set_global_rng_state,
+)
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
 from maisac.env import ENV_ID
+from maisac.metrics import EpochStats, MetricsWriter, Progress
 from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
 from maisac.runfolder import (
@@ -66,7 +76,6 @@ from maisac.runfolder import (
     write_text_atomic,
 )
 from maisac.sac import SAC, SACConfig
-from maisac.sensing import sensing_ok_fraction
 
 __all__ = [
     "ALGORITHMS",
@@ -103,10 +112,6 @@ __all__ = [
 
 MAISAC_ENV_ID = ENV_ID
 """`maisac.env.ENV_ID` (the one definition of the id), under the name the CLI imports."""
-CHECKPOINT_NAME = "checkpoint.pt"
-CHECKPOINT_FORMAT = 1
-_MAGIC = b"MAISAC-CHECKPOINT\n"
-
 ALGORITHMS: dict[str, tuple[type, type]] = {
     "sac": (SACConfig, SAC),
     "ddpg": (DDPGConfig, DDPG),
@@ -187,11 +192,6 @@ class TrainingDiverged(FloatingPointError):
 
     def __reduce__(self):  # picklable, so a worker process of `maisac reproduce` can raise it
         return (type(self), (self.epoch, self.name, self.value, self.detail))
-
-
-class CheckpointError(RunFolderError):
-    """A checkpoint is missing, damaged, or belongs to another run configuration (a kind of
-    `RunFolderError`, which also covers a damaged run.json, scenario.json or metrics.csv)."""
 
 
 @dataclass
@@ -287,59 +287,6 @@ def episode_seed(seed: int, epoch: int, episode: int = 0) -> int:
 
 
 # ----------------------------------------------------------------------------- collection
-@dataclass
-class EpochStats:
-    """What one epoch of interaction produced (rewards summed, rates and sensing averaged)."""
-
-    steps: int = 0
-    episodes: int = 0
-    reward_sum: float = 0.0
-    sum_rate_sum: float = 0.0
-    sum_rate_count: int = 0
-    sensing_ok_sum: float = 0.0
-    sensing_ok_count: int = 0
-    sensing_all_ok_sum: float = 0.0
-    sensing_steps: int = 0
-    episode_returns: list[float] = field(default_factory=list)
-    episode_ends: list[int] = field(default_factory=list)
-    """Steps t (0-based, within the epoch) at which an episode ended (terminated or truncated)."""
-
-    def add_info(self, info: dict[str, Any], copies: int | None = None) -> None:
-        """Count one slot's info; with ``copies``, the info of a vector environment's step
-        (sum_rate_mbps [copies], sensing_ok [copies, K_s]): that many slots at once."""
-        rate = info.get("sum_rate_mbps")
-        if rate is not None:
-            rate = np.asarray(rate, dtype=float).reshape(-1)
-            self.sum_rate_sum += float(rate.sum())
-            self.sum_rate_count += rate.size
-        ok = info.get("sensing_ok")
-        if ok is not None:
-            ok = np.asarray(ok, dtype=bool).reshape(copies or 1, -1)
-            self.sensing_ok_sum += float(ok.sum())
-            self.sensing_ok_count += ok.size
-            self.sensing_all_ok_sum += float(ok.all(-1).sum())  # no targets: trivially met
-            self.sensing_steps += ok.shape[0]
-
-    def summary(self) -> dict[str, float]:
-        """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
-        (slot, target) pairs with Gamma >= Gamma_thr, `maisac.sensing.sensing_ok_fraction`: 1
-        without targets); sensing_all_ok_frac (fraction of slots in which every target meets it).
-        NaN where the environment does not report them."""
-        nan = float("nan")
-        rate = self.sum_rate_sum / self.sum_rate_count if self.sum_rate_count else nan
-        if self.sensing_steps:
-            ok_frac = sensing_ok_fraction(self.sensing_ok_sum, self.sensing_ok_count)
-        else:
-            ok_frac = nan
-        all_ok = self.sensing_all_ok_sum / self.sensing_steps if self.sensing_steps else nan
-        return {
-            "cumulative_reward": self.reward_sum,
-            "mean_sum_rate_mbps": rate,
-            "sensing_ok_frac": ok_frac,
-            "sensing_all_ok_frac": all_ok,
-        }
-
-
 def epoch_steps(cfg: Any, env: gym.Env) -> int:
     """T, environment steps per epoch: ``steps_per_epoch`` (SAC, DDPG) or ``rollout_steps``
     (PPO) where the config has it and it is set, else the episode length (always for CMA-ES)."""
@@ -403,280 +350,6 @@ def collect_epoch(
                 continue
         obs = next_obs
     return stats
-
-
-# ----------------------------------------------------------------------------- checkpoints
-def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
-    """Write ``payload`` atomically: serialise, checksum, write ``path.tmp``, fsync, os.replace.
-
-    A crash at any moment leaves either the previous checkpoint or the new one, never half of
-    one. The file is a short magic line, the SHA-256 of the payload, then torch.save's bytes.
-    """
-    path = Path(path)
-    buf = io.BytesIO()
-    torch.save(payload, buf)
-    data = buf.getbuffer()
-    digest = hashlib.sha256(data).hexdigest().encode()
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(_MAGIC)
-        fh.write(digest + b"\n")
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint written by `save_checkpoint`; `CheckpointError` if missing or damaged."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"no checkpoint at {path}")
-    raw = path.read_bytes()
-    if not raw.startswith(_MAGIC):
-        raise CheckpointError(f"{path} is not a maisac checkpoint (bad header)")
-    header_end = len(_MAGIC) + 65
-    digest, data = raw[len(_MAGIC) : header_end - 1], memoryview(raw)[header_end:]
-    if hashlib.sha256(data).hexdigest().encode() != digest:
-        raise CheckpointError(
-            f"{path} is damaged (checksum mismatch: truncated or corrupted); "
-            "restore it from a copy or start a new run"
-        )
-    try:
-        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
-    except Exception as exc:  # a valid checksum over an unreadable payload: wrong writer
-        raise CheckpointError(f"{path} cannot be read: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(
-            f"{path}: unsupported checkpoint format {payload.get('format')!r} "
-            f"(this maisac writes format {CHECKPOINT_FORMAT})"
-        )
-    return payload
-
-
-def _global_rng_state() -> dict[str, Any]:
-    """The global torch, numpy and python RNG states. maisac draws from none of them, but code it
-    calls might (a wrapper, a library); saving them keeps such a run resumable too."""
-    np_state = np.random.get_state(legacy=False)  # noqa: NPY002 (saving, not drawing)
-    np_state = {
-        **np_state,
-        "state": {k: np.asarray(v).tolist() for k, v in np_state["state"].items()},
-    }
-    return {"torch": torch.get_rng_state(), "numpy": np_state, "python": random.getstate()}
-
-
-def _set_global_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    np_state = dict(state["numpy"])
-    np_state["state"] = {
-        "key": np.asarray(np_state["state"]["key"], dtype=np.uint32),
-        "pos": int(np_state["state"]["pos"]),
-    }
-    np.random.set_state(np_state)  # noqa: NPY002 (restoring the global state)
-    random.setstate(_tuplify(state["python"]))
-
-
-def _tuplify(x):
-    return tuple(_tuplify(v) for v in x) if isinstance(x, (list, tuple)) else x
-
-
-def _with_defaults(meta: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's settings with every field the code knows now: a field added to
-    `ScenarioConfig` or a learner's config after the checkpoint was written takes its default,
-    so an older checkpoint of the same configuration still resumes."""
-    meta = dict(meta)
-    if meta.get("algorithm") in ALGORITHMS and isinstance(meta.get("hyperparameters"), dict):
-        try:
-            cls = ALGORITHMS[meta["algorithm"]][0]
-            meta["hyperparameters"] = cls.from_dict(meta["hyperparameters"]).to_dict()
-        except (ValueError, TypeError):
-            pass  # compared as saved: the difference is then reported field by field
-    env = meta.get("env")
-    if isinstance(env, dict) and env.get("id") == ENV_ID and env.get("scenario"):
-        from maisac.config import ScenarioConfig
-
-        try:
-            scenario = ScenarioConfig.from_dict(env["scenario"]).to_dict()
-            meta["env"] = {**env, "scenario": scenario}
-        except (ValueError, TypeError):
-            pass
-    return meta
-
-
-def _compare_meta(saved: dict[str, Any], current: dict[str, Any], path: Path) -> None:
-    """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow); fields
-    the checkpoint predates count at their defaults (`_with_defaults`)."""
-    saved = _with_defaults(saved)
-    diffs: list[str] = []
-
-    def compare(a: Any, b: Any, where: str) -> None:
-        if isinstance(a, dict) and isinstance(b, dict):  # name the differing leaves only
-            for sub in sorted(set(a) | set(b)):
-                if where == "hyperparameters" and sub == "epochs":
-                    continue
-                compare(a.get(sub), b.get(sub), f"{where}.{sub}" if where else sub)
-        elif a != b:
-            diffs.append(f"{where}: checkpoint {a!r}, now {b!r}")
-
-    compare(saved, current, "")
-    if diffs:
-        raise CheckpointError(
-            f"{path} belongs to another configuration; refusing to resume:\n  " + "\n  ".join(diffs)
-        )
-
-
-# ----------------------------------------------------------------------------- metrics, progress
-class MetricsWriter:
-    """metrics.csv, one row per epoch, flushed as it is written (columns from the first row)."""
-
-    REQUIRED = ("epoch", "env_steps", "updates", "cumulative_reward", "wall_time_s")
-    """Columns every run's metrics.csv has (a header without them is not one of ours)."""
-
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.path = Path(path)
-        self.columns: list[str] | None = None
-        if self.path.exists():
-            with open(self.path, newline="", encoding="utf-8") as fh:
-                header = next(csv.reader(fh), None)
-            self.columns = header or None
-
-    @classmethod
-    def check_for_resume(cls, path: str | os.PathLike, epoch: int) -> list[list[str]]:
-        """The rows of epochs 1 .. ``epoch`` (the checkpoint's) of ``path``, header first, after
-        checking them; rows after them (written after the checkpoint) are not returned.
-        `RunFolderError` naming the file and the line if the file is missing, its header is not
-        a metrics header, or one of those rows is damaged or out of order."""
-        path = Path(path)
-        fix = "restore it from a copy of the run, or start afresh with --force"
-        if not path.is_file():
-            raise RunFolderError(
-                f"{path} is missing (the checkpoint is at epoch {epoch}, so its rows of epochs "
-                f"1-{epoch} are gone); {fix}"
-            )
-        try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                lines = list(csv.reader(fh))
-        except (OSError, UnicodeDecodeError, csv.Error) as exc:
-            raise RunFolderError(f"{path} cannot be read ({exc}); {fix}") from exc
-        header = lines[0] if lines else []
-        missing = [c for c in cls.REQUIRED if c not in header]
-        if missing or len(set(header)) != len(header) or "" in header:
-            raise RunFolderError(
-                f"{path}, line 1: not a metrics header (missing {', '.join(missing) or 'none'}"
-                f"{', duplicate or empty names' if not missing else ''}); {fix}"
-            )
-        rows = lines[1 : epoch + 1]
-        if len(rows) < epoch:
-            raise RunFolderError(
-                f"{path} holds {len(rows)} epoch rows, but the checkpoint is at epoch {epoch}; "
-                f"{fix}"
-            )
-        ints = {"epoch", "env_steps", "updates"}
-        for i, row in enumerate(rows, 1):
-            where = f"{path}, line {i + 1}"
-            if len(row) != len(header):
-                raise RunFolderError(
-                    f"{where}: {len(row)} fields, the header has {len(header)}; {fix}"
-                )
-            for name, value in zip(header, row, strict=True):
-                try:
-                    if name in ints:
-                        int(value)
-                    elif value != "":
-                        float(value)
-                except ValueError:
-                    raise RunFolderError(
-                        f"{where}: {name} is {value!r}, not a number; {fix}"
-                    ) from None
-            if int(row[header.index("epoch")]) != i:
-                raise RunFolderError(
-                    f"{where}: epoch {row[header.index('epoch')]} where epoch {i} belongs (rows "
-                    f"out of order or written twice); {fix}"
-                )
-        return [header, *rows]
-
-    def keep_rows(self, lines: list[list[str]]) -> None:
-        """Rewrite the file (atomically) as ``lines`` (header first, from `check_for_resume`),
-        dropping rows written after the checkpoint; untouched when there are none."""
-        with open(self.path, newline="", encoding="utf-8") as fh:
-            if sum(1 for _ in csv.reader(fh)) == len(lines):
-                return
-        text = io.StringIO()
-        csv.writer(text).writerows(lines)
-        write_text_atomic(self.path, text.getvalue(), fsync=True)
-        self.columns = lines[0]
-
-    def truncate_after(self, epoch: int) -> None:
-        """Keep only rows with epoch <= ``epoch`` (rows written after the checkpoint resumed)."""
-        self.keep_rows(self.check_for_resume(self.path, epoch))
-
-    def write(self, row: dict[str, Any]) -> None:
-        new = self.columns is None
-        if new:
-            self.columns = list(row)
-        with open(self.path, "a", newline="", encoding="utf-8") as fh:
-            writer = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
-            if new:
-                writer.writeheader()
-            writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
-            fh.flush()
-
-
-def _fmt(v: Any) -> Any:
-    if isinstance(v, float):
-        return "" if math.isnan(v) else repr(v)
-    return v
-
-
-class Progress:
-    """A plain-text progress line on stderr: rewritten in place on a terminal, else one line every
-    ``every_s`` seconds (and at the end). No dependency."""
-
-    def __init__(self, total: int, start: int = 0, enabled: bool = True, every_s: float = 10.0):
-        self.total, self.start, self.enabled, self.every_s = total, start, enabled, every_s
-        self.t0 = time.perf_counter()
-        self.last = -math.inf
-        self.tty = sys.stderr.isatty()
-
-    def update(self, epoch: int, row: dict[str, Any]) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        done = epoch - self.start
-        if not (self.tty or now - self.last >= self.every_s or epoch == self.total):
-            return
-        self.last = now
-        rate = (now - self.t0) / max(done, 1)
-        eta = rate * (self.total - epoch)
-        frac = epoch / self.total
-        bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
-        parts = [f"epoch {epoch}/{self.total} [{bar}] {100 * frac:5.1f}%"]
-        parts.append(f"reward {row['cumulative_reward']:.4g}")
-        rate_mbps = row.get("mean_sum_rate_mbps")
-        if isinstance(rate_mbps, float) and not math.isnan(rate_mbps):
-            parts.append(f"rate {rate_mbps:.4g} Mbit/s")
-        sens = row.get("sensing_ok_frac")
-        if isinstance(sens, float) and not math.isnan(sens):
-            parts.append(f"sensing {100 * sens:.0f}%")
-        ev = row.get("eval_return")
-        if isinstance(ev, float) and not math.isnan(ev):
-            parts.append(f"eval {ev:.4g}")
-        alpha = row.get("alpha")
-        if isinstance(alpha, float) and not math.isnan(alpha):
-            parts.append(f"alpha {alpha:.3g}")
-        parts.append(f"{rate:.1f} s/epoch ETA {_hms(eta)}")
-        line = "  ".join(parts)
-        if self.tty:
-            end = "\n" if epoch == self.total else ""
-            sys.stderr.write("\r" + line + "\x1b[K" + end)
-        else:
-            sys.stderr.write(line + "\n")
-        sys.stderr.flush()
-
-
-def _hms(seconds: float) -> str:
-    s = int(seconds)
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
 def _versions() -> dict[str, str]:
@@ -827,7 +500,7 @@ def _train(
                 f"epochs: the run in {out} has done {done} epochs; epochs = {cfg.epochs} would "
                 f"not continue it (give more than {done} to extend it)"
             )
-        _compare_meta(state["meta"], meta, ckpt_path)
+        compare_meta(state["meta"], meta, ckpt_path, ALGORITHMS)
         read_run_json(out)
         _check_scenario_json(out, env_spec)
         metrics_path = out / "metrics.csv"
@@ -841,7 +514,7 @@ def _train(
         if cfg.epochs == done:  # nothing to train: leave every file as it is
             return TrainResult(agent, buffer, [], out, done)
         loop_generator.set_state(state["loop_generator"])
-        _set_global_rng_state(state["global_rng"])
+        set_global_rng_state(state["global_rng"])
         start_epoch = done + 1
         global_step = int(state["global_step"])
         n_updates_done = int(state["updates"])
@@ -947,7 +620,7 @@ def _train(
                     "agent": agent.state_dict(),
                     "buffer": buffer.state_dict(),
                     "loop_generator": loop_generator.get_state(),
-                    "global_rng": _global_rng_state(),
+                    "global_rng": global_rng_state(),
                 },
             )
             checkpoint_epoch = epoch

@@ -38,8 +38,8 @@ ENVIRONMENT = {"env"}
 SHARED = {"nets", "buffers", "agent"}
 LEARNERS = {"sac", "ddpg", "ppo", "cmaes"}
 ORCHESTRATION = {
-    "train", "cli", "experiments", "demo", "record", "optimise", "profiles", "runfolder", "plan",
-    "ray_backend", "__init__",
+    "train", "checkpoint", "metrics", "cli", "experiments", "demo", "record", "optimise",
+    "profiles", "runfolder", "plan", "ray_backend", "__init__",
 }  # fmt: skip
 
 ALLOWED = {

@@ -21,9 +21,10 @@ episodes ended and its reward sum. The pieces `collect_epoch`, `run_updates`,
 `save_checkpoint` / `load_checkpoint`, `MetricsWriter`, `Progress`, `evaluate`, `make_env` and
 `to_env_action` also stand alone.
 
-The checkpoint file and the RNG states it carries live in `maisac.checkpoint`, the metrics
-(`EpochStats`, metrics.csv, the progress line) in `maisac.metrics`; their names are importable
-from here too.
+`_train` reads top to bottom: open or resume the run (`_Run.open`), then per epoch collect,
+learn, log (metrics row, periodic evaluation, progress) and checkpoint. The checkpoint file and
+the RNG states it carries live in `maisac.checkpoint`, the metrics (`EpochStats`, metrics.csv,
+the progress line) in `maisac.metrics`; their names are importable from here too.
 
 Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
 scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
@@ -445,48 +446,95 @@ def _train(
     callback: Callable[[int, dict[str, Any], Any], None] | None,
     command: list[str] | None,
 ) -> TrainResult:
-    """`train`'s body, with the run folder (if any) created and locked."""
-    config_cls, agent_cls = ALGORITHMS[algorithm]
-    cfg = cfg if cfg is not None else config_cls()
-    if run.threads is not None:
-        torch.set_num_threads(run.threads)
-    obs_dim = int(np.prod(env.observation_space.shape))
-    act_dim = int(env.action_space.shape[0])
-    steps = epoch_steps(cfg, env)
-    on_policy = issubclass(agent_cls, OnPolicyAgent)
-    # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
-    updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
-    n_updates = updates_per_epoch if updates_per_epoch is not None else steps
-    learning_starts = getattr(cfg, "learning_starts", 0)
-    batch_size = getattr(cfg, "batch_size", None)
-    if env_spec is None:
-        env_spec = {"id": env.spec.id if env.spec is not None else type(env.unwrapped).__name__}
+    """`train`'s body, with the run folder (if any) created and locked: open or resume the run,
+    then per epoch collect, learn, log and checkpoint."""
+    state = _Run(env, cfg, run, algorithm, env_spec)
+    if not state.open(resume, overwrite, command):  # a resume with nothing left to train
+        return TrainResult(state.agent, state.buffer, [], state.out, state.checkpoint_epoch or 0)
+    state.start_clock()
+    for epoch in range(state.start_epoch, state.cfg.epochs + 1):
+        t0 = time.perf_counter()
+        stats = state.collect(epoch)
+        t1 = time.perf_counter()
+        means = state.learn(epoch, stats)
+        t2 = time.perf_counter()
+        row = state.log(epoch, stats, means, collect_s=t1 - t0, update_s=t2 - t1)
+        state.checkpoint(epoch, row)
+        if callback is not None:
+            callback(epoch, row, state.agent)
+    return TrainResult(state.agent, state.buffer, state.metrics, state.out, state.cfg.epochs)
 
-    agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, device=run.device)
-    if on_policy:
-        buffer = RolloutBuffer(obs_dim, act_dim, steps, device=run.device)
-    else:
-        buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, device=run.device)
-    loop_generator = torch.Generator().manual_seed(
-        int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
-    )
-    meta = {
-        "algorithm": algorithm,
-        "hyperparameters": cfg.to_dict(),
-        "env": env_spec,
-        "obs_dim": obs_dim,
-        "act_dim": act_dim,
-        "seed": run.seed,
-        "steps_per_epoch": steps,
-        "updates_per_epoch": None if on_policy else n_updates,  # on-policy: the agent's choice
-    }
 
-    out = Path(run.out_dir) if run.out_dir is not None else None
-    ckpt_path = out / CHECKPOINT_NAME if out is not None else None
-    metrics_writer = None
-    start_epoch, global_step, n_updates_done, wall_before = 1, 0, 0, 0.0
-    checkpoint_epoch: int | None = None  # the epoch the checkpoint on disk holds
-    if resume:
+class _Run:
+    """One run of `_train`: its agent, buffer, generator and folder, and the steps of Algorithm 2
+    that `_train` calls in order (`open`, `start_clock`, then per epoch `collect`, `learn`, `log`,
+    `checkpoint`)."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        cfg: Any | None,
+        run: RunConfig,
+        algorithm: str,
+        env_spec: dict[str, Any] | None,
+    ) -> None:
+        config_cls, agent_cls = ALGORITHMS[algorithm]
+        cfg = cfg if cfg is not None else config_cls()
+        if run.threads is not None:
+            torch.set_num_threads(run.threads)
+        obs_dim = int(np.prod(env.observation_space.shape))
+        act_dim = int(env.action_space.shape[0])
+        steps = epoch_steps(cfg, env)
+        on_policy = issubclass(agent_cls, OnPolicyAgent)
+        # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
+        updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
+        n_updates = updates_per_epoch if updates_per_epoch is not None else steps
+        if env_spec is None:
+            env_spec = {"id": env.spec.id if env.spec is not None else type(env.unwrapped).__name__}
+        self.env, self.cfg, self.run, self.env_spec = env, cfg, run, env_spec
+        self.act_dim, self.steps, self.on_policy = act_dim, steps, on_policy
+        self.n_updates = n_updates
+        self.learning_starts = getattr(cfg, "learning_starts", 0)
+        self.batch_size = getattr(cfg, "batch_size", None)
+
+        self.agent = agent_cls(obs_dim, act_dim, cfg, seed=run.seed, device=run.device)
+        if on_policy:
+            self.buffer = RolloutBuffer(obs_dim, act_dim, steps, device=run.device)
+        else:
+            self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, device=run.device)
+        self.loop_generator = torch.Generator().manual_seed(
+            int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
+        )
+        self.meta = {
+            "algorithm": algorithm,
+            "hyperparameters": cfg.to_dict(),
+            "env": env_spec,
+            "obs_dim": obs_dim,
+            "act_dim": act_dim,
+            "seed": run.seed,
+            "steps_per_epoch": steps,
+            "updates_per_epoch": None if on_policy else n_updates,  # on-policy: the agent's choice
+        }
+
+        self.out = Path(run.out_dir) if run.out_dir is not None else None
+        self.ckpt_path = self.out / CHECKPOINT_NAME if self.out is not None else None
+        self.metrics_writer: MetricsWriter | None = None
+        self.start_epoch, self.global_step, self.n_updates_done, self.wall_before = 1, 0, 0, 0.0
+        self.checkpoint_epoch: int | None = None  # the epoch the checkpoint on disk holds
+        self.metrics: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ open or resume the run
+    def open(self, resume: bool, overwrite: bool, command: list[str] | None) -> bool:
+        """Resume from the folder's checkpoint, or start the run's files afresh (in memory: no
+        files). False when a resume finds nothing left to train (every file left as it is)."""
+        if resume:
+            return self._resume(command)
+        if self.out is not None:
+            self._start_folder(overwrite, command)
+        return True
+
+    def _resume(self, command: list[str] | None) -> bool:
+        out, ckpt_path, cfg = self.out, self.ckpt_path, self.cfg
         assert out is not None and ckpt_path is not None  # train() checked
         if not ckpt_path.exists() and (out / "run.json").exists():
             raise CheckpointError(
@@ -500,29 +548,33 @@ def _train(
                 f"epochs: the run in {out} has done {done} epochs; epochs = {cfg.epochs} would "
                 f"not continue it (give more than {done} to extend it)"
             )
-        compare_meta(state["meta"], meta, ckpt_path, ALGORITHMS)
+        compare_meta(state["meta"], self.meta, ckpt_path, ALGORITHMS)
         read_run_json(out)
-        _check_scenario_json(out, env_spec)
+        _check_scenario_json(out, self.env_spec)
         metrics_path = out / "metrics.csv"
         kept_rows = MetricsWriter.check_for_resume(metrics_path, done)
         try:
-            agent.load_state_dict(state["agent"])
-            buffer.load_state_dict(state["buffer"])
+            self.agent.load_state_dict(state["agent"])
+            self.buffer.load_state_dict(state["buffer"])
         except (RuntimeError, ValueError, KeyError) as exc:
             raise CheckpointError(f"{ckpt_path} does not fit this run: {exc}") from exc
-        checkpoint_epoch = done
+        self.checkpoint_epoch = done
         if cfg.epochs == done:  # nothing to train: leave every file as it is
-            return TrainResult(agent, buffer, [], out, done)
-        loop_generator.set_state(state["loop_generator"])
+            return False
+        self.loop_generator.set_state(state["loop_generator"])
         set_global_rng_state(state["global_rng"])
-        start_epoch = done + 1
-        global_step = int(state["global_step"])
-        n_updates_done = int(state["updates"])
-        wall_before = float(state["wall_time_s"])
-        metrics_writer = MetricsWriter(metrics_path)
-        metrics_writer.keep_rows(kept_rows)
-        _note_resume(out, start_epoch, cfg.epochs, run, command)
-    elif out is not None:
+        self.start_epoch = done + 1
+        self.global_step = int(state["global_step"])
+        self.n_updates_done = int(state["updates"])
+        self.wall_before = float(state["wall_time_s"])
+        self.metrics_writer = MetricsWriter(metrics_path)
+        self.metrics_writer.keep_rows(kept_rows)
+        _note_resume(out, self.start_epoch, cfg.epochs, self.run, command)
+        return True
+
+    def _start_folder(self, overwrite: bool, command: list[str] | None) -> None:
+        out, ckpt_path = self.out, self.ckpt_path
+        assert out is not None and ckpt_path is not None
         existing = [p for p in (ckpt_path, out / "metrics.csv") if p.exists()]
         if existing and not overwrite:
             raise FileExistsError(
@@ -531,103 +583,132 @@ def _train(
             )
         for p in existing:
             p.unlink()
-        _write_run_json(out, meta, run, command)
-        if env_spec.get("scenario") is not None:
+        _write_run_json(out, self.meta, self.run, command)
+        if self.env_spec.get("scenario") is not None:
             write_text_atomic(
                 out / "scenario.json",
-                to_json(env_spec["scenario"], indent=2, sort_keys=True) + "\n",
+                to_json(self.env_spec["scenario"], indent=2, sort_keys=True) + "\n",
             )
-        metrics_writer = MetricsWriter(out / "metrics.csv")
+        self.metrics_writer = MetricsWriter(out / "metrics.csv")
 
-    def act(obs: np.ndarray) -> np.ndarray:
-        nonlocal global_step
-        warm_up = global_step < learning_starts
-        global_step += 1
-        if warm_up:  # uniform random actions before learning starts
-            return (torch.rand(act_dim, generator=loop_generator) * 2.0 - 1.0).numpy()
-        return agent.act(obs).cpu().numpy()
+    def start_clock(self) -> None:
+        """The progress line, the evaluation copy of the environment, and the wall clock."""
+        run = self.run
+        self.progress = Progress(self.cfg.epochs, self.start_epoch - 1, enabled=run.progress)
+        self.eval_env = _eval_copy(self.env, self.env_spec) if run.eval_every else None
+        self.eval_s_total = 0.0  # evaluation time is not training time (wall_time_s leaves it out)
+        self.t_start = time.perf_counter()
 
-    def diverged(exc: TrainingDiverged, epoch: int, where: str = "") -> TrainingDiverged:
-        """The error with where it happened and what is left to resume from."""
-        if ckpt_path is None:
-            left = ""
-        elif checkpoint_epoch is None:
-            left = f"no checkpoint was written yet (the run stopped in epoch {epoch})"
-        else:
-            left = f"the last good checkpoint is {ckpt_path} (epoch {checkpoint_epoch})"
-        detail = "; ".join(x for x in (where, left) if x)
-        return TrainingDiverged(epoch, exc.name, exc.value, detail)
+    # ------------------------------------------------------------------ one epoch
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action of the next environment step: uniform random before learning starts."""
+        warm_up = self.global_step < self.learning_starts
+        self.global_step += 1
+        if warm_up:
+            return (torch.rand(self.act_dim, generator=self.loop_generator) * 2.0 - 1.0).numpy()
+        return self.agent.act(obs).cpu().numpy()
 
-    progress = Progress(cfg.epochs, start_epoch - 1, enabled=run.progress)
-    metrics: list[dict[str, Any]] = []
-    eval_env = _eval_copy(env, env_spec) if run.eval_every else None
-    eval_s_total = 0.0  # evaluation time is not training time (wall_time_s leaves it out)
-    t_start = time.perf_counter()
-    for epoch in range(start_epoch, cfg.epochs + 1):
-        t0 = time.perf_counter()
-        if on_policy:
-            buffer.clear()
+    def collect(self, epoch: int) -> EpochStats:
+        """The epoch's T environment steps (an on-policy buffer holds only this epoch's)."""
+        if self.on_policy:
+            self.buffer.clear()
         try:
-            stats = collect_epoch(env, act, buffer, steps=steps, seed=run.seed, epoch=epoch)
+            return collect_epoch(
+                self.env, self.act, self.buffer, steps=self.steps, seed=self.run.seed, epoch=epoch
+            )
         except TrainingDiverged as exc:
-            raise diverged(exc, epoch, exc.detail) from exc
-        t1 = time.perf_counter()
+            raise self.diverged(exc, epoch, exc.detail) from exc
 
+    def learn(self, epoch: int, stats: EpochStats) -> dict[str, float]:
+        """K updates (off-policy) or one ``learn_epoch`` (on-policy), once learning has started;
+        the means of what the agent reports (empty before)."""
         means: dict[str, float] = {}
-        if global_step >= learning_starts:
+        if self.global_step >= self.learning_starts:
             try:
-                if on_policy:
-                    rollout = buffer.rollout(stats.episode_ends, stats.reward_sum)
-                    means, k_done = agent.learn_epoch(rollout)
+                if self.on_policy:
+                    rollout = self.buffer.rollout(stats.episode_ends, stats.reward_sum)
+                    means, k_done = self.agent.learn_epoch(rollout)
                 else:
-                    means, k_done = run_updates(agent, buffer, n_updates, batch_size)
+                    means, k_done = run_updates(
+                        self.agent, self.buffer, self.n_updates, self.batch_size
+                    )
             except NonFiniteError as exc:
-                where = f"update {getattr(exc, 'update', '?')}/{n_updates}"
-                raise diverged(exc, epoch, where) from exc  # type: ignore[arg-type]
-            n_updates_done += k_done
-        t2 = time.perf_counter()
+                where = f"update {getattr(exc, 'update', '?')}/{self.n_updates}"
+                raise self.diverged(exc, epoch, where) from exc  # type: ignore[arg-type]
+            self.n_updates_done += k_done
+        return means
 
-        row: dict[str, Any] = {"epoch": epoch, "env_steps": global_step, "updates": n_updates_done}
+    def log(
+        self,
+        epoch: int,
+        stats: EpochStats,
+        means: dict[str, float],
+        *,
+        collect_s: float,
+        update_s: float,
+    ) -> dict[str, Any]:
+        """The epoch's metrics row (with the periodic evaluation when due), written to
+        metrics.csv and the progress line."""
+        agent, run = self.agent, self.run
+        row: dict[str, Any] = {
+            "epoch": epoch,
+            "env_steps": self.global_step,
+            "updates": self.n_updates_done,
+        }
         row.update(stats.summary())
         row["episodes"] = stats.episodes
         standing = agent.metrics_without_update() if not means else {}  # warm-up epochs
         for name in agent.metric_names:
             row[name] = means.get(name, standing.get(name, float("nan")))
-        row["collect_s"] = t1 - t0
-        row["update_s"] = t2 - t1
-        row["wall_time_s"] = wall_before + (time.perf_counter() - t_start) - eval_s_total
-        if eval_env is not None:
-            row.update(_periodic_eval(agent, eval_env, run, epoch, epoch == cfg.epochs))
-            eval_s_total += row["eval_s"]
-        metrics.append(row)
-        if metrics_writer is not None:
-            metrics_writer.write(row)
-        progress.update(epoch, row)
+        row["collect_s"] = collect_s
+        row["update_s"] = update_s
+        row["wall_time_s"] = (
+            self.wall_before + (time.perf_counter() - self.t_start) - self.eval_s_total
+        )
+        if self.eval_env is not None:
+            row.update(_periodic_eval(agent, self.eval_env, run, epoch, epoch == self.cfg.epochs))
+            self.eval_s_total += row["eval_s"]
+        self.metrics.append(row)
+        if self.metrics_writer is not None:
+            self.metrics_writer.write(row)
+        self.progress.update(epoch, row)
+        return row
 
-        last_epoch = epoch == cfg.epochs
-        if ckpt_path is not None and (
+    def checkpoint(self, epoch: int, row: dict[str, Any]) -> None:
+        """Write checkpoint.pt when due (every ``checkpoint_every`` epochs and after the last)."""
+        run = self.run
+        last_epoch = epoch == self.cfg.epochs
+        if self.ckpt_path is None or not (
             last_epoch or (run.checkpoint_every and epoch % run.checkpoint_every == 0)
         ):
-            save_checkpoint(
-                ckpt_path,
-                {
-                    "format": CHECKPOINT_FORMAT,
-                    "meta": meta,
-                    "epoch": epoch,
-                    "global_step": global_step,
-                    "updates": n_updates_done,
-                    "wall_time_s": row["wall_time_s"],
-                    "agent": agent.state_dict(),
-                    "buffer": buffer.state_dict(),
-                    "loop_generator": loop_generator.get_state(),
-                    "global_rng": global_rng_state(),
-                },
-            )
-            checkpoint_epoch = epoch
-        if callback is not None:
-            callback(epoch, row, agent)
+            return
+        save_checkpoint(
+            self.ckpt_path,
+            {
+                "format": CHECKPOINT_FORMAT,
+                "meta": self.meta,
+                "epoch": epoch,
+                "global_step": self.global_step,
+                "updates": self.n_updates_done,
+                "wall_time_s": row["wall_time_s"],
+                "agent": self.agent.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "loop_generator": self.loop_generator.get_state(),
+                "global_rng": global_rng_state(),
+            },
+        )
+        self.checkpoint_epoch = epoch
 
-    return TrainResult(agent, buffer, metrics, out, cfg.epochs)
+    def diverged(self, exc: TrainingDiverged, epoch: int, where: str = "") -> TrainingDiverged:
+        """The error with where it happened and what is left to resume from."""
+        if self.ckpt_path is None:
+            left = ""
+        elif self.checkpoint_epoch is None:
+            left = f"no checkpoint was written yet (the run stopped in epoch {epoch})"
+        else:
+            left = f"the last good checkpoint is {self.ckpt_path} (epoch {self.checkpoint_epoch})"
+        detail = "; ".join(x for x in (where, left) if x)
+        return TrainingDiverged(epoch, exc.name, exc.value, detail)
 
 
 def _eval_copy(env: gym.Env, env_spec: dict[str, Any]) -> gym.Env:

@@ -545,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
         "ones; write FIG.csv (one row per run), FIG.json (configs, seeds, versions), curves or "
         "trajectories where the figure has them, and FIG.png drawn from those files only.",
     )
-    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, OPTIMUM_TITLE
+    from maisac.experiments import BACKENDS, FIGURES, OPTIMUM_FIGURE, OPTIMUM_TITLE
 
     r.add_argument(
         "figure",
@@ -591,7 +591,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--backend",
-        choices=("local", "ray"),
+        choices=BACKENDS,
         default="local",
         help="local: --jobs processes on this machine (default); ray: one Ray task (one CPU) "
         "per run on the cluster at --address, or on a local Ray instance of --jobs CPUs; a run "

@@ -60,8 +60,8 @@ __all__ = [
 
 EVAL_SEED = 10_000
 BACKENDS = ("local", "ray")
-"""Where `reproduce` runs a figure's runs: local processes (``jobs``) or Ray tasks
-(`maisac.ray_backend`, the optional extra ``maisac[ray]``)."""
+"""Where ``maisac reproduce --backend`` runs a figure's runs: local processes (`reproduce`,
+``jobs``) or Ray tasks (`maisac.ray_backend.reproduce`, the optional extra ``maisac[ray]``)."""
 
 
 class RunsFailed(RuntimeError):

@@ -172,14 +172,13 @@ def _solve_at_layouts(
     lg_shape = logits_h.shape[1:]
     starts_lg = [torch.zeros(1, *lg_shape, dtype=dt)]
     starts_b: list[Tensor] = []
-    view1 = core.slot_copies(b, L)
     if has_beams:
         if residual:  # the zero residual is maximum ratio: the heuristic's own beams
             zero = torch.zeros(L, *beams_h.shape[1:], dtype=beams_h.dtype)
             starts_b.append(zero)
         else:
             _, closed = _closed_form(core, b, layouts)  # [L, N, xi, M]
-            starts_b += [closed, view1.mr_slot_beams(layouts)]
+            starts_b += [closed, core.slot_copies(b, L).mr_slot_beams(layouts)]
             starts_lg.append(starts_lg[0])
     for _ in range(settings.restarts):
         if has_beams:

@@ -203,18 +203,16 @@ class Progress:
         bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
         parts = [f"epoch {epoch}/{self.total} [{bar}] {100 * frac:5.1f}%"]
         parts.append(f"reward {row['cumulative_reward']:.4g}")
-        rate_mbps = row.get("mean_sum_rate_mbps")
-        if isinstance(rate_mbps, float) and not math.isnan(rate_mbps):
-            parts.append(f"rate {rate_mbps:.4g} Mbit/s")
-        sens = row.get("sensing_ok_frac")
-        if isinstance(sens, float) and not math.isnan(sens):
-            parts.append(f"sensing {100 * sens:.0f}%")
-        ev = row.get("eval_return")
-        if isinstance(ev, float) and not math.isnan(ev):
-            parts.append(f"eval {ev:.4g}")
-        alpha = row.get("alpha")
-        if isinstance(alpha, float) and not math.isnan(alpha):
-            parts.append(f"alpha {alpha:.3g}")
+        shown = (
+            ("mean_sum_rate_mbps", lambda v: f"rate {v:.4g} Mbit/s"),
+            ("sensing_ok_frac", lambda v: f"sensing {100 * v:.0f}%"),
+            ("eval_return", lambda v: f"eval {v:.4g}"),
+            ("alpha", lambda v: f"alpha {v:.3g}"),
+        )  # each where the row has a measured value
+        for key, fmt in shown:
+            v = row.get(key)
+            if isinstance(v, float) and not math.isnan(v):
+                parts.append(fmt(v))
         parts.append(f"{rate:.1f} s/epoch ETA {_hms(eta)}")
         line = "  ".join(parts)
         if self.tty:

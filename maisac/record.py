@@ -61,6 +61,7 @@ import torch
 from maisac.antenna import cos_steering, steering_vector
 from maisac.config import lin_to_db
 from maisac.env import MAISACEnv
+from maisac.runfolder import make_folder
 from maisac.sensing import sensing_ok_fraction
 
 __all__ = ["record_episode", "POLICIES", "DB_FLOOR"]
@@ -113,15 +114,7 @@ def _check_path(path: str | os.PathLike) -> tuple[Path, Path]:
         raise ValueError(f"path: a Rerun recording file must end in '.rrd', got {str(p)!r}")
     if p.is_dir():
         raise ValueError(f"path: {str(p)!r} is a directory, expected a file name")
-    for parent in p.parents:
-        if parent.exists() and not parent.is_dir():
-            raise ValueError(f"path: cannot create the folder of {str(p)!r}: {parent} is a file")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ValueError(
-            f"path: cannot create the folder of {str(p)!r}: {err.strerror or err}"
-        ) from err
+    make_folder(p.parent, "path")
     tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.rrd")
     try:
         with open(tmp, "wb"):

@@ -10,6 +10,7 @@ import pytest
 from maisac.cli import main
 from maisac.experiments import figure_runs, reproduce
 from maisac.plan import EPOCH_SECONDS, RUN_SECONDS, format_plan, plan
+from maisac.profiles import PROFILES
 
 
 def test_a_fresh_folder_plans_every_run_at_the_table_cost(tmp_path):
@@ -19,6 +20,19 @@ def test_a_fresh_folder_plans_every_run_at_the_table_cost(tmp_path):
     sac = next(p for p in runs if p.spec.algo == "sac")
     assert sac.seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["sac"] + 8.0)
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("profile", sorted(PROFILES))
+def test_every_profile_can_be_planned(profile, tmp_path):
+    """Each profile of maisac.profiles has a cost in both tables (quick30 once had none, and
+    ``--dry-run --profile quick30`` failed with a KeyError)."""
+    assert set(EPOCH_SECONDS) == set(RUN_SECONDS) == set(PROFILES)
+    runs = plan(["fig5"], profile, [0], tmp_path)
+    epochs = PROFILES[profile].epochs
+    sac = next(p for p in runs if p.spec.algo == "sac")
+    assert sac.seconds_left == pytest.approx(
+        epochs * EPOCH_SECONDS[profile]["sac"] + RUN_SECONDS[profile]
+    )
 
 
 def test_shared_runs_count_once_and_heuristics_cost_their_evaluation(tmp_path):

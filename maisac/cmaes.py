@@ -10,9 +10,9 @@ generation is told and m, sigma, C adapt. So one epoch = one episode played, for
 the four learners share the x-axis of Fig. 5 (a generation is ``popsize`` epochs).
 
 Covariance: separable CMA-ES (Ros and Hansen 2008), cma's ``CMA_diagonal=True``: C is diagonal,
-linear time and memory in n. With maisac's 385 observations, 183 actions and [256, 256], n is
-about 2.1e5; a full C would hold 4.5e10 entries. ``diagonal=False`` runs full CMA-ES (small
-networks only).
+linear time and memory in n. With maisac's 385 observations (the state (18) alone), 183
+actions and [256, 256], n is about 2.1e5; a full C would hold 4.5e10 entries.
+``diagonal=False`` runs full CMA-ES (small networks only).
 
 Deterministic acting (`maisac.train.agent_policy`, evaluation) uses the distribution mean m, the
 search's current estimate of the best weights (cma's ``xfavorite``); exploring uses the candidate

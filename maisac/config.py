@@ -46,6 +46,9 @@ FLIGHT_ACTIONS = ("absolute", "residual")
 POWER_ACTIONS = ("entity", "slot")
 """Where the action's power logits live (`ScenarioConfig.power_action`)."""
 
+OBSERVATION_FEATURES = ("sinr", "none")
+"""What the observation adds to the state (18) (`ScenarioConfig.observation_features`)."""
+
 
 def db_to_lin(x_db):
     """Decibels to a linear power ratio, 10^(x/10). Works on floats, numpy arrays and tensors."""
@@ -109,6 +112,7 @@ _STR_FIELDS = {
     "power_action",
     "flight_action",
     "antenna_action",
+    "observation_features",
 }
 
 
@@ -274,6 +278,13 @@ class ScenarioConfig:
     through `antenna.ma_positions` (17c, 17d). 'aperture': one real per UAV sets the spacing of
     a uniform array, from the fixed lambda/2 array (-1) to the whole segment (+1),
     `antenna.aperture_positions`. See model.md §3, §10."""
+    observation_features: str = "sinr"
+    """What the observation holds beyond the state (18), one of `OBSERVATION_FEATURES`. 'sinr'
+    (the default, beyond the paper): also every entity's SINR at the zero action's power split
+    (equal power, the reading's beams, the current antenna positions, the clutter at its mean
+    RCS), in dB / 20: what the coming slot gives each user and target before the action moves
+    any power, computed from what (18) already holds. 'none': the state (18) alone (the paper's).
+    See `ScenarioCore.equal_power_sinr_db` and model.md §10."""
     power_logit_scale: float = 1.0
     """The power logits are the action's entries times this (model.md §7): with 1 (the
     paper's action box) one UAV's shares range over a ratio of at most e^2 between two entities;
@@ -402,6 +413,11 @@ class ScenarioConfig:
             self.power_action in POWER_ACTIONS,
             "power_action",
             f"must be one of {POWER_ACTIONS}",
+        )
+        need(
+            self.observation_features in OBSERVATION_FEATURES,
+            "observation_features",
+            f"must be one of {OBSERVATION_FEATURES}",
         )
         for name, (low, high, unit, why) in RANGES.items():
             value = getattr(self, name)

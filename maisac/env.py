@@ -155,6 +155,19 @@ class ActionLayout:
             logits = slots[..., -1]
         return ActionParts(vel, ant, beams, logits)
 
+    def slot_only(self) -> Tensor:
+        """[size] bool: the entries whose effect ends with the slot (beam reals and power
+        logits: they change the slot's reward and nothing of the next state), as opposed to the
+        velocity and the antennas, which also move the next state."""
+        N, xi = self.n_uav, self.xi
+        f = torch.zeros(N, 3 + self.per_antennas, dtype=torch.float64)
+        beams = None
+        if self.beam_reals:
+            one = torch.ones(N, xi, self.n_antennas, dtype=torch.float64)
+            beams = torch.complex(one, one)
+        logits = torch.ones(self.n_entities if self.entity_power else (N, xi), dtype=torch.float64)
+        return self.join(f[:, :3], f[:, 3:], beams, logits) > 0
+
     def join(self, vel: Tensor, ant: Tensor, beams: Tensor | None, logits: Tensor) -> Tensor:
         """Inverse of `split`: the parts (as `split` returns them) -> flat [..., size]."""
         lead = vel.shape[:-2]
@@ -174,6 +187,11 @@ def observation_parts(cfg: ScenarioConfig) -> tuple[tuple[str, int], ...]:
     """The parts of the state (18) in their order, with their sizes (`ScenarioCore.observation`
     builds them and checks each size against this table; MAISACEnv's docstring scales them)."""
     N, Kc, Ks, M = cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.n_antennas
+    sinr = (
+        (("equal-power SINR in dB / 20, targets (above Gamma_thr) then users", Ks + Kc),)
+        if cfg.observation_features == "sinr"
+        else ()
+    )
     return (
         ("user channels h, Re then Im (7)", 2 * N * Kc * M),
         ("target steering vectors a, Re then Im (6)", 2 * N * Ks * M),
@@ -185,7 +203,7 @@ def observation_parts(cfg: ScenarioConfig) -> tuple[tuple[str, int], ...]:
         ("guidance F_n", 3 * N),
         ("array axis (x, y)", 2 * N),
         ("slot t / T", 1),
-    )
+    ) + sinr
 
 
 # ---------------------------------------------------------------------------------------------
@@ -213,6 +231,8 @@ class ScenarioCore:
         self.obs_size = sum(size for _, size in observation_parts(config))
         self.t = 0
         self._ready = False
+        self.reward_gradient = False
+        """True: `step`'s info also holds ``reward_action_grad`` (`reward_action_grad`)."""
 
     # ------------------------------------------------------------------ reset
     def _draw_episode(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -367,11 +387,27 @@ class ScenarioCore:
             self.axis[..., :2].reshape(B, -1),
             torch.full((B, 1), self.t / cfg.episode_slots, dtype=self.dtype),
         ]
+        if cfg.observation_features == "sinr":
+            parts.append(self.equal_power_sinr_db() / 20.0)
         sizes = [x.shape[-1] for x in parts]
         if sizes != [size for _, size in observation_parts(cfg)]:  # one table, checked each call
             raise RuntimeError(f"observation: parts of sizes {sizes} differ from the table")
         # Every part lies in [-1, 1] by construction; the clamp only absorbs rounding.
         return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).numpy()
+
+    def equal_power_sinr_db(self) -> Tensor:
+        """Every entity's SINR in the coming slot under the zero action's power split (equal
+        power) and beams, at the current antenna positions, with every user's clutter RCS at
+        its mean: [B, K_s + K_c] dB, targets first as Gamma_s / Gamma_thr, then users as
+        gamma_k (eqs. 11, 16; -inf for an unserved user). The observation's extra part under
+        ``observation_features='sinr'``: what the heuristic's split would give each entity, a
+        function of what the state (18) already holds (model.md §10)."""
+        cfg = self.cfg
+        _, _, beams, logits = self.layout.split(self.heuristic_action())
+        mean_rcs = torch.full((self.B, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=self.dtype)
+        out = self.evaluate(self.r, beams, logits, clutter_rcs=mean_rcs)
+        sinr = torch.cat([out["sensing_sinr"] / cfg.gamma_thr, out["user_sinr"]], dim=-1)
+        return 10.0 * torch.log10(sinr)
 
     # ------------------------------------------------------------------ one slot
     def _alpha(self) -> Tensor:
@@ -446,10 +482,12 @@ class ScenarioCore:
         beams: Tensor | None,
         logits: Tensor,
         steering: tuple[Tensor, Tensor] | None = None,
+        clutter_rcs: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """SINRs, rates and sensing of the current slot for antenna positions r and the action's
         beam and power parts (as `ActionLayout.split` gives them). ``steering``: `steering(r)` if
-        the caller has it already."""
+        the caller has it already; ``clutter_rcs`` [B, K_c]: the users' RCS, by default the
+        slot's draw."""
         cfg = self.cfg
         Ks = cfg.k_targets
         a_u, a_t = self.steering(r) if steering is None else steering
@@ -474,7 +512,7 @@ class ScenarioCore:
             w_t,
             p_t,
             cfg.target_rcs_m2,
-            self.clutter_rcs[:, self.t],
+            self.clutter_rcs[:, self.t] if clutter_rcs is None else clutter_rcs,
             cfg.kappa2,
             cfg.noise_w,
             scene=scene,
@@ -576,6 +614,21 @@ class ScenarioCore:
         sense_pen = cfg.f1 * torch.where(below, ratio, torch.zeros_like(ratio)).sum(-1)
         return se, sense_pen
 
+    def reward_action_grad(self, action: Tensor) -> Tensor:
+        """The gradient of this slot's reward (20) in the action [B, size], through the
+        differentiable physics, on the entries whose effect ends with the slot
+        (`ActionLayout.slot_only`: power logits, beam reals); NaN on the velocity and antenna
+        entries, which also move the next state, so that no gradient of the reward alone is the
+        gradient of what they decide. On the slot-only entries it is also the gradient of the
+        action-value Q(s, a) (the next state does not depend on them): what the policy step of
+        `maisac.sac.SACConfig.reward_grad_actor` follows (model.md §10)."""
+        a = action.detach().to(self.dtype).requires_grad_(True)
+        with torch.enable_grad():
+            _, ant, beams, logits = self.layout.split(a)
+            se, sense_pen = self.slot_objective(self.evaluate(self.ma_or_fixed(ant), beams, logits))
+            (grad,) = torch.autograd.grad((se - sense_pen).sum(), a)
+        return torch.where(self.layout.slot_only(), grad, torch.full_like(grad, torch.nan))
+
     def step(self, action: Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply one action [B, size] (already validated and clipped): reward of this slot, then
         flight, ground motion and the next slot's association. Returns obs, reward, truncated,
@@ -583,6 +636,7 @@ class ScenarioCore:
         if not self._ready:
             raise RuntimeError("reset() must be called before step()")
         cfg = self.cfg
+        grad = self.reward_action_grad(action) if self.reward_gradient else None
         vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
         r = self.ma_or_fixed(ant)
         out = self.evaluate(r, beams, logits)
@@ -633,6 +687,8 @@ class ScenarioCore:
             "antenna_positions": r.numpy(),
             "slot": np.full(self.B, self.t),
         }
+        if grad is not None:
+            info["reward_action_grad"] = grad.numpy()
         # Ground motion and the next slot.
         self.t += 1
         self._move_ground()
@@ -733,7 +789,7 @@ _DOC_TABLE = """
     ## Observation Space (eq. 18)
 
     ``Box(-1, 1, (obs_size,), float32)``; parts in this order (N UAVs, K_c users, K_s
-    targets, M antennas; defaults give 385 entries):
+    targets, M antennas; defaults give 397 entries):
 
     | part | shape | scaling |
     |---|---|---|
@@ -747,6 +803,9 @@ _DOC_TABLE = """
     | guidance F_n | N x 3 | F / (1 + abs(F)) |
     | compensated array axis (x, y) | N x 2 | unit (not in the paper; shows eq. 5's effect) |
     | slot t / T | 1 | in [0, 1] (not in the paper; makes truncation observable) |
+    | equal-power SINRs, targets then users | K_s + K_c | dB / 20 (only with
+    ``observation_features='sinr'``, the default; not in the paper): targets' Gamma / Gamma_thr,
+    users' gamma, under the zero action's power split (`ScenarioCore.equal_power_sinr_db`) |
 
     ## Action Space (eq. 19)
 
@@ -798,12 +857,16 @@ _DOC_TABLE = """
     ``sum_rate_mbps``, ``spectral_efficiency``, ``user_sinr`` (K_c), ``sensing_sinr`` (K_s),
     ``sensing_ok`` (K_s), ``sensing_penalty``, ``collisions``, ``speed_violations``,
     ``serving_user``, ``serving_target``, ``receiver``, ``power_per_uav`` (N),
-    ``antenna_positions`` (N x M), ``slot``.
+    ``antenna_positions`` (N x M), ``slot``; with ``reward_gradient=True`` also
+    ``reward_action_grad`` (the action's size): the gradient of the slot's reward in the action
+    on the power-logit and beam entries, NaN on the others (`ScenarioCore.reward_action_grad`).
 
     ## Arguments
 
     ``config``: a `ScenarioConfig` (or dict); keyword overrides of its fields;
-    ``dtype``: torch.float64 (default) or torch.float32 for the physics.
+    ``dtype``: torch.float64 (default) or torch.float32 for the physics;
+    ``reward_gradient``: report ``reward_action_grad`` in the info (default False; also an
+    attribute that can be switched later, as `maisac.train` does for a learner that uses it).
 """
 
 
@@ -827,6 +890,7 @@ class MAISACEnv(gym.Env):
         *,
         dtype: torch.dtype = torch.float64,
         render_mode: str | None = None,
+        reward_gradient: bool = False,
         **overrides: Any,
     ):
         self.config = _config(config, overrides)
@@ -836,10 +900,20 @@ class MAISACEnv(gym.Env):
             )
         self.render_mode = None
         self.core = ScenarioCore(self.config, 1, dtype)
+        self.reward_gradient = reward_gradient
         self.observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
         )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.layout.size,), dtype=np.float32)
+
+    @property
+    def reward_gradient(self) -> bool:
+        """Whether the info holds ``reward_action_grad`` (`ScenarioCore.reward_action_grad`)."""
+        return self.core.reward_gradient
+
+    @reward_gradient.setter
+    def reward_gradient(self, value: bool) -> None:
+        self.core.reward_gradient = bool(value)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

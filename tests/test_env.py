@@ -49,6 +49,7 @@ def rollout(env, policy, seed, slots=None):
         {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"},
         {"power_action": "slot", "antenna_action": "aperture", "flight_action": "residual"},
         {"scheme": "scheme2"},
+        {"observation_features": "none"},
     ],
 )
 def test_check_env_passes_without_warnings(readings):
@@ -637,7 +638,7 @@ def test_gymnasium_module_prefix_form_registers_in_a_fresh_process():
         "print(obs.shape[0], env.action_space.shape[0])\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["385", "21"]  # the default action: 3 x 3 velocity, 12 logits
+    assert out.stdout.split() == ["397", "21"]  # the default action: 3 x 3 velocity, 12 logits
 
 
 @pytest.mark.parametrize("scale", [1.0, 0.25])
@@ -732,10 +733,83 @@ def test_observation_size_is_the_sum_of_its_parts(overrides):
     sizes = [n for _, n in observation_parts(env.config)]
     assert obs.shape == (sum(sizes),) == env.observation_space.shape
     if not overrides:
-        assert sum(sizes) == 385  # the documented default
+        assert sum(sizes) == 397  # the documented default
+        bare = env.config.replace(observation_features="none")
+        assert sum(n for _, n in observation_parts(bare)) == 385
     # the first part is the user channels of eq. (7), scaled by z_min / sqrt(beta0)
     cfg = env.config
     h = channel(env.core.uav_pos, env.core.user_pos, env.core.r, env.core.axis,
                 cfg.wavelength_m, cfg.beta0)[0] * (cfg.z_min_m / math.sqrt(cfg.beta0))  # fmt: skip
     want = torch.view_as_real(h).movedim(-1, 0).reshape(-1).numpy().astype(np.float32)
     np.testing.assert_allclose(obs[: sizes[0]], np.clip(want, -1, 1), rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "readings",
+    [{}, {"beam_action": "absolute", "power_action": "slot"}, {"antenna_action": "positions"}],
+)
+def test_equal_power_sinr_part_is_what_the_heuristic_then_gets(readings):
+    """The observation's last K_s + K_c entries are, in dB / 20, the SINRs that the heuristic's
+    action (equal power) then earns in the step, targets relative to Gamma_thr. Without clutter
+    the observation's mean RCS and the slot's draw agree, so they match exactly."""
+    env = MAISACEnv(episode_slots=6, clutter_rcs_mean_m2=0.0, **readings)
+    cfg = env.config
+    E = cfg.k_targets + cfg.k_users
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        feat = obs[-E:].astype(np.float64) * 20.0
+        obs, _, _, _, info = env.step(env.heuristic_action())
+        want = 10 * np.log10(np.concatenate([info["sensing_sinr"] / cfg.gamma_thr,
+                                             info["user_sinr"]]))  # fmt: skip
+        np.testing.assert_allclose(feat, np.clip(want, -20, 20), rtol=0, atol=2e-5)
+    # with clutter, the observation uses the mean RCS: the users' part is unchanged and every
+    # target's part is a fixed function of the geometry, not of the slot's draw
+    env = MAISACEnv(episode_slots=6, **readings)
+    env.reset(seed=3)
+    core = env.core
+    x = core.equal_power_sinr_db()
+    core.clutter_rcs = core.clutter_rcs * 7.0  # another draw of the slot's clutter
+    torch.testing.assert_close(core.equal_power_sinr_db(), x, rtol=0, atol=0)
+
+
+def test_observation_without_features_is_the_state_alone():
+    a = MAISACEnv(episode_slots=4)
+    b = MAISACEnv(episode_slots=4, observation_features="none")
+    oa, _ = a.reset(seed=1)
+    ob, _ = b.reset(seed=1)
+    np.testing.assert_array_equal(oa[: ob.size], ob)
+    assert oa.size == ob.size + a.config.k_targets + a.config.k_users
+    with pytest.raises(ValueError, match="observation_features"):
+        MAISACEnv(observation_features="sinrs")
+
+
+@pytest.mark.parametrize(
+    "readings",
+    [{}, {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}],
+)
+def test_reward_action_grad_is_the_gradient_of_the_reward_the_step_returns(readings):
+    """Central differences of the reward that `step` returns, each from a copy of the same
+    state, against info['reward_action_grad'] on the power-logit and beam entries; NaN on the
+    velocity and antenna entries; absent unless asked for."""
+    import copy
+
+    env = MAISACEnv(episode_slots=6, reward_gradient=True, **readings)
+    env.reset(seed=5)
+    for _ in range(2):
+        env.step(env.action_space.sample() * 0.5)
+    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
+    grad = copy.deepcopy(env).step(a)[4]["reward_action_grad"]
+    mask = env.core.layout.slot_only().numpy()
+    assert np.isnan(grad[~mask]).all() and np.isfinite(grad[mask]).all()
+    assert mask.sum() == env.core.layout.n_entities or readings  # default: the power logits
+    eps = 1e-6
+    for j in np.flatnonzero(mask)[:: max(1, mask.sum() // 12)]:
+        up, down = a.copy(), a.copy()
+        up[j] += eps
+        down[j] -= eps
+        r_up = copy.deepcopy(env).step(up)[1]
+        r_down = copy.deepcopy(env).step(down)[1]
+        assert grad[j] == pytest.approx((r_up - r_down) / (2 * eps), rel=1e-4, abs=1e-6)
+    plain = MAISACEnv(episode_slots=6, **readings)
+    plain.reset(seed=5)
+    assert "reward_action_grad" not in plain.step(a)[4]

@@ -408,7 +408,7 @@ def test_a_nan_after_a_checkpoint_names_it(tmp_path, monkeypatch):
         (["evaluate", "{run}", "--seed", "-1"], ["--seed"]),
         (["evaluate", "{run}", "--episodes", "0"], ["--episodes"]),
         (["evaluate", "{run}", "--episodes", "-2"], ["--episodes"]),
-        (["evaluate", "{run}", "--set", "n_antennas=8"], ["--set", "observations", "385"]),
+        (["evaluate", "{run}", "--set", "n_antennas=8"], ["--set", "observations", "397"]),
         (["evaluate", "{run}", "--set", "carrier_hz=1e-300"], ["--set", "carrier_hz"]),
         (["evaluate", "{file}"], ["not a maisac checkpoint"]),
         (["reproduce", "fig4", "--profile", "smoke", "--jobs", "0"], ["--jobs"]),

@@ -104,6 +104,13 @@ class OffPolicyAgent(Agent):
     generator: torch.Generator
     """The agent's own random stream (policy noise); the loop draws the replay batches with it."""
 
+    @property
+    def uses_reward_grads(self) -> bool:
+        """True: `update` wants the environment's gradients of the reward in the action in its
+        batches (`maisac.buffers.Batch.reward_grads`), and the loop asks the environment for
+        them (SAC with ``reward_grad_actor``)."""
+        return False
+
     @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, Tensor]:
         """One training iteration on ``batch``; returns the `metric_names` as detached scalars.

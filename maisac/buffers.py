@@ -19,13 +19,16 @@ __all__ = ["Batch", "ReplayBuffer", "RolloutBuffer", "Rollout"]
 
 # ----------------------------------------------------------------------------- off-policy
 class Batch(NamedTuple):
-    """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1)."""
+    """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1), and
+    where the buffer keeps them, the environment's gradients of r in a, [B, A] (NaN where the
+    environment gives none), else None."""
 
     obs: Tensor
     actions: Tensor
     rewards: Tensor
     next_obs: Tensor
     terminated: Tensor
+    reward_grads: Tensor | None = None
 
 
 class ReplayBuffer:
@@ -35,17 +38,25 @@ class ReplayBuffer:
     a single gather; ``obs``, ``actions``, ``rewards``, ``terminated``, ``next_obs`` are column
     views of the store (and of a sampled `Batch`). ``add`` takes one transition or a batch of
     them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
-    using the given ``torch.Generator``; ``state_dict`` holds only the filled rows.
+    using the given ``torch.Generator``; ``state_dict`` holds only the filled rows. With
+    ``reward_grads=True`` each row also keeps the environment's gradient of r in a, [A] (NaN
+    where it has none), for `maisac.sac.SACConfig.reward_grad_actor`.
     """
 
     def __init__(
-        self, obs_dim: int, act_dim: int, capacity: int, device: str | torch.device = "cpu"
+        self,
+        obs_dim: int,
+        act_dim: int,
+        capacity: int,
+        device: str | torch.device = "cpu",
+        reward_grads: bool = False,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity: must be >= 1 (got {capacity})")
         self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
         self.device = torch.device(device)
-        self.width = 2 * self.obs_dim + self.act_dim + 2
+        self.reward_grads = bool(reward_grads)
+        self.width = 2 * self.obs_dim + self.act_dim + 2 + (self.act_dim if reward_grads else 0)
         # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
         self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
         self.pos = 0
@@ -56,8 +67,16 @@ class ReplayBuffer:
 
     def _split(self, rows: Tensor) -> Batch:
         O, A = self.obs_dim, self.act_dim
-        obs, actions, rewards, terminated, next_obs = rows.split([O, A, 1, 1, O], dim=-1)
-        return Batch(obs, actions, rewards.squeeze(-1), next_obs, terminated.squeeze(-1))
+        G = A if self.reward_grads else 0
+        obs, actions, rewards, terminated, next_obs, grads = rows.split([O, A, 1, 1, O, G], dim=-1)
+        return Batch(
+            obs,
+            actions,
+            rewards.squeeze(-1),
+            next_obs,
+            terminated.squeeze(-1),
+            grads if self.reward_grads else None,
+        )
 
     @property
     def obs(self) -> Tensor:
@@ -79,8 +98,9 @@ class ReplayBuffer:
     def terminated(self) -> Tensor:
         return self._split(self.rows).terminated
 
-    def add(self, obs, action, reward, next_obs, terminated) -> None:
-        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them."""
+    def add(self, obs, action, reward, next_obs, terminated, reward_grad=None) -> None:
+        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them, and the
+        gradient of r in a (required exactly when the buffer keeps them)."""
 
         def column(x, width: int) -> Tensor:
             return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
@@ -94,6 +114,13 @@ class ReplayBuffer:
             column(terminated, 1),
             column(next_obs, self.obs_dim),
         ]
+        if (reward_grad is not None) != self.reward_grads:
+            raise ValueError(
+                "add: reward_grad must be given exactly when the buffer keeps reward gradients "
+                f"(reward_grads={self.reward_grads})"
+            )
+        if reward_grad is not None:
+            parts.append(column(reward_grad, self.act_dim))
         if any(p.shape[0] != n for p in parts):
             raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
         rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
@@ -103,11 +130,19 @@ class ReplayBuffer:
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
 
-    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
-        """B transitions drawn uniformly with replacement from the filled part."""
+    def sample(
+        self, batch_size: int, generator: torch.Generator | None = None, recent: int | None = None
+    ) -> Batch:
+        """B transitions drawn uniformly with replacement from the filled part, or from its
+        ``recent`` newest transitions (all of them if fewer are stored)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
+        if recent is not None and recent < 1:
+            raise ValueError(f"recent: must be >= 1 or None (got {recent})")
+        n = self.size if recent is None else min(recent, self.size)
+        idx = torch.randint(0, n, (batch_size,), generator=generator, device=self.device)
+        if recent is not None:  # count back from the newest row
+            idx = (self.pos - 1 - idx) % self.capacity
         return self._split(self.rows[idx])
 
     def state_dict(self) -> dict[str, Any]:
@@ -116,6 +151,7 @@ class ReplayBuffer:
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
             "capacity": self.capacity,
+            "reward_grads": self.reward_grads,
             "pos": self.pos,
             "size": self.size,
             "rows": self.rows[: self.size].clone(),
@@ -123,7 +159,8 @@ class ReplayBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
-        for key in ("obs_dim", "act_dim", "capacity"):
+        state = {"reward_grads": False, **state}  # checkpoints before the column had none
+        for key in ("obs_dim", "act_dim", "capacity", "reward_grads"):
             if state[key] != getattr(self, key):
                 raise ValueError(
                     f"replay buffer {key} mismatch: checkpoint {state[key]}, "

@@ -65,9 +65,9 @@ def run_demo(
     the difference.
     """
     from maisac.config import ScenarioConfig
-    from maisac.env import MAISACEnv
+    from maisac.env import ENV_ID, MAISACEnv
     from maisac.sac import SACConfig
-    from maisac.train import CHECKPOINT_NAME
+    from maisac.train import CHECKPOINT_NAME, task_hyperparameters
 
     if epochs < 1:
         raise ValueError(f"epochs: must be >= 1, got {epochs}")
@@ -79,6 +79,8 @@ def run_demo(
     except ValueError as exc:
         raise ValueError(f"--set: {exc}") from exc
     env = MAISACEnv(scenario)
+    # the task's learner settings, as `maisac train` uses them (gamma 0.9, the exact gradient)
+    cfg = SACConfig(**{**task_hyperparameters("sac", ENV_ID), "epochs": epochs})
     make_folder(out, "--out")
     with run_folder_lock(out):
         implied = not force and not resume and (out / CHECKPOINT_NAME).exists()
@@ -88,7 +90,7 @@ def run_demo(
                 file=sys.stderr,
             )
         return _demo(
-            out, env, scenario, SACConfig(epochs=epochs), seed, eval_episodes,
+            out, env, scenario, cfg, seed, eval_episodes,
             resume or implied, implied, force, progress, scenario_overrides or {},
         )  # fmt: skip
 

@@ -58,6 +58,7 @@ __all__ = [
     "critic_loss",
     "actor_loss",
     "alpha_loss",
+    "exact_slot_actor_loss",
     "tanh_log_abs_det_jacobian",
     "autocast",
 ]
@@ -117,6 +118,29 @@ class SACConfig(HyperparameterDict):
     """Lower clamp of the policy's log standard deviation (SAC reference code and SB3)."""
     log_std_max: float = 2.0
     """Upper clamp of the policy's log standard deviation (SAC reference code and SB3)."""
+    reward_grad_actor: bool = False
+    """The policy loss (24) also follows the environment's gradient of the slot's reward on the
+    entries whose effect ends with the slot (beyond the paper; model.md §10): there dQ/da =
+    dr/da exactly, and the environment computes it through the differentiable physics, stored
+    with each transition (`exact_slot_actor_loss`, combined by ``reward_grad_mode``). False (the
+    paper's (24)): the critics' gradient alone. maisac/MAISAC-v0 sets True
+    (`maisac.train.TASK_HYPERPARAMETERS`); it needs an environment that reports
+    ``info['reward_action_grad']``."""
+    reward_grad_mode: str = "add"
+    """How ``reward_grad_actor`` combines the two gradients on the entries with a known one: 'add'
+    (the default: the critics' gradient plus the environment's) or 'replace' (the environment's
+    alone). The reward's sensing term jumps by f_1 where a target crosses Gamma_thr, a step that
+    no gradient sees but the critics learn from the returns: 'replace' lost 3-6 points of
+    sensing that 'add' keeps (model.md §10)."""
+    reward_grad_weight: float = 1.0
+    """With ``reward_grad_actor``: the environment's gradient enters the policy loss times this
+    (1: dr/da itself, the derivative of Q on those entries). maisac/MAISAC-v0 sets 3: with 'add'
+    at 1 the critics' gradient, whose power part is noise, still dominated and the sum rate stayed
+    at the heuristic's (model.md §10)."""
+    reward_grad_recent: int | None = None
+    """With ``reward_grad_actor``: the policy step draws its own batch from the newest this many
+    transitions (the critics' batch stays uniform over the buffer), so that the stored
+    gradients were taken near the current policy's actions. None: the critics' batch."""
     fused_critics: bool = True
     """Evaluate Q_theta1 and Q_theta2 as one batched matmul per layer (`EnsembleMLP`) instead of
     two separate networks. Same maths and same initial weights; faster on CPU (bench_sac.py)."""
@@ -133,6 +157,17 @@ class SACConfig(HyperparameterDict):
         need(self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
         need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
+        need(self.reward_grad_weight > 0, "reward_grad_weight", "must be > 0")
+        need(
+            self.reward_grad_recent is None or self.reward_grad_recent >= 1,
+            "reward_grad_recent",
+            "must be >= 1 or None",
+        )
+        need(
+            self.reward_grad_mode in ("add", "replace"),
+            "reward_grad_mode",
+            "must be 'add' or 'replace'",
+        )
 
 
 # ----------------------------------------------------------------------------- networks
@@ -270,6 +305,38 @@ def actor_loss(log_pi: Tensor, qf1_pi: Tensor, qf2_pi: Tensor, alpha: Tensor | f
     return (alpha * log_pi - min_qf_pi).mean()
 
 
+def exact_slot_actor_loss(
+    critic: nn.Module,
+    obs: Tensor,
+    pi: Tensor,
+    log_pi: Tensor,
+    grads: Tensor,
+    alpha: Tensor | float,
+    add: bool = False,
+    weight: float = 1.0,
+) -> Tensor:
+    """Policy loss (24) with the environment's gradient on the slot-only entries (beyond the
+    paper; model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - g . a_g], a ~ pi.
+
+    g is the stored gradient of the slot's reward in the action, a_g is a with the entries where
+    g is unknown (NaN) zeroed. On the known entries Q(s, a) = r(s, a) + gamma E[V(s')] with s'
+    independent of a_j, so dQ/da_j = dr/da_j = g_j. ``add=False`` ('replace'): a~ is a with the
+    known entries detached, so there the policy follows g alone, the true value of the
+    derivative the critics estimate. ``add=True`` ('add', the default of
+    `SACConfig.reward_grad_mode`): a~ = a, so it follows the critics' gradient plus g; the
+    critics keep what no gradient shows (the step of reward (20) where a target crosses
+    Gamma_thr). Either way a first-order step along the reward, like a pathwise gradient, with g
+    taken at the stored action.
+
+    Inputs: obs [B, O]; pi, log_pi [B, A], [B] (`Actor.sample`); grads [B, A], NaN where unknown.
+    Returns a scalar.
+    """
+    known = torch.isfinite(grads)
+    q = critic(obs, pi if add else torch.where(known, pi.detach(), pi)).float()
+    slot = weight * (torch.where(known, grads, torch.zeros_like(grads)) * pi).sum(-1)
+    return (alpha * log_pi - torch.min(q[0], q[1]) - slot).mean()
+
+
 def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tensor:
     """Entropy-coefficient loss, eq. (25): L(alpha) = E[-alpha log pi(a|s) - alpha H_target].
 
@@ -335,6 +402,10 @@ class SAC(OffPolicyAgent):
         self.alpha_optimizer = fused_adam([self.log_alpha], alpha_lr, self.device)
 
     @property
+    def uses_reward_grads(self) -> bool:
+        return self.cfg.reward_grad_actor
+
+    @property
     def alpha(self) -> float:
         """The entropy coefficient lambda_e = exp(log alpha)."""
         return float(self.log_alpha.detach().exp())
@@ -351,7 +422,13 @@ class SAC(OffPolicyAgent):
         action, _ = self.actor.sample(obs, self.generator)
         return action
 
-    def update(self, data: Batch) -> dict[str, Tensor]:
+    @property
+    def actor_batch_recent(self) -> int | None:
+        """The loop draws a second batch, of the newest this many transitions, for the policy
+        step (`update`'s ``actor_data``); None: one batch for both."""
+        return self.cfg.reward_grad_recent if self.cfg.reward_grad_actor else None
+
+    def update(self, data: Batch, actor_data: Batch | None = None) -> dict[str, Tensor]:
         """One training iteration of Algorithm 2: critics (22)-(23), policy (24), alpha (25),
         targets (Polyak). Raises `NonFiniteError` before applying a non-finite loss.
 
@@ -374,6 +451,8 @@ class SAC(OffPolicyAgent):
             alpha,
             cfg.gamma,
         )
+        if cfg.reward_grad_actor and data.reward_grads is None:
+            raise ValueError("reward_grad_actor needs batches with reward_grads")
         with autocast(self.device, amp):
             qf = self.critic(data.obs, data.actions).float()
         qf_loss = critic_loss(qf[0], qf[1], y)
@@ -386,9 +465,22 @@ class SAC(OffPolicyAgent):
         # frozen for this backward: (24) trains vartheta only
         with frozen(self.critic):
             with autocast(self.device, amp):
-                pi, log_pi = self.actor.sample(data.obs, self.generator)
-                qf_pi = self.critic(data.obs, pi).float()
-            pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
+                pdata = data if actor_data is None else actor_data
+                pi, log_pi = self.actor.sample(pdata.obs, self.generator)
+                if cfg.reward_grad_actor:  # beyond the paper (model.md §10)
+                    pi_loss = exact_slot_actor_loss(
+                        self.critic,
+                        pdata.obs,
+                        pi,
+                        log_pi,
+                        pdata.reward_grads,
+                        alpha,
+                        add=cfg.reward_grad_mode == "add",
+                        weight=cfg.reward_grad_weight,
+                    )
+                else:
+                    qf_pi = self.critic(pdata.obs, pi).float()
+                    pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
         check_finite("actor_loss", pi_loss)
         self.actor_optimizer.zero_grad(set_to_none=True)
         pi_loss.backward()

@@ -122,13 +122,16 @@ ALGORITHMS: dict[str, tuple[type, type]] = {
 """Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
 
 TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    ENV_ID: {"gamma": 0.9},
+    ENV_ID: {"gamma": 0.9, "reward_grad_actor": True, "reward_grad_weight": 3.0},
 }
 """Defaults a task sets for every learner whose config has the field, under a profile's and the
 user's own settings (`maisac train`, `maisac reproduce`). maisac: a discount of 0.9 instead of
 the usual 0.99, because the power split and the antenna positions decide only the slot's own
 reward: with 0.99 the critic's Q is about 100 rewards and the part those actions move is about
-1 % of it, with 0.9 about 10 % (model.md §10, the README's measurements)."""
+1 % of it, with 0.9 about 10 % (model.md §10, the README's measurements); and SAC's policy loss
+follows the environment's exact gradient of the slot's reward on the power logits, added to the
+critics' with weight 3 (`maisac.sac.SACConfig.reward_grad_actor`; model.md §10: the critics'
+gradient there was at chance level)."""
 
 
 def task_hyperparameters(
@@ -226,11 +229,28 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
         from maisac.env import MAISACEnv
 
         scenario = env_spec.get("scenario")
+        if scenario is not None and "observation_features" not in scenario:
+            # saved before the field existed (every saved scenario holds every field): its
+            # observation was the state (18) alone
+            scenario = {**scenario, "observation_features": "none"}
         return MAISACEnv(ScenarioConfig.from_dict(scenario) if scenario is not None else None)
     try:
         return gym.make(env_id, **env_spec.get("kwargs", {}))
     except gym.error.Error as exc:
         raise ValueError(f"environment {env_id!r} cannot be made: {exc}") from exc
+
+
+def enable_reward_gradient(env: gym.Env) -> None:
+    """Ask ``env`` to report ``info['reward_action_grad']`` (`maisac.env.MAISACEnv`'s
+    ``reward_gradient``), for a learner with ``reward_grad_actor``; an environment that
+    cannot is an error naming the setting."""
+    inner = env.unwrapped
+    if not hasattr(inner, "reward_gradient"):
+        raise ValueError(
+            f"reward_grad_actor: {type(inner).__name__} cannot report the gradient of its "
+            "reward in the action (only maisac's environment can); set reward_grad_actor=false"
+        )
+    inner.reward_gradient = True
 
 
 def check_spaces(env: gym.Env) -> None:
@@ -341,7 +361,15 @@ def collect_epoch(
         if not np.all(np.isfinite(next_obs)):
             raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
         if buffer is not None:
-            buffer.add(obs, action, reward, next_obs, float(terminated))
+            grad = None
+            if buffer.reward_grads:
+                if "reward_action_grad" not in info:
+                    raise ValueError(
+                        "reward_grad_actor: the environment reports no "
+                        "info['reward_action_grad'] (maisac.env.MAISACEnv does)"
+                    )
+                grad = info["reward_action_grad"]
+            buffer.add(obs, action, reward, next_obs, float(terminated), grad)
         stats.steps += 1
         stats.reward_sum += reward
         stats.add_info(info)
@@ -384,9 +412,14 @@ def run_updates(
     iteration (1-based).
     """
     sums: dict[str, torch.Tensor] = {}
+    recent = getattr(agent, "actor_batch_recent", None)  # SAC's reward_grad_recent
     for k in range(n_updates):
         try:
-            out = agent.update(buffer.sample(batch_size, agent.generator))
+            batch = buffer.sample(batch_size, agent.generator)
+            if recent is None:
+                out = agent.update(batch)
+            else:
+                out = agent.update(batch, buffer.sample(batch_size, agent.generator, recent))
         except NonFiniteError as exc:
             exc.update = k + 1
             raise
@@ -508,7 +541,12 @@ class _Run:
         if on_policy:
             self.buffer = RolloutBuffer(obs_dim, act_dim, steps, device=run.device)
         else:
-            self.buffer = ReplayBuffer(obs_dim, act_dim, cfg.buffer_size, device=run.device)
+            grads = self.agent.uses_reward_grads
+            if grads:
+                enable_reward_gradient(env)
+            self.buffer = ReplayBuffer(
+                obs_dim, act_dim, cfg.buffer_size, device=run.device, reward_grads=grads
+            )
         self.loop_generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
         )

@@ -102,7 +102,8 @@ def test_replay_buffer_ring_sample_and_round_trip():
     assert batch.obs.shape == (7, 2) and batch.actions.shape == (7, 1)
     assert batch.rewards.shape == (7,) and batch.terminated.shape == (7,)
     again = buf.sample(7, torch.Generator().manual_seed(0))
-    assert all(torch.equal(x, y) for x, y in zip(batch, again, strict=True))
+    assert batch.reward_grads is None  # a buffer without the column
+    assert all(torch.equal(x, y) for x, y in zip(batch[:5], again[:5], strict=True))
 
     clone = ReplayBuffer(2, 1, capacity=5)
     clone.load_state_dict(buf.state_dict())
@@ -132,3 +133,45 @@ def test_rollout_buffer_hands_out_the_epoch_in_time_order():
     assert rollout.episode_ends == [1] and rollout.reward_sum == 3.0
     buf.clear()
     assert len(buf) == 0 and buf.contents().rewards.shape == (0,)
+
+
+def test_replay_buffer_keeps_reward_gradients_when_asked():
+    buf = ReplayBuffer(2, 3, 8, reward_grads=True)
+    g = np.array([np.nan, 1.0, -2.0], dtype=np.float32)
+    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
+    batch = buf.sample(4, torch.Generator().manual_seed(0))
+    np.testing.assert_array_equal(batch.reward_grads.numpy(), np.tile(g, (4, 1)))
+    assert batch.rewards.shape == (4,) and batch.next_obs.shape == (4, 2)
+    with pytest.raises(ValueError, match="reward_grad"):
+        buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
+    plain = ReplayBuffer(2, 3, 8)
+    assert plain.reward_grads is False
+    with pytest.raises(ValueError, match="reward_grad"):
+        plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
+    plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
+    assert plain.sample(2).reward_grads is None
+    # a checkpoint of one kind does not load into the other; one without the key is plain
+    with pytest.raises(ValueError, match="reward_grads"):
+        plain.load_state_dict(buf.state_dict())
+    old = plain.state_dict()
+    del old["reward_grads"]
+    ReplayBuffer(2, 3, 8).load_state_dict(old)
+    again = ReplayBuffer(2, 3, 8, reward_grads=True)
+    again.load_state_dict(buf.state_dict())
+    torch.testing.assert_close(again.rows[:1], buf.rows[:1], equal_nan=True)
+
+
+def test_replay_buffer_samples_the_newest_transitions_when_asked():
+    buf = ReplayBuffer(1, 1, 6)
+    for i in range(9):  # the ring wraps: it holds 3..8, the newest at row 2
+        buf.add([i], [0.0], float(i), [i], 0.0)
+    g = torch.Generator().manual_seed(0)
+    assert set(buf.sample(200, g, recent=2).rewards.tolist()) == {7.0, 8.0}
+    assert set(buf.sample(400, g, recent=100).rewards.tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0, 8.0}
+    assert set(buf.sample(400, g).rewards.tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0, 8.0}
+    with pytest.raises(ValueError, match="recent"):
+        buf.sample(4, g, recent=0)
+    small = ReplayBuffer(1, 1, 10)
+    for i in range(4):
+        small.add([i], [0.0], float(i), [i], 0.0)
+    assert set(small.sample(200, g, recent=3).rewards.tolist()) == {1.0, 2.0, 3.0}

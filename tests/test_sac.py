@@ -22,6 +22,7 @@ from maisac.sac import (
     actor_loss,
     alpha_loss,
     critic_loss,
+    exact_slot_actor_loss,
     soft_q_target,
     tanh_log_abs_det_jacobian,
 )
@@ -320,6 +321,7 @@ def test_config_defaults_are_the_papers():
         ("amp_bf16", 1),
         ("log_std_min", 3.0),
         ("alpha_lr", 0.0),
+        ("reward_grad_mode", "both"),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):
@@ -333,3 +335,68 @@ def test_config_from_dict_names_unknown_keys_and_accepts_json_types():
     cfg = SACConfig.from_dict({"hidden": [64, 64], "batch_size": 64.0, "lr": 1})
     assert cfg.hidden == (64, 64) and cfg.batch_size == 64 and cfg.lr == 1.0
     assert SACConfig(hidden=64).hidden == (64,) and SACConfig(steps_per_epoch=None).epochs == 1200
+
+
+def test_exact_slot_actor_loss_uses_the_given_gradient_on_known_entries():
+    """Linear critics Q_i = w_i . a: the loss's gradient in a is -w_min (the smaller critic's)
+    on the entries without a known gradient and -g on the others, plus alpha d log pi; its value
+    is (24)'s minus g . a on the known entries."""
+
+    class Linear(torch.nn.Module):
+        def __init__(self, w):
+            super().__init__()
+            self.w = w
+
+        def forward(self, obs, a):
+            return torch.stack([a @ self.w[0], a @ self.w[1]])
+
+    w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
+    critic = Linear(w)
+    obs = torch.zeros(2, 1)
+    pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
+    log_pi = torch.tensor([0.5, -0.5], requires_grad=True)
+    g = torch.tensor([[float("nan"), 4.0, -2.0]]).expand(2, 3)
+    loss = exact_slot_actor_loss(critic, obs, pi, log_pi, g, 0.1)
+    q = torch.stack([pi @ w[0], pi @ w[1]]).detach()
+    slot = (pi[:, 1:] * g[:, 1:]).sum(-1).detach()
+    want = (0.1 * log_pi.detach() - torch.min(q[0], q[1]) - slot).mean()
+    assert loss.item() == pytest.approx(want.item())
+    dpi, dlog = torch.autograd.grad(loss, (pi, log_pi))
+    which = torch.where(pi.detach() @ w[0] <= pi.detach() @ w[1], 0, 1)  # the smaller critic
+    want_dpi = (
+        torch.stack([torch.cat([-w[which[b], :1], -g[b, 1:]]) for b in range(2)]) / 2
+    )  # the mean over the batch
+    torch.testing.assert_close(dpi, want_dpi)
+    torch.testing.assert_close(dlog, torch.tensor([0.05, 0.05]))
+    # 'add': the critics' gradient stays on the known entries and the given one is added
+    added = exact_slot_actor_loss(critic, obs, pi, log_pi, g, 0.1, add=True)
+    assert added.item() == pytest.approx(want.item())
+    (dpi_add,) = torch.autograd.grad(added, pi)
+    want_add = torch.stack([-w[which[b]] - torch.nan_to_num(g[b]) for b in range(2)]) / 2
+    torch.testing.assert_close(dpi_add, want_add)
+    # with no entry known it is (24)
+    none = torch.full((2, 3), float("nan"))
+    plain = actor_loss(log_pi, q[0], q[1], 0.1)
+    assert exact_slot_actor_loss(critic, obs, pi, log_pi, none, 0.1).item() == pytest.approx(
+        plain.item()
+    )
+
+
+def test_reward_grad_recent_gives_the_policy_step_its_own_batch():
+    """The loop hands the policy step a second batch when reward_grad_recent is set; the policy
+    loss is then computed on that batch, not the critics'."""
+    cfg = SACConfig(hidden=(8,), batch_size=4, reward_grad_actor=True, reward_grad_recent=50)
+    agent = SAC(3, 2, cfg, seed=0)
+    assert agent.actor_batch_recent == 50
+    assert SAC(3, 2, SACConfig(hidden=(8,), reward_grad_recent=50)).actor_batch_recent is None
+    grads = torch.full((4, 2), float("nan"))
+    grads[:, 1] = 1.0
+    data = tiny_batch()._replace(reward_grads=grads)
+    other = tiny_batch(seed=7)._replace(reward_grads=grads * 5)
+    a, b = copy.deepcopy(agent), copy.deepcopy(agent)
+    out_same = a.update(data, data)
+    out_other = b.update(data, other)
+    assert out_same["critic_loss"] == out_other["critic_loss"]  # the critics' batch is data
+    assert out_same["actor_loss"] != out_other["actor_loss"]
+    c = copy.deepcopy(agent)
+    assert c.update(data)["actor_loss"] == out_same["actor_loss"]  # None: the critics' batch

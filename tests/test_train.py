@@ -450,3 +450,29 @@ def test_batched_evaluation_plays_the_same_episodes_as_one_by_one():
     pol = agent_policy(agent, env.action_space)
     a, b = evaluate(env, pol, 3, 500, batched=False), evaluate(env, pol, 3, 500)
     np.testing.assert_allclose(b["returns"], a["returns"], rtol=1e-4)
+
+
+def test_reward_grad_actor_stores_the_environments_gradients_and_trains(tmp_path):
+    """With reward_grad_actor the loop switches the maisac environment's gradient on and keeps
+    it in the buffer (finite on the power logits, NaN on the velocity); an environment that has
+    none is refused naming the setting; the task default turns it on for SAC only."""
+    from maisac.env import MAISACEnv
+    from maisac.train import TASK_HYPERPARAMETERS, task_hyperparameters
+
+    env = MAISACEnv(episode_slots=8)
+    cfg = SACConfig(**{**SMALL, "epochs": 3, "reward_grad_actor": True})
+    res = train(env, cfg, RunConfig(seed=0, out_dir=str(tmp_path)))
+    assert env.reward_gradient and res.metrics[-1]["updates"] > 0
+    assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss"))
+    buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
+    assert buf["reward_grads"]
+    O, A = buf["obs_dim"], buf["act_dim"]
+    grads = buf["rows"][:, 2 * O + A + 2 :]
+    slot_only = env.core.layout.slot_only()
+    assert torch.isfinite(grads[:, slot_only]).all() and torch.isnan(grads[:, ~slot_only]).all()
+    with pytest.raises(ValueError, match="reward_grad_actor"):
+        train(pendulum(), SACConfig(**{**SMALL, "reward_grad_actor": True}), RunConfig(seed=0))
+    assert TASK_HYPERPARAMETERS["maisac/MAISAC-v0"]["reward_grad_actor"] is True
+    task = task_hyperparameters("sac", "maisac/MAISAC-v0")
+    assert task["reward_grad_actor"] is True and task["reward_grad_weight"] == 3.0
+    assert "reward_grad_actor" not in task_hyperparameters("ddpg", "maisac/MAISAC-v0")

@@ -1,6 +1,6 @@
-"""Time to quality: the evaluation return of training runs against wall time, with the heuristic
-and the random policy as horizontal lines, and the time at which the seeds' mean first passes the
-heuristic.
+"""Time to quality: the evaluation return, sum rate and sensing of training runs against wall
+time, with the heuristic and the random policy as horizontal lines, and the time at which the
+seeds' mean first passes the heuristic on each.
 
 Reads the periodic evaluations (the eval_* columns that ``maisac train --eval-every N`` writes)
 of several run folders of one configuration (typically seeds 0, 1, 2), evaluates the heuristic
@@ -29,9 +29,16 @@ import numpy as np  # noqa: E402
 
 from maisac.train import evaluate, make_env  # noqa: E402
 
+METRICS = (
+    # (metrics.csv column, evaluate() key, axis label, scale)
+    ("eval_return", "mean_return", "return", 1.0),
+    ("eval_sum_rate_mbps", "mean_sum_rate_mbps", "sum rate (Mbit/s)", 1.0),
+    ("eval_sensing_ok_frac", "sensing_ok_frac", "target-slots meeting Gamma_thr (%)", 100.0),
+)
+
 
 def read_curve(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(epochs, wall time s, eval return) of the evaluated epochs of one run folder."""
+    """(epochs, wall time s, [3, n] eval return, sum rate, sensing) of one run's evaluations."""
     path = run / "metrics.csv"
     if not path.is_file():
         raise SystemExit(f"{run}: no metrics.csv (is it a run folder?)")
@@ -41,8 +48,8 @@ def read_curve(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise SystemExit(f"{path}: no eval_return values (train with --eval-every N)")
     epochs = np.array([int(r["epoch"]) for r in rows])
     wall = np.array([float(r["wall_time_s"]) for r in rows])
-    ret = np.array([float(r["eval_return"]) for r in rows])
-    return epochs, wall, ret
+    values = np.array([[float(r[col]) * sc for r in rows] for col, _, _, sc in METRICS])
+    return epochs, wall, values
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,55 +76,66 @@ def main(argv: list[str] | None = None) -> int:
     if any(not np.array_equal(c[0][:common], epochs) for c in curves):
         raise SystemExit("the runs were evaluated at different epochs")
     wall = np.mean([c[1][:common] for c in curves], axis=0)
-    rets = np.stack([c[2][:common] for c in curves])
-    mean = rets.mean(0)
+    values = np.stack([c[2][:, :common] for c in curves])  # [runs, 3, n]
 
     env = make_env(runs[0]["env"])
     heur = evaluate(env, lambda obs, e: e.unwrapped.heuristic_action(), n_ep, seed)
     env.action_space.seed(seed)
     rand = evaluate(env, lambda obs, e: e.action_space.sample(), n_ep, seed)
-    above = np.flatnonzero(mean > heur["mean_return"])
-    cross = (
-        None
-        if above.size == 0
-        else {"epoch": int(epochs[above[0]]), "wall_s": float(wall[above[0]])}
-    )
 
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    ax.fill_between(wall / 60, rets.min(0), rets.max(0), alpha=0.25, label="min-max over runs")
-    ax.plot(wall / 60, mean, marker="o", ms=3, label=f"mean of {len(curves)} runs")
-    ax.axhline(heur["mean_return"], color="k", ls="--", lw=1, label="heuristic (same reading)")
-    ax.axhline(rand["mean_return"], color="gray", ls=":", lw=1, label="random")
-    if cross is not None:
-        ax.axvline(cross["wall_s"] / 60, color="C3", lw=0.8)
-        ax.annotate(
-            f"passes the heuristic\nat {cross['wall_s'] / 60:.1f} min (epoch {cross['epoch']})",
-            (cross["wall_s"] / 60, heur["mean_return"]),
-            xytext=(8, -34),
-            textcoords="offset points",
-            fontsize=8,
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 3.8))
+    crossings = {}
+    for m, (ax, (col, key, label, sc)) in enumerate(zip(axes, METRICS, strict=True)):
+        vals = values[:, m]
+        mean = vals.mean(0)
+        h, r = heur[key] * sc, rand[key] * sc
+        above = np.flatnonzero(mean > h)
+        cross = (
+            None
+            if above.size == 0
+            else {"epoch": int(epochs[above[0]]), "wall_s": float(wall[above[0]])}
         )
-    ax.set_xlabel("training wall time (min, mean over runs)")
-    ax.set_ylabel(f"evaluation return ({n_ep} episodes)")
-    ax.set_title(args.title or "time to quality", fontsize=9)
-    ax.legend(fontsize=7, loc="lower right")
-    ax.grid(alpha=0.3)
+        crossings[col] = cross
+        ax.fill_between(wall / 60, vals.min(0), vals.max(0), alpha=0.25, label="min-max over runs")
+        ax.plot(wall / 60, mean, marker="o", ms=3, label=f"mean of {len(curves)} runs")
+        ax.axhline(h, color="k", ls="--", lw=1, label="heuristic (same reading)")
+        ax.axhline(r, color="gray", ls=":", lw=1, label="random")
+        if cross is not None:
+            ax.axvline(cross["wall_s"] / 60, color="C3", lw=0.8)
+            ax.annotate(
+                f"passes the heuristic\nat {cross['wall_s'] / 60:.1f} min (epoch {cross['epoch']})",
+                (cross["wall_s"] / 60, h),
+                xytext=(8, -34),
+                textcoords="offset points",
+                fontsize=8,
+            )
+        ax.set_xlabel("training wall time (min, mean over runs)")
+        ax.set_ylabel(f"evaluation {label} ({n_ep} episodes)", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(args.title or "time to quality", fontsize=9)
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.out, dpi=120)
+    fig.savefig(args.out, dpi=110)
     summary = {
         "runs": [str(r) for r in args.runs],
         "epochs": epochs.tolist(),
         "wall_time_s_mean": wall.tolist(),
-        "eval_return": rets.tolist(),
+        "eval_return": values[:, 0].tolist(),
+        "eval_sum_rate_mbps": values[:, 1].tolist(),
+        "eval_sensing_ok_pct": values[:, 2].tolist(),
         "heuristic_return": heur["mean_return"],
         "random_return": rand["mean_return"],
-        "first_above_heuristic": cross,
+        "heuristic_sum_rate_mbps": heur["mean_sum_rate_mbps"],
+        "heuristic_sensing_ok_frac": heur["sensing_ok_frac"],
+        "first_above_heuristic": crossings["eval_return"],
+        "first_above_heuristic_by_metric": crossings,
     }
     args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     print(
         json.dumps(
-            {k: summary[k] for k in ("heuristic_return", "random_return", "first_above_heuristic")}
+            {k: summary[k] for k in ("heuristic_return", "random_return")}
+            | {"first_above_heuristic": crossings}
         )
     )
     return 0

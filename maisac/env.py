@@ -622,12 +622,24 @@ class ScenarioCore:
         gradient of what they decide. On the slot-only entries it is also the gradient of the
         action-value Q(s, a) (the next state does not depend on them): what the policy step of
         `maisac.sac.SACConfig.reward_grad_actor` follows (model.md §10)."""
-        a = action.detach().to(self.dtype).requires_grad_(True)
-        with torch.enable_grad():
-            _, ant, beams, logits = self.layout.split(a)
-            se, sense_pen = self.slot_objective(self.evaluate(self.ma_or_fixed(ant), beams, logits))
-            (grad,) = torch.autograd.grad((se - sense_pen).sum(), a)
-        return torch.where(self.layout.slot_only(), grad, torch.full_like(grad, torch.nan))
+        return self._slot(action, with_grad=True)[-1]
+
+    def _slot(self, action: Tensor, with_grad: bool):
+        """The slot's outcome for ``action``: (velocity, antenna positions r, `evaluate`'s
+        output, se, sensing penalty, `reward_action_grad` or None), all detached; one forward
+        pass, and one backward when ``with_grad``."""
+        a = action.detach().to(self.dtype).requires_grad_(with_grad)
+        with torch.set_grad_enabled(with_grad):
+            vel, ant, beams, logits = self.layout.split(a)
+            r = self.ma_or_fixed(ant)
+            out = self.evaluate(r, beams, logits)
+            se, sense_pen = self.slot_objective(out)
+            grad = None
+            if with_grad:
+                (g,) = torch.autograd.grad((se - sense_pen).sum(), a)
+                grad = torch.where(self.layout.slot_only(), g, torch.full_like(g, torch.nan))
+        out = {k: v.detach() for k, v in out.items()}
+        return vel.detach(), r.detach(), out, se.detach(), sense_pen.detach(), grad
 
     def step(self, action: Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply one action [B, size] (already validated and clipped): reward of this slot, then
@@ -636,13 +648,8 @@ class ScenarioCore:
         if not self._ready:
             raise RuntimeError("reset() must be called before step()")
         cfg = self.cfg
-        grad = self.reward_action_grad(action) if self.reward_gradient else None
-        vel, ant, beams, logits = self.layout.split(action.to(self.dtype))
-        r = self.ma_or_fixed(ant)
-        out = self.evaluate(r, beams, logits)
+        vel, r, out, se, sense_pen, grad = self._slot(action, with_grad=self.reward_gradient)
         self.r = r
-
-        se, sense_pen = self.slot_objective(out)
         Gamma = out["sensing_sinr"]
         ok = Gamma >= cfg.gamma_thr
 

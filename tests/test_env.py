@@ -810,6 +810,10 @@ def test_reward_action_grad_is_the_gradient_of_the_reward_the_step_returns(readi
         r_up = copy.deepcopy(env).step(up)[1]
         r_down = copy.deepcopy(env).step(down)[1]
         assert grad[j] == pytest.approx((r_up - r_down) / (2 * eps), rel=1e-4, abs=1e-6)
-    plain = MAISACEnv(episode_slots=6, **readings)
-    plain.reset(seed=5)
-    assert "reward_action_grad" not in plain.step(a)[4]
+    plain = copy.deepcopy(env)  # the same state; the gradient changes nothing of the episode
+    plain.reward_gradient = False
+    obs_p, r_p, _, _, info_p = plain.step(a)
+    obs_g, r_g, _, _, info_g = copy.deepcopy(env).step(a)
+    assert "reward_action_grad" not in info_p and "reward_action_grad" in info_g
+    assert r_p == r_g
+    np.testing.assert_array_equal(obs_p, obs_g)

@@ -37,8 +37,7 @@ def main() -> None:
     spec = state["meta"]["env"]
     if spec.get("id") != "maisac/MAISAC-v0" or not hasattr(agent, "critic"):
         raise SystemExit(f"{args.run}: needs a SAC run on maisac/MAISAC-v0")
-    scenario = {"observation_features": "none", **spec["scenario"]}  # runs saved before it
-    cfg = ScenarioConfig.from_dict(scenario)
+    cfg = ScenarioConfig.from_saved(spec["scenario"])
     if cfg.power_action != "entity":
         raise SystemExit("needs power_action='entity' (one logit per entity)")
     core = ScenarioCore(cfg, args.episodes)

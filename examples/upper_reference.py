@@ -54,7 +54,7 @@ def main() -> None:
         agent, state, _ = load_agent(args.run)
         spec = state["meta"]["env"]
         env = make_env(spec)
-        config = ScenarioConfig.from_dict(spec["scenario"])
+        config = ScenarioConfig.from_saved(spec["scenario"])
         act = agent_policy(agent, env.action_space)
         policy, name = (lambda obs: act(obs, env)), state["meta"]["algorithm"]
     settings = OptimiserSettings(

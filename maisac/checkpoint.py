@@ -121,7 +121,8 @@ def with_defaults(
     meta: dict[str, Any], algorithms: Mapping[str, tuple[type, type]]
 ) -> dict[str, Any]:
     """A checkpoint's settings with every field the code knows now: a field added to
-    `ScenarioConfig` or a learner's config after the checkpoint was written takes its default,
+    `ScenarioConfig` or a learner's config after the checkpoint was written takes its default
+    (a scenario field whose default changed what a run does: its old value, `from_saved`),
     so an older checkpoint of the same configuration still resumes. ``algorithms``: the learners'
     name -> (config class, agent class) table, `maisac.train.ALGORITHMS`."""
     meta = dict(meta)
@@ -136,7 +137,7 @@ def with_defaults(
         from maisac.config import ScenarioConfig
 
         try:
-            scenario = ScenarioConfig.from_dict(env["scenario"]).to_dict()
+            scenario = ScenarioConfig.from_saved(env["scenario"]).to_dict()
             meta["env"] = {**env, "scenario": scenario}
         except (ValueError, TypeError):
             pass

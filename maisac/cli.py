@@ -128,7 +128,7 @@ def build_scenario(
 
     config = _scenario_file(args.scenario) if args.scenario else None
     if config is None and saved is not None:
-        config = ScenarioConfig.from_dict(saved)
+        config = ScenarioConfig.from_saved(saved)
     if config is None:
         config = ScenarioConfig().replace(**profile_scenario)
     if args.scheme is not None:
@@ -235,7 +235,7 @@ def _train_command(args: argparse.Namespace) -> int:
             from maisac.config import ScenarioConfig
 
             try:
-                ScenarioConfig.from_dict(saved_scenario)
+                ScenarioConfig.from_saved(saved_scenario)
             except ValueError as exc:
                 where = Path(args.out) / "run.json"
                 raise RunFolderError(f"{where} is damaged: env.scenario: {exc}") from exc

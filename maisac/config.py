@@ -50,6 +50,12 @@ OBSERVATION_FEATURES = ("sinr", "none")
 """What the observation adds to the state (18) (`ScenarioConfig.observation_features`)."""
 
 
+SAVED_BEFORE: dict[str, Any] = {"observation_features": "none"}
+"""What a run saved before a field existed did, for the fields whose default differs from it
+(`ScenarioConfig.from_saved`): runs before ``observation_features`` observed the state (18)
+alone."""
+
+
 def db_to_lin(x_db):
     """Decibels to a linear power ratio, 10^(x/10). Works on floats, numpy arrays and tensors."""
     return 10.0 ** (x_db / 10.0)
@@ -584,6 +590,15 @@ class ScenarioConfig:
             raise ValueError(f"config: expected a dict, got {type(data).__name__}")
         check_known_fields(cls, data)
         return cls(**data)
+
+    @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> ScenarioConfig:
+        """`from_dict` for a scenario that a run saved (run.json, a checkpoint): a run saves every
+        field, so a missing one was added later, and takes its value of before the field where
+        it changed what a run does (`SAVED_BEFORE`); any other takes its default."""
+        if not isinstance(data, dict):
+            raise ValueError(f"config: expected a dict, got {type(data).__name__}")
+        return cls.from_dict({**SAVED_BEFORE, **data})
 
     def to_json(self, path: str | os.PathLike | None = None) -> str:
         """Serialise to JSON text, also written to `path` when given."""

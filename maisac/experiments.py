@@ -357,10 +357,10 @@ def _stale(run_dir: Path, spec: RunSpec, profile_name: str, profile: Profile) ->
             rec = json.loads(path.read_text(encoding="utf-8"))
             hp = rec.get("hyperparameters")
             if name == "eval.json":
-                scenario = ScenarioConfig.from_dict(rec["scenario"]).to_dict()
+                scenario = ScenarioConfig.from_saved(rec["scenario"]).to_dict()
                 epochs = rec["epochs"]
             else:
-                scenario = ScenarioConfig.from_dict(rec["env"]["scenario"]).to_dict()
+                scenario = ScenarioConfig.from_saved(rec["env"]["scenario"]).to_dict()
                 epochs = hp["epochs"]
         except (OSError, ValueError, KeyError, TypeError) as exc:
             return f"{path} is damaged ({exc}); move the folder away to redo the run"

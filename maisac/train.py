@@ -229,11 +229,7 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
         from maisac.env import MAISACEnv
 
         scenario = env_spec.get("scenario")
-        if scenario is not None and "observation_features" not in scenario:
-            # saved before the field existed (every saved scenario holds every field): its
-            # observation was the state (18) alone
-            scenario = {**scenario, "observation_features": "none"}
-        return MAISACEnv(ScenarioConfig.from_dict(scenario) if scenario is not None else None)
+        return MAISACEnv(ScenarioConfig.from_saved(scenario) if scenario is not None else None)
     try:
         return gym.make(env_id, **env_spec.get("kwargs", {}))
     except gym.error.Error as exc:
@@ -826,8 +822,8 @@ def _check_scenario_json(out: Path, env_spec: dict[str, Any]) -> None:
     saved = read_json_file(path, "", fix)
     from maisac.config import ScenarioConfig
 
-    try:  # fields added since the file was written count at their defaults
-        saved = ScenarioConfig.from_dict(saved).to_dict()
+    try:  # fields added since the file was written: `ScenarioConfig.from_saved`
+        saved = ScenarioConfig.from_saved(saved).to_dict()
         scenario = ScenarioConfig.from_dict(scenario).to_dict()
     except (ValueError, TypeError) as exc:
         raise RunFolderError(f"{path} is damaged ({exc}); {fix}") from exc

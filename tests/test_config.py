@@ -447,3 +447,21 @@ def test_every_value_the_project_uses_is_inside_the_ranges():
         {"gamma_thr_db": -60.0},
     ):
         ScenarioConfig(**changes)
+
+
+def test_from_saved_reads_a_scenario_saved_before_a_field_as_it_was_run():
+    """A run saves every field; one saved before observation_features existed observed the
+    state (18) alone, and reloads so (make_env, resume, checkpoint comparison all use it)."""
+    from maisac.config import SAVED_BEFORE
+    from maisac.train import make_env
+
+    full = ScenarioConfig().to_dict()
+    old = {k: v for k, v in full.items() if k != "observation_features"}
+    assert ScenarioConfig.from_saved(old).observation_features == "none"
+    assert ScenarioConfig.from_dict(old).observation_features == "sinr"  # a user's partial dict
+    assert ScenarioConfig.from_saved(full) == ScenarioConfig()
+    assert set(SAVED_BEFORE) <= set(full)
+    with pytest.raises(ValueError, match="nonsense"):
+        ScenarioConfig.from_saved({**old, "nonsense": 1})
+    env = make_env({"id": "maisac/MAISAC-v0", "scenario": old})
+    assert env.observation_space.shape == (385,)

@@ -111,6 +111,13 @@ class OffPolicyAgent(Agent):
         them (SAC with ``reward_grad_actor``)."""
         return False
 
+    @property
+    def actor_batch_recent(self) -> int | None:
+        """An int n: the loop also draws a batch of the newest n transitions and passes it to
+        `update` as ``actor_data``, for the policy step (SAC's ``reward_grad_recent``); None: one
+        batch for everything."""
+        return None
+
     @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, Tensor]:
         """One training iteration on ``batch``; returns the `metric_names` as detached scalars.

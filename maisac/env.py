@@ -229,6 +229,7 @@ class ScenarioCore:
         self.associator = make_associator(config)
         self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
         self.obs_size = sum(size for _, size in observation_parts(config))
+        self._slot_only = self.layout.slot_only()  # reward_action_grad's known entries
         self.t = 0
         self._ready = False
         self.reward_gradient = False
@@ -573,6 +574,7 @@ class ScenarioCore:
         view = ScenarioCore.__new__(ScenarioCore)
         view.cfg, view.B, view.dtype = cfg, copies, self.dtype
         view.layout = ActionLayout.of(cfg)
+        view._slot_only, view.reward_gradient = view.layout.slot_only(), False
         view.associator = None
         view.fa_r, view.obs_size, view.t = self.fa_r, self.obs_size, self.t
 
@@ -637,7 +639,7 @@ class ScenarioCore:
             grad = None
             if with_grad:
                 (g,) = torch.autograd.grad((se - sense_pen).sum(), a)
-                grad = torch.where(self.layout.slot_only(), g, torch.full_like(g, torch.nan))
+                grad = torch.where(self._slot_only, g, torch.full_like(g, torch.nan))
         out = {k: v.detach() for k, v in out.items()}
         return vel.detach(), r.detach(), out, se.detach(), sense_pen.detach(), grad
 

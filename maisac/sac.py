@@ -424,8 +424,6 @@ class SAC(OffPolicyAgent):
 
     @property
     def actor_batch_recent(self) -> int | None:
-        """The loop draws a second batch, of the newest this many transitions, for the policy
-        step (`update`'s ``actor_data``); None: one batch for both."""
         return self.cfg.reward_grad_recent if self.cfg.reward_grad_actor else None
 
     def update(self, data: Batch, actor_data: Batch | None = None) -> dict[str, Tensor]:

@@ -408,7 +408,7 @@ def run_updates(
     iteration (1-based).
     """
     sums: dict[str, torch.Tensor] = {}
-    recent = getattr(agent, "actor_batch_recent", None)  # SAC's reward_grad_recent
+    recent = agent.actor_batch_recent  # SAC's reward_grad_recent
     for k in range(n_updates):
         try:
             batch = buffer.sample(batch_size, agent.generator)

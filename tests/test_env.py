@@ -712,6 +712,10 @@ def test_slot_copies_evaluate_like_the_copy_they_repeat():
     slnr = core.slot_copies(0, 1, core.cfg.replace(beam_action="slnr"))
     assert slnr.layout.beam_reals is False
     assert torch.isfinite(slnr.evaluate(r[:1], None, logits[:1])["user_sinr"]).all()
+    # a view has the exact gradient of its own slot's reward, like the copy it repeats
+    torch.testing.assert_close(
+        view.reward_action_grad(rep(act)), rep(core.reward_action_grad(act)), equal_nan=True
+    )
     with pytest.raises(RuntimeError, match="reset"):
         view.step(act[:1].expand(3, -1))
     with pytest.raises(ValueError, match="k_users"):

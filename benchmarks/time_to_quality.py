@@ -11,7 +11,10 @@ training wall time (wall_time_s: collection, updates and checkpoints, not the ev
     maisac train --profile quick --seed 0 --out runs/q0    # and 1, 2
     python benchmarks/time_to_quality.py runs/q0 runs/q1 runs/q2 --out docs/figures/ttq.png
 
-Writes the PNG and a JSON beside it (the curves, the reference returns, the crossing time).
+Writes the PNG and a JSON beside it (the curves, the reference returns, the crossing time), and
+prints each metric's mean over the first and the last tenth of the epochs with its spread over
+the runs (the issue's test of a rising curve; evaluate every epoch, ``--eval-every 1``, for a
+first tenth of more than one point).
 """
 
 from __future__ import annotations
@@ -50,6 +53,26 @@ def read_curve(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     wall = np.array([float(r["wall_time_s"]) for r in rows])
     values = np.array([[float(r[col]) * sc for r in rows] for col, _, _, sc in METRICS])
     return epochs, wall, values
+
+
+def tenths(epochs: np.ndarray, values: np.ndarray) -> dict[str, dict[str, float]]:
+    """The issue's test of a rising curve, per metric: each run's mean over its evaluations in
+    the first tenth of the epochs (epoch <= last / 10) and in the last tenth (epoch > 0.9 last),
+    then the mean and the standard deviation of those over the runs. values [runs, 3, n]."""
+    last = epochs[-1]
+    first_m, last_m = epochs <= last / 10, epochs > 0.9 * last
+    out = {}
+    for m, (col, _, _, _) in enumerate(METRICS):
+        a, b = values[:, m, first_m].mean(-1), values[:, m, last_m].mean(-1)
+        out[col] = {
+            "first_tenth_mean": float(a.mean()),
+            "first_tenth_sd": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+            "last_tenth_mean": float(b.mean()),
+            "last_tenth_sd": float(b.std(ddof=1)) if len(b) > 1 else 0.0,
+            "evaluations_first": int(first_m.sum()),
+            "evaluations_last": int(last_m.sum()),
+        }
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -130,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
         "heuristic_sensing_ok_frac": heur["sensing_ok_frac"],
         "first_above_heuristic": crossings["eval_return"],
         "first_above_heuristic_by_metric": crossings,
+        "tenths": tenths(epochs, values),
     }
     args.out.with_suffix(".json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     print(
@@ -138,6 +162,12 @@ def main(argv: list[str] | None = None) -> int:
             | {"first_above_heuristic": crossings}
         )
     )
+    for col, t in summary["tenths"].items():
+        print(
+            f"{col}: first tenth {t['first_tenth_mean']:.1f} (s.d. {t['first_tenth_sd']:.1f} over "
+            f"runs, {t['evaluations_first']} evaluations), last tenth {t['last_tenth_mean']:.1f} "
+            f"(s.d. {t['last_tenth_sd']:.1f}, {t['evaluations_last']})"
+        )
     return 0
 
 

@@ -112,6 +112,12 @@ class OffPolicyAgent(Agent):
         return False
 
     @property
+    def reward_grad_step_db(self) -> float:
+        """With `uses_reward_grads`: the scale (dB) of the sensing step's stand-in in the
+        environment's gradient (`maisac.env.MAISACEnv.reward_grad_step_db`); 0: exact."""
+        return 0.0
+
+    @property
     def actor_batch_recent(self) -> int | None:
         """An int n: the loop also draws a batch of the newest n transitions and passes it to
         `update` as ``actor_data``, for the policy step (SAC's ``reward_grad_recent``); None: one

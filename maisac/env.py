@@ -234,6 +234,10 @@ class ScenarioCore:
         self._ready = False
         self.reward_gradient = False
         """True: `step`'s info also holds ``reward_action_grad`` (`reward_action_grad`)."""
+        self.reward_grad_step_db = 0.0
+        """The scale, in dB, of the logistic through which `reward_action_grad` sees the
+        sensing term's step at Gamma_thr (model.md §10); 0: the exact gradient of (20), which
+        the step does not enter."""
 
     # ------------------------------------------------------------------ reset
     def _draw_episode(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
@@ -575,6 +579,7 @@ class ScenarioCore:
         view.cfg, view.B, view.dtype = cfg, copies, self.dtype
         view.layout = ActionLayout.of(cfg)
         view._slot_only, view.reward_gradient = view.layout.slot_only(), False
+        view.reward_grad_step_db = self.reward_grad_step_db
         view.associator = None
         view.fa_r, view.obs_size, view.t = self.fa_r, self.obs_size, self.t
 
@@ -623,8 +628,22 @@ class ScenarioCore:
         entries, which also move the next state, so that no gradient of the reward alone is the
         gradient of what they decide. On the slot-only entries it is also the gradient of the
         action-value Q(s, a) (the next state does not depend on them): what the policy step of
-        `maisac.sac.SACConfig.reward_grad_actor` follows (model.md §10)."""
+        `maisac.sac.SACConfig.reward_grad_actor` follows (model.md §10).
+
+        With ``reward_grad_step_db`` = tau > 0 it is the gradient of the reward plus
+        -f_1 sum_ks sigma((Gamma_thr,dB - Gamma_ks,dB) / tau) (`sensing_step_surrogate`), a term
+        whose value is not added (the reward is unchanged) and whose gradient stands for the
+        step of f_1 that (20)'s sensing term takes where a target crosses Gamma_thr, which the
+        exact gradient does not see (it is zero on either side of the step)."""
         return self._slot(action, with_grad=True)[-1]
+
+    def sensing_step_surrogate(self, Gamma: Tensor) -> Tensor:
+        """f_1 sum_ks sigma((10 log10 Gamma_thr - 10 log10 Gamma_ks) / tau) [B], tau =
+        ``reward_grad_step_db`` (dB): a smooth stand-in for the f_1 step of reward (20) at
+        Gamma_thr, for `reward_action_grad`'s gradient only (model.md §10). Gamma [B, K_s]."""
+        cfg = self.cfg
+        db = 10.0 * torch.log10(Gamma.clamp_min(1e-30))
+        return cfg.f1 * torch.sigmoid((cfg.gamma_thr_db - db) / self.reward_grad_step_db).sum(-1)
 
     def _slot(self, action: Tensor, with_grad: bool):
         """The slot's outcome for ``action``: (velocity, antenna positions r, `evaluate`'s
@@ -638,7 +657,10 @@ class ScenarioCore:
             se, sense_pen = self.slot_objective(out)
             grad = None
             if with_grad:
-                (g,) = torch.autograd.grad((se - sense_pen).sum(), a)
+                objective = se - sense_pen
+                if self.reward_grad_step_db > 0:  # the step's stand-in: gradient only
+                    objective = objective - self.sensing_step_surrogate(out["sensing_sinr"])
+                (g,) = torch.autograd.grad(objective.sum(), a)
                 grad = torch.where(self._slot_only, g, torch.full_like(g, torch.nan))
         out = {k: v.detach() for k, v in out.items()}
         return vel.detach(), r.detach(), out, se.detach(), sense_pen.detach(), grad
@@ -875,7 +897,10 @@ _DOC_TABLE = """
     ``config``: a `ScenarioConfig` (or dict); keyword overrides of its fields;
     ``dtype``: torch.float64 (default) or torch.float32 for the physics;
     ``reward_gradient``: report ``reward_action_grad`` in the info (default False; also an
-    attribute that can be switched later, as `maisac.train` does for a learner that uses it).
+    attribute that can be switched later, as `maisac.train` does for a learner that uses it);
+    ``reward_grad_step_db``: the scale in dB of the logistic through which that gradient sees
+    the sensing step at Gamma_thr (default 0: the exact gradient;
+    `ScenarioCore.sensing_step_surrogate`).
 """
 
 
@@ -900,6 +925,7 @@ class MAISACEnv(gym.Env):
         dtype: torch.dtype = torch.float64,
         render_mode: str | None = None,
         reward_gradient: bool = False,
+        reward_grad_step_db: float = 0.0,
         **overrides: Any,
     ):
         self.config = _config(config, overrides)
@@ -910,6 +936,7 @@ class MAISACEnv(gym.Env):
         self.render_mode = None
         self.core = ScenarioCore(self.config, 1, dtype)
         self.reward_gradient = reward_gradient
+        self.reward_grad_step_db = reward_grad_step_db
         self.observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
         )
@@ -923,6 +950,19 @@ class MAISACEnv(gym.Env):
     @reward_gradient.setter
     def reward_gradient(self, value: bool) -> None:
         self.core.reward_gradient = bool(value)
+
+    @property
+    def reward_grad_step_db(self) -> float:
+        """The scale (dB) of the sensing step's stand-in in ``reward_action_grad``
+        (`ScenarioCore.sensing_step_surrogate`); 0: the exact gradient."""
+        return self.core.reward_grad_step_db
+
+    @reward_grad_step_db.setter
+    def reward_grad_step_db(self, value: float) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"reward_grad_step_db: must be a finite number >= 0, got {value}")
+        self.core.reward_grad_step_db = value
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

@@ -137,6 +137,13 @@ class SACConfig(HyperparameterDict):
     (1: dr/da itself, the derivative of Q on those entries). maisac/MAISAC-v0 sets 3: with 'add'
     at 1 the critics' gradient, whose power part is noise, still dominated and the sum rate stayed
     at the heuristic's (model.md §10)."""
+    reward_grad_step_db: float = 0.0
+    """With ``reward_grad_actor``: the environment's gradient also sees the sensing term's step of
+    f_1 at Gamma_thr through a logistic of this scale in dB (the reward itself is unchanged;
+    `maisac.env.ScenarioCore.sensing_step_surrogate`, model.md §10). 0: the exact gradient, to
+    which the step is invisible (on a target just above the threshold it asks only for less
+    power). Measured at 1 dB with 'add' and weight 3 (seeds 0-2, 100 epochs): no change
+    beyond the seeds' spread, so no task sets it (model.md §10)."""
     reward_grad_recent: int | None = None
     """With ``reward_grad_actor``: the policy step draws its own batch from the newest this many
     transitions (the critics' batch stays uniform over the buffer), so that the stored
@@ -158,6 +165,11 @@ class SACConfig(HyperparameterDict):
         need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
         need(self.reward_grad_weight > 0, "reward_grad_weight", "must be > 0")
+        need(
+            math.isfinite(self.reward_grad_step_db) and self.reward_grad_step_db >= 0,
+            "reward_grad_step_db",
+            "must be a finite number >= 0",
+        )
         need(
             self.reward_grad_recent is None or self.reward_grad_recent >= 1,
             "reward_grad_recent",
@@ -404,6 +416,10 @@ class SAC(OffPolicyAgent):
     @property
     def uses_reward_grads(self) -> bool:
         return self.cfg.reward_grad_actor
+
+    @property
+    def reward_grad_step_db(self) -> float:
+        return self.cfg.reward_grad_step_db
 
     @property
     def alpha(self) -> float:

@@ -236,10 +236,11 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
         raise ValueError(f"environment {env_id!r} cannot be made: {exc}") from exc
 
 
-def enable_reward_gradient(env: gym.Env) -> None:
+def enable_reward_gradient(env: gym.Env, step_db: float = 0.0) -> None:
     """Ask ``env`` to report ``info['reward_action_grad']`` (`maisac.env.MAISACEnv`'s
-    ``reward_gradient``), for a learner with ``reward_grad_actor``; an environment that
-    cannot is an error naming the setting."""
+    ``reward_gradient``), with the sensing step seen through a logistic of scale ``step_db``
+    (its ``reward_grad_step_db``; 0: the exact gradient), for a learner with
+    ``reward_grad_actor``; an environment that cannot is an error naming the setting."""
     inner = env.unwrapped
     if not hasattr(inner, "reward_gradient"):
         raise ValueError(
@@ -247,6 +248,7 @@ def enable_reward_gradient(env: gym.Env) -> None:
             "reward in the action (only maisac's environment can); set reward_grad_actor=false"
         )
     inner.reward_gradient = True
+    inner.reward_grad_step_db = step_db
 
 
 def check_spaces(env: gym.Env) -> None:
@@ -539,7 +541,7 @@ class _Run:
         else:
             grads = self.agent.uses_reward_grads
             if grads:
-                enable_reward_gradient(env)
+                enable_reward_gradient(env, self.agent.reward_grad_step_db)
             self.buffer = ReplayBuffer(
                 obs_dim, act_dim, cfg.buffer_size, device=run.device, reward_grads=grads
             )

@@ -821,3 +821,44 @@ def test_reward_action_grad_is_the_gradient_of_the_reward_the_step_returns(readi
     assert "reward_action_grad" not in info_p and "reward_action_grad" in info_g
     assert r_p == r_g
     np.testing.assert_array_equal(obs_p, obs_g)
+
+
+def test_reward_grad_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_value():
+    """With reward_grad_step_db = tau, the reported gradient minus the exact one is the central
+    difference of -f_1 sum_ks sigmoid((Gamma_thr,dB - Gamma_ks,dB) / tau), computed by hand from
+    the sensing SINRs that `step` reports; the reward, the observation and the exact gradient
+    (tau = 0) are unchanged."""
+    import copy
+
+    env = MAISACEnv(episode_slots=6, reward_gradient=True)
+    env.reset(seed=5)
+    env.step(env.action_space.sample() * 0.5)
+    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
+    cfg = env.config
+    tau = 6.0  # wide, so that every target's term is well above rounding
+
+    def stand_in(action):
+        gamma = copy.deepcopy(env).step(action)[4]["sensing_sinr"]
+        x = (cfg.gamma_thr_db - 10 * np.log10(gamma)) / tau
+        return -cfg.f1 * np.sum(1 / (1 + np.exp(-x)))
+
+    exact = copy.deepcopy(env).step(a)
+    smooth_env = copy.deepcopy(env)
+    smooth_env.reward_grad_step_db = tau
+    smooth = smooth_env.step(a)
+    np.testing.assert_array_equal(smooth[0], exact[0])
+    assert smooth[1] == exact[1]
+    diff = smooth[4]["reward_action_grad"] - exact[4]["reward_action_grad"]
+    mask = env.core.layout.slot_only().numpy()
+    eps = 1e-6
+    checked = 0
+    for j in np.flatnonzero(mask):
+        up, down = a.copy(), a.copy()
+        up[j] += eps
+        down[j] -= eps
+        fd = (stand_in(up) - stand_in(down)) / (2 * eps)
+        assert diff[j] == pytest.approx(fd, rel=1e-4, abs=1e-7)
+        checked += abs(fd) > 1e-3
+    assert checked >= 3  # the term is not zero everywhere: the test can fail
+    with pytest.raises(ValueError, match="reward_grad_step_db"):
+        MAISACEnv(reward_grad_step_db=-1.0)

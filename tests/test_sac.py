@@ -322,6 +322,8 @@ def test_config_defaults_are_the_papers():
         ("log_std_min", 3.0),
         ("alpha_lr", 0.0),
         ("reward_grad_mode", "both"),
+        ("reward_grad_step_db", -1.0),
+        ("reward_grad_step_db", float("inf")),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):

@@ -460,9 +460,10 @@ def test_reward_grad_actor_stores_the_environments_gradients_and_trains(tmp_path
     from maisac.train import TASK_HYPERPARAMETERS, task_hyperparameters
 
     env = MAISACEnv(episode_slots=8)
-    cfg = SACConfig(**{**SMALL, "epochs": 3, "reward_grad_actor": True})
+    cfg = SACConfig(**{**SMALL, "epochs": 3, "reward_grad_actor": True, "reward_grad_step_db": 2})
     res = train(env, cfg, RunConfig(seed=0, out_dir=str(tmp_path)))
     assert env.reward_gradient and res.metrics[-1]["updates"] > 0
+    assert env.reward_grad_step_db == 2.0  # the learner's setting reaches the environment
     assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss"))
     buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
     assert buf["reward_grads"]

@@ -112,6 +112,13 @@ class OffPolicyAgent(Agent):
         return False
 
     @property
+    def uses_slot_model(self) -> bool:
+        """True: `update` wants the slots' reward models in its batches
+        (`maisac.buffers.Batch.slot_models`) and the function that evaluates them in
+        ``slot_reward`` (SAC with ``reward_grad_source='model'``); the loop provides both."""
+        return False
+
+    @property
     def reward_grad_step_db(self) -> float:
         """With `uses_reward_grads`: the scale (dB) of the sensing step's stand-in in the
         environment's gradient (`maisac.env.MAISACEnv.reward_grad_step_db`); 0: exact."""

@@ -21,7 +21,8 @@ __all__ = ["Batch", "ReplayBuffer", "RolloutBuffer", "Rollout"]
 class Batch(NamedTuple):
     """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1), and
     where the buffer keeps them, the environment's gradients of r in a, [B, A] (NaN where the
-    environment gives none), else None."""
+    environment gives none), else None, and the slots' reward models [B, S] (the environment's
+    ``info['slot_model']``), else None."""
 
     obs: Tensor
     actions: Tensor
@@ -29,6 +30,7 @@ class Batch(NamedTuple):
     next_obs: Tensor
     terminated: Tensor
     reward_grads: Tensor | None = None
+    slot_models: Tensor | None = None
 
 
 class ReplayBuffer:
@@ -40,7 +42,9 @@ class ReplayBuffer:
     them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
     using the given ``torch.Generator``; ``state_dict`` holds only the filled rows. With
     ``reward_grads=True`` each row also keeps the environment's gradient of r in a, [A] (NaN
-    where it has none), for `maisac.sac.SACConfig.reward_grad_actor`.
+    where it has none), for `maisac.sac.SACConfig.reward_grad_actor`; with ``slot_model=S`` it
+    keeps the environment's S-real model of the slot's reward (`maisac.env.MAISACEnv`'s
+    ``info['slot_model']``), for ``reward_grad_source='model'``.
     """
 
     def __init__(
@@ -50,13 +54,19 @@ class ReplayBuffer:
         capacity: int,
         device: str | torch.device = "cpu",
         reward_grads: bool = False,
+        slot_model: int = 0,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"capacity: must be >= 1 (got {capacity})")
         self.obs_dim, self.act_dim, self.capacity = int(obs_dim), int(act_dim), int(capacity)
         self.device = torch.device(device)
+        if slot_model < 0:
+            raise ValueError(f"slot_model: must be >= 0 (got {slot_model})")
         self.reward_grads = bool(reward_grads)
-        self.width = 2 * self.obs_dim + self.act_dim + 2 + (self.act_dim if reward_grads else 0)
+        self.slot_model = int(slot_model)
+        self.width = (
+            2 * self.obs_dim + self.act_dim + 2 + (self.act_dim if reward_grads else 0) + slot_model
+        )
         # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
         self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
         self.pos = 0
@@ -67,8 +77,10 @@ class ReplayBuffer:
 
     def _split(self, rows: Tensor) -> Batch:
         O, A = self.obs_dim, self.act_dim
-        G = A if self.reward_grads else 0
-        obs, actions, rewards, terminated, next_obs, grads = rows.split([O, A, 1, 1, O, G], dim=-1)
+        G, S = (A if self.reward_grads else 0), self.slot_model
+        obs, actions, rewards, terminated, next_obs, grads, model = rows.split(
+            [O, A, 1, 1, O, G, S], dim=-1
+        )
         return Batch(
             obs,
             actions,
@@ -76,6 +88,7 @@ class ReplayBuffer:
             next_obs,
             terminated.squeeze(-1),
             grads if self.reward_grads else None,
+            model if S else None,
         )
 
     @property
@@ -98,9 +111,12 @@ class ReplayBuffer:
     def terminated(self) -> Tensor:
         return self._split(self.rows).terminated
 
-    def add(self, obs, action, reward, next_obs, terminated, reward_grad=None) -> None:
-        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them, and the
-        gradient of r in a (required exactly when the buffer keeps them)."""
+    def add(
+        self, obs, action, reward, next_obs, terminated, reward_grad=None, slot_model=None
+    ) -> None:
+        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them, the
+        gradient of r in a and the slot's reward model (each required exactly when the buffer
+        keeps them)."""
 
         def column(x, width: int) -> Tensor:
             return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
@@ -121,6 +137,13 @@ class ReplayBuffer:
             )
         if reward_grad is not None:
             parts.append(column(reward_grad, self.act_dim))
+        if (slot_model is not None) != bool(self.slot_model):
+            raise ValueError(
+                "add: slot_model must be given exactly when the buffer keeps slot models "
+                f"(slot_model={self.slot_model})"
+            )
+        if slot_model is not None:
+            parts.append(column(slot_model, self.slot_model))
         if any(p.shape[0] != n for p in parts):
             raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
         rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
@@ -152,6 +175,7 @@ class ReplayBuffer:
             "act_dim": self.act_dim,
             "capacity": self.capacity,
             "reward_grads": self.reward_grads,
+            "slot_model": self.slot_model,
             "pos": self.pos,
             "size": self.size,
             "rows": self.rows[: self.size].clone(),
@@ -159,8 +183,9 @@ class ReplayBuffer:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
-        state = {"reward_grads": False, **state}  # checkpoints before the column had none
-        for key in ("obs_dim", "act_dim", "capacity", "reward_grads"):
+        # checkpoints from before a column had none of it
+        state = {"reward_grads": False, "slot_model": 0, **state}
+        for key in ("obs_dim", "act_dim", "capacity", "reward_grads", "slot_model"):
             if state[key] != getattr(self, key):
                 raise ValueError(
                     f"replay buffer {key} mismatch: checkpoint {state[key]}, "

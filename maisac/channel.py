@@ -13,7 +13,17 @@ from torch import Tensor
 
 from maisac.antenna import cos_steering, steering_vector
 
-__all__ = ["distance", "los_channel", "channel", "comm_sinr", "rate", "split_power", "slnr_beams"]
+__all__ = [
+    "distance",
+    "los_channel",
+    "channel",
+    "comm_sinr",
+    "comm_gains",
+    "comm_sinr_of_gains",
+    "rate",
+    "split_power",
+    "slnr_beams",
+]
 
 
 def distance(uav_pos: Tensor, point_pos: Tensor) -> Tensor:
@@ -91,9 +101,26 @@ def comm_sinr(h: Tensor, w: Tensor, power: Tensor, assoc: Tensor, noise: float) 
     Returns
         gamma : [..., K], linear SINR
     """
-    K = h.shape[-2]
-    # g[..., n, k, l] = |h_{n,k}^H w_{n,l}|^2: user k receiving UAV n's beam meant for l.
-    g = torch.einsum("...nkm,...nlm->...nkl", h.conj(), w).abs().square()
+    return comm_sinr_of_gains(comm_gains(h, w), power, assoc, noise)
+
+
+def comm_gains(h: Tensor, w: Tensor) -> Tensor:
+    """The beam gains of eq. (11): g[..., n, k, l] = |h_{n,k}^H w_{n,l}|^2, user k receiving
+    UAV n's beam meant for user l (`comm_sinr` = `comm_sinr_of_gains` of these).
+
+    Inputs: h, w [..., N, K, M] complex (as `comm_sinr`). Returns g [..., N, K, K], real.
+    """
+    return torch.einsum("...nkm,...nlm->...nkl", h.conj(), w).abs().square()
+
+
+def comm_sinr_of_gains(g: Tensor, power: Tensor, assoc: Tensor, noise: float) -> Tensor:
+    """Eqs. (10)-(12) from the beam gains (`comm_gains`): gamma_k = sum_n alpha_{n,k} g_{n,k,k}
+    p_{n,k} / (sum_{(n,l) != (n,k)} alpha_{n,l} g_{n,k,l} p_{n,l} + sigma_c^2). For fixed beams
+    the SINR is a ratio of two linear forms in the powers.
+
+    Inputs: g [..., N, K, K]; power, assoc [..., N, K]; noise (watts). Returns gamma [..., K].
+    """
+    K = g.shape[-1]
     rx = g * (power * assoc).unsqueeze(-2)  # only active beams (alpha_{n,l} = 1) radiate
     own = torch.eye(K, dtype=rx.dtype, device=rx.device)
     signal = (rx * own).sum(dim=(-3, -1))  # l = k: only k's serving UAV has alpha_{n,k} = 1

@@ -35,7 +35,8 @@ from maisac.antenna import (
 from maisac.assoc import AssocResult, guidance_forces, make_associator
 from maisac.channel import (
     channel,
-    comm_sinr,
+    comm_gains,
+    comm_sinr_of_gains,
     distance,
     los_channel,
     rate,
@@ -49,7 +50,8 @@ from maisac.sensing import (
     bistatic_scene,
     clutter_aware_beam,
     select_receiver,
-    target_sensing_sinr,
+    sensing_sinr_of_gains,
+    target_sensing_gains,
 )
 
 __all__ = [
@@ -168,6 +170,18 @@ class ActionLayout:
         logits = torch.ones(self.n_entities if self.entity_power else (N, xi), dtype=torch.float64)
         return self.join(f[:, :3], f[:, 3:], beams, logits) > 0
 
+    def logit_entries(self) -> Tensor:
+        """[size] bool: the power-logit entries (what `ScenarioCore.slot_model_reward` depends
+        on)."""
+        N, xi = self.n_uav, self.xi
+        f = torch.zeros(N, 3 + self.per_antennas, dtype=torch.float64)
+        beams = None
+        if self.beam_reals:
+            zero = torch.zeros(N, xi, self.n_antennas, dtype=torch.float64)
+            beams = torch.complex(zero, zero)
+        logits = torch.ones(self.n_entities if self.entity_power else (N, xi), dtype=torch.float64)
+        return self.join(f[:, :3], f[:, 3:], beams, logits) > 0
+
     def join(self, vel: Tensor, ant: Tensor, beams: Tensor | None, logits: Tensor) -> Tensor:
         """Inverse of `split`: the parts (as `split` returns them) -> flat [..., size]."""
         lead = vel.shape[:-2]
@@ -234,6 +248,8 @@ class ScenarioCore:
         self._ready = False
         self.reward_gradient = False
         """True: `step`'s info also holds ``reward_action_grad`` (`reward_action_grad`)."""
+        self.report_slot_model = False
+        """True: `step`'s info also holds ``slot_model`` (`slot_model_reward`'s input)."""
         self.reward_grad_step_db = 0.0
         """The scale, in dB, of the logistic through which `reward_action_grad` sees the
         sensing term's step at Gamma_thr (model.md §10); 0: the exact gradient of (20), which
@@ -425,13 +441,14 @@ class ScenarioCore:
         unserved)."""
         return (alpha.cumsum(-1) - 1).clamp(min=0).long()
 
-    def entity_power(self, logits: Tensor) -> tuple[Tensor, Tensor]:
+    def entity_power(self, logits: Tensor, alpha: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """Watts of every (UAV, entity) pair [B, N, E] and alpha [B, N, E] for the action's power
         logits: per slot [B, N, xi] (slot i's logit goes to UAV n's i-th entity) or per entity
         [B, E] (entity e's logit goes to whichever UAV serves it), by the layout. Each UAV's
         P_max is split by a softmax of ``power_logit_scale`` times the logits over the entities
-        it serves (`split_power`, eqs. 8, 17a)."""
-        alpha = self._alpha()
+        it serves (`split_power`, eqs. 8, 17a). ``alpha``: the association (default the
+        slot's; `slot_model_reward` passes a stored one)."""
+        alpha = self._alpha() if alpha is None else alpha
         if self.layout.entity_power:
             lg = logits.unsqueeze(-2).expand(*alpha.shape)
         else:
@@ -504,24 +521,13 @@ class ScenarioCore:
         scene = bistatic_scene(a_t, a_u, self.uav_pos, self.target_pos, self.user_pos, tx, rx)
         w_u, w_t = self.service_beams(r, beams, (a_u, a_t), h, scene)
         p, alpha = self.entity_power(logits)
-        gamma = comm_sinr(h, w_u, p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
+        g = comm_gains(h, w_u)
+        gamma = comm_sinr_of_gains(g, p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
         p_t = torch.gather(p[..., :Ks], 1, tx[:, None, :]).squeeze(1)
-        Gamma, clutter = target_sensing_sinr(
-            a_t,
-            a_u,
-            self.uav_pos,
-            self.target_pos,
-            self.user_pos,
-            tx,
-            rx,
-            w_t,
-            p_t,
-            cfg.target_rcs_m2,
-            self.clutter_rcs[:, self.t] if clutter_rcs is None else clutter_rcs,
-            cfg.kappa2,
-            cfg.noise_w,
-            scene=scene,
-        )
+        rcs = self.clutter_rcs[:, self.t] if clutter_rcs is None else clutter_rcs
+        sig, clut = target_sensing_gains(scene, w_t, cfg.target_rcs_m2, rcs, cfg.kappa2)
+        Gamma = sensing_sinr_of_gains(sig, clut, p_t, cfg.noise_w)  # eq. 16 (target_sensing_sinr)
+        clutter = scene.mask
         # every entity's beam from every UAV [B, N, E, M]; a target's row is its transmitter's
         w_e = torch.zeros(*w_u.shape[:-2], Ks, w_u.shape[-1], dtype=w_u.dtype)
         w_e = w_e.scatter(1, tx[:, None, :, None].expand(-1, 1, -1, w_u.shape[-1]), w_t[:, None])
@@ -533,7 +539,50 @@ class ScenarioCore:
             "clutter": clutter,
             "power": p,
             "beams": torch.cat([w_e, w_u], dim=-2),
+            "slot_model": self._slot_model(alpha, g, sig, clut, tx),
         }
+
+    # ------------------------------------------------------------------ the slot's reward model
+    @property
+    def slot_model_size(self) -> int:
+        """Entries of one `slot_model` row: N E (alpha) + N K_c^2 (the users' beam gains) +
+        3 K_s (the targets' signal and clutter gains, the transmitter)."""
+        cfg = self.cfg
+        E = cfg.k_targets + cfg.k_users
+        return cfg.n_uav * E + cfg.n_uav * cfg.k_users**2 + 3 * cfg.k_targets
+
+    def _slot_model(self, alpha: Tensor, g: Tensor, sig: Tensor, clut: Tensor, tx: Tensor):
+        lead = alpha.shape[:-2]
+        parts = [alpha, g, sig, clut, tx.to(sig.dtype)]
+        return torch.cat([x.reshape(*lead, -1) for x in parts], dim=-1)
+
+    def slot_model_reward(self, model: Tensor, action: Tensor, step_db: float = 0.0) -> Tensor:
+        """The slot's se - sensing penalty (`slot_objective`) as a function of the action's power
+        logits, from a stored `slot_model` row (beyond the paper; model.md §10): [...] for model
+        [..., `slot_model_size`] (``evaluate(...)["slot_model"]`` of the slot) and action
+        [..., size]. With the beams and antennas of the slot fixed, both SINRs are ratios of
+        linear forms in the powers (`comm_sinr_of_gains`, `sensing_sinr_of_gains`), so this is
+        the reward `step` gives for any action that differs from the stored one only in its
+        power logits, and differentiable in them (the other entries do not enter). Any dtype.
+        ``step_db`` > 0 adds the gradient, not the value, of `sensing_step_surrogate`."""
+        cfg = self.cfg
+        N, Ks, Kc = cfg.n_uav, cfg.k_targets, cfg.k_users
+        E = Ks + Kc
+        lead = model.shape[:-1]
+        alpha, g, sig, clut, tx = model.split([N * E, N * Kc * Kc, Ks, Ks, Ks], dim=-1)
+        alpha = alpha.reshape(*lead, N, E)
+        p, _ = self.entity_power(self.layout.split(action.to(model.dtype)).logits, alpha)
+        gamma = comm_sinr_of_gains(
+            g.reshape(*lead, N, Kc, Kc), p[..., Ks:], alpha[..., Ks:], cfg.noise_w
+        )
+        p_t = torch.gather(p[..., :Ks], -2, tx.long().unsqueeze(-2)).squeeze(-2)
+        Gamma = sensing_sinr_of_gains(sig, clut, p_t, cfg.noise_w)
+        se, pen = self.slot_objective({"user_sinr": gamma, "sensing_sinr": Gamma})
+        value = se - pen
+        if step_db > 0:
+            s = self.sensing_step_surrogate(Gamma, step_db)
+            value = value - (s - s.detach())
+        return value
 
     def slot_beams(self, entity_beams: Tensor) -> Tensor:
         """Arrange per-entity beams [B, N, E, M] (UAV n's beam toward entity e, targets first, as
@@ -579,6 +628,7 @@ class ScenarioCore:
         view.cfg, view.B, view.dtype = cfg, copies, self.dtype
         view.layout = ActionLayout.of(cfg)
         view._slot_only, view.reward_gradient = view.layout.slot_only(), False
+        view.report_slot_model = False
         view.reward_grad_step_db = self.reward_grad_step_db
         view.associator = None
         view.fa_r, view.obs_size, view.t = self.fa_r, self.obs_size, self.t
@@ -637,13 +687,14 @@ class ScenarioCore:
         exact gradient does not see (it is zero on either side of the step)."""
         return self._slot(action, with_grad=True)[-1]
 
-    def sensing_step_surrogate(self, Gamma: Tensor) -> Tensor:
-        """f_1 sum_ks sigma((10 log10 Gamma_thr - 10 log10 Gamma_ks) / tau) [B], tau =
-        ``reward_grad_step_db`` (dB): a smooth stand-in for the f_1 step of reward (20) at
+    def sensing_step_surrogate(self, Gamma: Tensor, tau: float | None = None) -> Tensor:
+        """f_1 sum_ks sigma((10 log10 Gamma_thr - 10 log10 Gamma_ks) / tau) [B], tau (dB;
+        default ``reward_grad_step_db``): a smooth stand-in for the f_1 step of reward (20) at
         Gamma_thr, for `reward_action_grad`'s gradient only (model.md §10). Gamma [B, K_s]."""
         cfg = self.cfg
+        tau = self.reward_grad_step_db if tau is None else tau
         db = 10.0 * torch.log10(Gamma.clamp_min(1e-30))
-        return cfg.f1 * torch.sigmoid((cfg.gamma_thr_db - db) / self.reward_grad_step_db).sum(-1)
+        return cfg.f1 * torch.sigmoid((cfg.gamma_thr_db - db) / tau).sum(-1)
 
     def _slot(self, action: Tensor, with_grad: bool):
         """The slot's outcome for ``action``: (velocity, antenna positions r, `evaluate`'s
@@ -720,6 +771,8 @@ class ScenarioCore:
         }
         if grad is not None:
             info["reward_action_grad"] = grad.numpy()
+        if self.report_slot_model:
+            info["slot_model"] = out["slot_model"].numpy()
         # Ground motion and the next slot.
         self.t += 1
         self._move_ground()
@@ -890,7 +943,8 @@ _DOC_TABLE = """
     ``serving_user``, ``serving_target``, ``receiver``, ``power_per_uav`` (N),
     ``antenna_positions`` (N x M), ``slot``; with ``reward_gradient=True`` also
     ``reward_action_grad`` (the action's size): the gradient of the slot's reward in the action
-    on the power-logit and beam entries, NaN on the others (`ScenarioCore.reward_action_grad`).
+    on the power-logit and beam entries, NaN on the others (`ScenarioCore.reward_action_grad`);
+    with ``report_slot_model=True`` also ``slot_model`` (`ScenarioCore.slot_model_size`).
 
     ## Arguments
 
@@ -900,7 +954,9 @@ _DOC_TABLE = """
     attribute that can be switched later, as `maisac.train` does for a learner that uses it);
     ``reward_grad_step_db``: the scale in dB of the logistic through which that gradient sees
     the sensing step at Gamma_thr (default 0: the exact gradient;
-    `ScenarioCore.sensing_step_surrogate`).
+    `ScenarioCore.sensing_step_surrogate`); ``report_slot_model``: also report ``slot_model``
+    (`ScenarioCore.slot_model_size` reals: the slot's association and beam gains), from which
+    `MAISACEnv.slot_model_reward` gives the slot's reward under any other power logits.
 """
 
 
@@ -926,6 +982,7 @@ class MAISACEnv(gym.Env):
         render_mode: str | None = None,
         reward_gradient: bool = False,
         reward_grad_step_db: float = 0.0,
+        report_slot_model: bool = False,
         **overrides: Any,
     ):
         self.config = _config(config, overrides)
@@ -937,6 +994,7 @@ class MAISACEnv(gym.Env):
         self.core = ScenarioCore(self.config, 1, dtype)
         self.reward_gradient = reward_gradient
         self.reward_grad_step_db = reward_grad_step_db
+        self.report_slot_model = report_slot_model
         self.observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
         )
@@ -950,6 +1008,24 @@ class MAISACEnv(gym.Env):
     @reward_gradient.setter
     def reward_gradient(self, value: bool) -> None:
         self.core.reward_gradient = bool(value)
+
+    @property
+    def report_slot_model(self) -> bool:
+        """Whether the info holds ``slot_model``, the slot's reward model: with it,
+        `slot_model_reward` gives this slot's reward for other power logits
+        (`ScenarioCore.slot_model_reward`)."""
+        return self.core.report_slot_model
+
+    @report_slot_model.setter
+    def report_slot_model(self, value: bool) -> None:
+        self.core.report_slot_model = bool(value)
+
+    def slot_model_reward(self, model, action, step_db: float = 0.0) -> Tensor:
+        """`ScenarioCore.slot_model_reward`: the reward (se - sensing penalty) of the slot whose
+        info held ``model`` [..., S] under ``action`` [..., A] (only its power logits enter);
+        tensors or arrays, differentiable in a tensor ``action``."""
+        model = torch.as_tensor(model)
+        return self.core.slot_model_reward(model, torch.as_tensor(action), step_db)
 
     @property
     def reward_grad_step_db(self) -> float:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import copy
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -123,27 +124,38 @@ class SACConfig(HyperparameterDict):
     entries whose effect ends with the slot (beyond the paper; model.md §10): there dQ/da =
     dr/da exactly, and the environment computes it through the differentiable physics, stored
     with each transition (`exact_slot_actor_loss`, combined by ``reward_grad_mode``). False (the
-    paper's (24)): the critics' gradient alone. maisac/MAISAC-v0 sets True
+    paper's (24)): the critics' gradient alone. maisac/MAISAC-v0 sets True, with
+    ``reward_grad_source='model'``, 'replace', weight 1 and ``reward_grad_step_db`` 1
     (`maisac.train.TASK_HYPERPARAMETERS`); it needs an environment that reports
-    ``info['reward_action_grad']``."""
+    ``info['reward_action_grad']`` or ``info['slot_model']``."""
     reward_grad_mode: str = "add"
     """How ``reward_grad_actor`` combines the two gradients on the entries with a known one: 'add'
     (the default: the critics' gradient plus the environment's) or 'replace' (the environment's
     alone). The reward's sensing term jumps by f_1 where a target crosses Gamma_thr, a step that
     no gradient sees but the critics learn from the returns: 'replace' lost 3-6 points of
-    sensing that 'add' keeps (model.md §10)."""
+    sensing that 'add' kept with the stored gradient; with the slot model and
+    ``reward_grad_step_db`` 1, 'replace' earned the most (maisac/MAISAC-v0 sets it; model.md
+    §10)."""
     reward_grad_weight: float = 1.0
     """With ``reward_grad_actor``: the environment's gradient enters the policy loss times this
-    (1: dr/da itself, the derivative of Q on those entries). maisac/MAISAC-v0 sets 3: with 'add'
-    at 1 the critics' gradient, whose power part is noise, still dominated and the sum rate stayed
-    at the heuristic's (model.md §10)."""
+    (1: dr/da itself, the derivative of Q on those entries, what maisac/MAISAC-v0 uses). With the
+    stored gradient and 'add', 3 was needed: at 1 the critics' gradient, whose power part is noise,
+    still dominated and the sum rate stayed at the heuristic's (model.md §10)."""
     reward_grad_step_db: float = 0.0
     """With ``reward_grad_actor``: the environment's gradient also sees the sensing term's step of
     f_1 at Gamma_thr through a logistic of this scale in dB (the reward itself is unchanged;
     `maisac.env.ScenarioCore.sensing_step_surrogate`, model.md §10). 0: the exact gradient, to
     which the step is invisible (on a target just above the threshold it asks only for less
-    power). Measured at 1 dB with 'add' and weight 3 (seeds 0-2, 100 epochs): no change
-    beyond the seeds' spread, so no task sets it (model.md §10)."""
+    power). With the stored gradient, 'add' and weight 3, 1 dB changed nothing beyond the seeds'
+    spread; maisac/MAISAC-v0 sets 1 dB with the slot model and 'replace' (model.md §10)."""
+    reward_grad_source: str = "stored"
+    """With ``reward_grad_actor``, where the slot's reward gradient comes from. 'stored': the
+    environment's gradient at the stored action, kept with each transition
+    (`exact_slot_actor_loss`; the first order of the reward around an action of an older policy).
+    'model': the slot's reward evaluated at the policy's own action through the slot's stored
+    reward model, the association and beam gains from which the environment computes the SINRs
+    (`maisac.env.ScenarioCore.slot_model_reward`, `model_slot_actor_loss`), on the power logits;
+    beams in the action then follow the critics alone (model.md §10)."""
     reward_grad_recent: int | None = None
     """With ``reward_grad_actor``: the policy step draws its own batch from the newest this many
     transitions (the critics' batch stays uniform over the buffer), so that the stored
@@ -174,6 +186,11 @@ class SACConfig(HyperparameterDict):
             self.reward_grad_recent is None or self.reward_grad_recent >= 1,
             "reward_grad_recent",
             "must be >= 1 or None",
+        )
+        need(
+            self.reward_grad_source in ("stored", "model"),
+            "reward_grad_source",
+            "must be 'stored' or 'model'",
         )
         need(
             self.reward_grad_mode in ("add", "replace"),
@@ -349,6 +366,34 @@ def exact_slot_actor_loss(
     return (alpha * log_pi - torch.min(q[0], q[1]) - slot).mean()
 
 
+def model_slot_actor_loss(
+    critic: nn.Module,
+    obs: Tensor,
+    pi: Tensor,
+    log_pi: Tensor,
+    slot_reward: Tensor,
+    known: Tensor,
+    alpha: Tensor | float,
+    add: bool = False,
+    weight: float = 1.0,
+) -> Tensor:
+    """Policy loss (24) with the slot's reward at the policy's own action (beyond the paper;
+    model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - weight r_slot(s, a)], a ~ pi.
+
+    r_slot(s, a) is the slot's reward from its stored model (`SACConfig.reward_grad_source`
+    'model'), differentiable in a's entries ``known`` (the power logits), where dQ/da = dr/da
+    because they do not move the next state. Unlike `exact_slot_actor_loss`, whose gradient was
+    taken at the stored action, this one is taken where the policy acts now. ``add=False``
+    ('replace'): a~ detaches the known entries, so there the policy follows r_slot alone;
+    ``add=True``: the critics' gradient as well.
+
+    Inputs: obs [B, O]; pi, log_pi [B, A], [B]; slot_reward [B] (a function of pi); known [A]
+    bool. Returns a scalar.
+    """
+    q = critic(obs, pi if add else torch.where(known, pi.detach(), pi)).float()
+    return (alpha * log_pi - torch.min(q[0], q[1]) - weight * slot_reward.float()).mean()
+
+
 def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tensor:
     """Entropy-coefficient loss, eq. (25): L(alpha) = E[-alpha log pi(a|s) - alpha H_target].
 
@@ -412,10 +457,18 @@ class SAC(OffPolicyAgent):
         self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
         alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
         self.alpha_optimizer = fused_adam([self.log_alpha], alpha_lr, self.device)
+        self.slot_reward: Callable[[Tensor, Tensor], Tensor] | None = None
+        """With ``reward_grad_source='model'``: (slot models [B, S], actions [B, A]) -> the
+        slots' rewards [B], differentiable in the actions, with a ``known`` [A] bool attribute
+        (the entries it depends on): `maisac.train.SlotReward`, which the loop sets."""
 
     @property
     def uses_reward_grads(self) -> bool:
-        return self.cfg.reward_grad_actor
+        return self.cfg.reward_grad_actor and self.cfg.reward_grad_source == "stored"
+
+    @property
+    def uses_slot_model(self) -> bool:
+        return self.cfg.reward_grad_actor and self.cfg.reward_grad_source == "model"
 
     @property
     def reward_grad_step_db(self) -> float:
@@ -465,8 +518,13 @@ class SAC(OffPolicyAgent):
             alpha,
             cfg.gamma,
         )
-        if cfg.reward_grad_actor and data.reward_grads is None:
+        if self.uses_reward_grads and data.reward_grads is None:
             raise ValueError("reward_grad_actor needs batches with reward_grads")
+        if self.uses_slot_model and (data.slot_models is None or self.slot_reward is None):
+            raise ValueError(
+                "reward_grad_source='model' needs batches with slot_models and the agent's "
+                "slot_reward (maisac.train sets it from the environment)"
+            )
         with autocast(self.device, amp):
             qf = self.critic(data.obs, data.actions).float()
         qf_loss = critic_loss(qf[0], qf[1], y)
@@ -481,7 +539,19 @@ class SAC(OffPolicyAgent):
             with autocast(self.device, amp):
                 pdata = data if actor_data is None else actor_data
                 pi, log_pi = self.actor.sample(pdata.obs, self.generator)
-                if cfg.reward_grad_actor:  # beyond the paper (model.md §10)
+                if self.uses_slot_model:  # beyond the paper (model.md §10)
+                    pi_loss = model_slot_actor_loss(
+                        self.critic,
+                        pdata.obs,
+                        pi,
+                        log_pi,
+                        self.slot_reward(pdata.slot_models, pi),
+                        self.slot_reward.known.to(pi.device),
+                        alpha,
+                        add=cfg.reward_grad_mode == "add",
+                        weight=cfg.reward_grad_weight,
+                    )
+                elif cfg.reward_grad_actor:  # beyond the paper (model.md §10)
                     pi_loss = exact_slot_actor_loss(
                         self.critic,
                         pdata.obs,

@@ -22,9 +22,12 @@ __all__ = [
     "receive_beam",
     "clutter_mask",
     "sensing_sinr",
+    "sensing_gains",
+    "sensing_sinr_of_gains",
     "BistaticScene",
     "bistatic_scene",
     "target_sensing_sinr",
+    "target_sensing_gains",
     "clutter_aware_beam",
     "select_receiver",
     "sensing_ok_fraction",
@@ -123,10 +126,28 @@ def sensing_sinr(
     Returns
         Gamma : [...], linear SINR
     """
+    return sensing_sinr_of_gains(*sensing_gains(H_t, H_c, mask, u, w), power, noise)
+
+
+def sensing_gains(
+    H_t: Tensor, H_c: Tensor, mask: Tensor, u: Tensor, w: Tensor
+) -> tuple[Tensor, Tensor]:
+    """The beam gains of eq. (16): the target's |u^H H w|^2 and the clutter's
+    sum_{c in clutter} |u^H H_c w|^2 (`sensing_sinr` = `sensing_sinr_of_gains` of these).
+
+    Inputs as `sensing_sinr`. Returns (signal gain, clutter gain), each [...], real.
+    """
     uH = u.conj()
     sig = torch.einsum("...i,...ij,...j->...", uH, H_t, w).abs().square()
     clut = torch.einsum("...i,...cij,...j->...c", uH, H_c, w).abs().square()
-    clut = (clut * mask.to(clut.dtype)).sum(-1)
+    return sig, (clut * mask.to(clut.dtype)).sum(-1)
+
+
+def sensing_sinr_of_gains(sig: Tensor, clut: Tensor, power: Tensor, noise: float) -> Tensor:
+    """Eq. (16) from the beam gains (`sensing_gains`): Gamma = p sig / (p clut + sigma_s^2).
+
+    Inputs: sig, clut, power [...] (watts); noise (watts). Returns Gamma [...], linear.
+    """
     return power * sig / (power * clut + noise)
 
 
@@ -246,6 +267,20 @@ def target_sensing_sinr(
     """
     if scene is None:
         scene = bistatic_scene(a_t, a_u, uav_pos, target_pos, user_pos, tx, rx)
+    sig, clut = target_sensing_gains(scene, w, target_rcs, clutter_rcs, kappa2)
+    return sensing_sinr_of_gains(sig, clut, power, noise), scene.mask
+
+
+def target_sensing_gains(
+    scene: BistaticScene,
+    w: Tensor,
+    target_rcs: Tensor | float,
+    clutter_rcs: Tensor,
+    kappa2: float,
+) -> tuple[Tensor, Tensor]:
+    """Every target's signal and clutter gains of eq. (16) (`sensing_gains`) in a slot's
+    `BistaticScene`, with the channels of `target_sensing_sinr` (whose Gamma is
+    `sensing_sinr_of_gains` of these): [..., K_s] each. w [..., K_s, M]; RCS as there."""
     H_t = sensing_channel(
         bistatic_gain(scene.d_tx_t, scene.d_rx_t, target_rcs, kappa2), scene.a_rx_t, scene.a_tx_t
     )
@@ -254,8 +289,7 @@ def target_sensing_sinr(
         scene.a_rx_c,
         scene.a_tx_c,
     )
-    gamma = sensing_sinr(H_t, H_c, scene.mask, receive_beam(scene.a_rx_t), w, power, noise)
-    return gamma, scene.mask
+    return sensing_gains(H_t, H_c, scene.mask, receive_beam(scene.a_rx_t), w)
 
 
 def clutter_aware_beam(

@@ -122,16 +122,24 @@ ALGORITHMS: dict[str, tuple[type, type]] = {
 """Learners the loop and the CLI know: name -> (hyperparameter dataclass, agent class)."""
 
 TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    ENV_ID: {"gamma": 0.9, "reward_grad_actor": True, "reward_grad_weight": 3.0},
+    ENV_ID: {
+        "gamma": 0.9,
+        "reward_grad_actor": True,
+        "reward_grad_source": "model",
+        "reward_grad_mode": "replace",
+        "reward_grad_weight": 1.0,
+        "reward_grad_step_db": 1.0,
+    },
 }
 """Defaults a task sets for every learner whose config has the field, under a profile's and the
 user's own settings (`maisac train`, `maisac reproduce`). maisac: a discount of 0.9 instead of
 the usual 0.99, because the power split and the antenna positions decide only the slot's own
 reward: with 0.99 the critic's Q is about 100 rewards and the part those actions move is about
 1 % of it, with 0.9 about 10 % (model.md §10, the README's measurements); and SAC's policy loss
-follows the environment's exact gradient of the slot's reward on the power logits, added to the
-critics' with weight 3 (`maisac.sac.SACConfig.reward_grad_actor`; model.md §10: the critics'
-gradient there was at chance level)."""
+takes the slot's reward on the power logits from the environment's model of the slot, at the
+policy's own action, in place of the critics' gradient there (the critics' was at chance
+level), with the sensing step seen through a 1 dB logistic (`maisac.sac.SACConfig`'s
+``reward_grad_*``; model.md §10)."""
 
 
 def task_hyperparameters(
@@ -251,6 +259,31 @@ def enable_reward_gradient(env: gym.Env, step_db: float = 0.0) -> None:
     inner.reward_grad_step_db = step_db
 
 
+class SlotReward:
+    """The environment's model of a slot's reward for a learner (SAC's
+    ``reward_grad_source='model'``): ``slot_reward(models, actions)`` [B] from stored
+    ``info['slot_model']`` rows [B, S] and actions in [-1, 1]^A [B, A] (the maisac action is
+    its own bounds), differentiable in the actions' power logits (``known``, [A] bool), computed
+    in float64 and returned in the actions' dtype (`maisac.env.ScenarioCore.slot_model_reward`)."""
+
+    def __init__(self, env: gym.Env, step_db: float = 0.0) -> None:
+        inner = env.unwrapped
+        if not hasattr(inner, "report_slot_model"):
+            raise ValueError(
+                f"reward_grad_source: {type(inner).__name__} has no model of its slot's reward "
+                "(only maisac's environment has); set reward_grad_source='stored'"
+            )
+        inner.report_slot_model = True
+        self.core = inner.core
+        self.step_db = float(step_db)
+        self.known = self.core.layout.logit_entries()
+        self.size = self.core.slot_model_size
+
+    def __call__(self, models: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        value = self.core.slot_model_reward(models.double(), actions.double(), self.step_db)
+        return value.to(actions.dtype)
+
+
 def check_spaces(env: gym.Env) -> None:
     """ValueError unless ``env`` has a bounded 1-D Box action space and a Box observation space
     (what `train` and the agents need)."""
@@ -367,7 +400,8 @@ def collect_epoch(
                         "info['reward_action_grad'] (maisac.env.MAISACEnv does)"
                     )
                 grad = info["reward_action_grad"]
-            buffer.add(obs, action, reward, next_obs, float(terminated), grad)
+            model = info["slot_model"] if buffer.slot_model else None
+            buffer.add(obs, action, reward, next_obs, float(terminated), grad, model)
         stats.steps += 1
         stats.reward_sum += reward
         stats.add_info(info)
@@ -542,8 +576,17 @@ class _Run:
             grads = self.agent.uses_reward_grads
             if grads:
                 enable_reward_gradient(env, self.agent.reward_grad_step_db)
+            model_size = 0
+            if self.agent.uses_slot_model:
+                self.agent.slot_reward = SlotReward(env, self.agent.reward_grad_step_db)
+                model_size = self.agent.slot_reward.size
             self.buffer = ReplayBuffer(
-                obs_dim, act_dim, cfg.buffer_size, device=run.device, reward_grads=grads
+                obs_dim,
+                act_dim,
+                cfg.buffer_size,
+                device=run.device,
+                reward_grads=grads,
+                slot_model=model_size,
             )
         self.loop_generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])

@@ -862,3 +862,48 @@ def test_reward_grad_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_va
     assert checked >= 3  # the term is not zero everywhere: the test can fail
     with pytest.raises(ValueError, match="reward_grad_step_db"):
         MAISACEnv(reward_grad_step_db=-1.0)
+
+
+@pytest.mark.parametrize(
+    "readings",
+    [{}, {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}],
+)
+def test_slot_model_gives_the_steps_reward_for_other_power_logits(readings):
+    """The slot model a step reports, evaluated at another action that differs only in its power
+    logits, is the reward `step` returns for that action (less the flight's penalties, which the
+    logits do not touch), also from float32 rows; its gradient in the logits is the
+    step's reward_action_grad there, with and without the step's stand-in."""
+    import copy
+
+    env = MAISACEnv(episode_slots=6, reward_gradient=True, report_slot_model=True, **readings)
+    env.reset(seed=7)
+    env.step(env.action_space.sample() * 0.5)
+    layout = env.core.layout
+    logit = layout.logit_entries().numpy()
+    assert logit.sum() == (layout.n_entities if not readings else layout.n_uav * layout.xi)
+    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
+    info = copy.deepcopy(env).step(a)[4]
+    model = info["slot_model"]
+    assert model.shape == (env.core.slot_model_size,)
+    flight = -env.config.f_col * info["collisions"] - env.config.f2 * info["speed_violations"]
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        b = a.copy()
+        b[logit] = rng.uniform(-1, 1, logit.sum())
+        want = copy.deepcopy(env).step(b)[1] - flight
+        got = env.slot_model_reward(model, b).item()
+        assert got == pytest.approx(want, rel=1e-10, abs=1e-10)
+        got32 = env.slot_model_reward(model.astype(np.float32), b.astype(np.float32)).item()
+        assert got32 == pytest.approx(want, rel=1e-4, abs=1e-4)
+    for tau in (0.0, 4.0):
+        stepped = copy.deepcopy(env)
+        stepped.reward_grad_step_db = tau
+        grad = stepped.step(a)[4]["reward_action_grad"]
+        x = torch.tensor(a, requires_grad=True)
+        (g,) = torch.autograd.grad(env.slot_model_reward(model, x, tau), x)
+        np.testing.assert_allclose(g.numpy()[logit], grad[logit], rtol=1e-8, atol=1e-10)
+        assert (g.numpy()[~logit] == 0).all()  # nothing else of the action enters
+    assert "slot_model" not in MAISACEnv(episode_slots=3).reset(seed=0)[1]
+    plain = MAISACEnv(episode_slots=3)
+    plain.reset(seed=0)
+    assert "slot_model" not in plain.step(plain.action_space.sample())[4]

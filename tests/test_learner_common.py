@@ -175,3 +175,28 @@ def test_replay_buffer_samples_the_newest_transitions_when_asked():
     for i in range(4):
         small.add([i], [0.0], float(i), [i], 0.0)
     assert set(small.sample(200, g, recent=3).rewards.tolist()) == {1.0, 2.0, 3.0}
+
+
+def test_replay_buffer_keeps_slot_models_when_asked():
+    buf = ReplayBuffer(2, 3, 8, reward_grads=True, slot_model=4)
+    g = np.array([np.nan, 1.0, -2.0], dtype=np.float32)
+    m = np.array([1.0, 2.0, 3.0, 4.0], dtype=np.float32)
+    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g, m)
+    batch = buf.sample(3, torch.Generator().manual_seed(0))
+    np.testing.assert_array_equal(batch.slot_models.numpy(), np.tile(m, (3, 1)))
+    np.testing.assert_array_equal(batch.reward_grads.numpy(), np.tile(g, (3, 1)))
+    with pytest.raises(ValueError, match="slot_model"):
+        buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
+    plain = ReplayBuffer(2, 3, 8, reward_grads=True)
+    with pytest.raises(ValueError, match="slot_model"):
+        plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g, m)
+    with pytest.raises(ValueError, match="slot_model"):
+        plain.load_state_dict(buf.state_dict())
+    with pytest.raises(ValueError, match="slot_model"):
+        ReplayBuffer(2, 3, 8, slot_model=-1)
+    old = ReplayBuffer(2, 3, 8).state_dict()  # a checkpoint from before the column
+    del old["slot_model"]
+    ReplayBuffer(2, 3, 8).load_state_dict(old)
+    again = ReplayBuffer(2, 3, 8, reward_grads=True, slot_model=4)
+    again.load_state_dict(buf.state_dict())
+    torch.testing.assert_close(again.rows[:1], buf.rows[:1], equal_nan=True)

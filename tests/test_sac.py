@@ -23,6 +23,7 @@ from maisac.sac import (
     alpha_loss,
     critic_loss,
     exact_slot_actor_loss,
+    model_slot_actor_loss,
     soft_q_target,
     tanh_log_abs_det_jacobian,
 )
@@ -324,6 +325,7 @@ def test_config_defaults_are_the_papers():
         ("reward_grad_mode", "both"),
         ("reward_grad_step_db", -1.0),
         ("reward_grad_step_db", float("inf")),
+        ("reward_grad_source", "critic"),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):
@@ -382,6 +384,50 @@ def test_exact_slot_actor_loss_uses_the_given_gradient_on_known_entries():
     assert exact_slot_actor_loss(critic, obs, pi, log_pi, none, 0.1).item() == pytest.approx(
         plain.item()
     )
+
+
+def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
+    """Linear critics Q_i = w_i . a and a slot reward r(a) = -(a_2 - 0.5)^2 - (a_3 + 0.2)^2 of
+    the policy's own action: the loss is (24) minus weight r(pi); its gradient on the known
+    entries is -weight dr/da alone ('replace') or plus -w_min ('add'), -w_min elsewhere."""
+
+    class Linear(torch.nn.Module):
+        def __init__(self, w):
+            super().__init__()
+            self.w = w
+
+        def forward(self, obs, a):
+            return torch.stack([a @ self.w[0], a @ self.w[1]])
+
+    w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
+    critic, obs = Linear(w), torch.zeros(2, 1)
+    pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
+    log_pi = torch.tensor([0.5, -0.5])
+    known = torch.tensor([False, True, True])
+
+    def r(a):
+        return -((a[:, 1] - 0.5) ** 2) - (a[:, 2] + 0.2) ** 2
+
+    q = torch.stack([pi @ w[0], pi @ w[1]]).detach()
+    which = torch.where(pi.detach() @ w[0] <= pi.detach() @ w[1], 0, 1)
+    dr = torch.stack([torch.zeros(2), -2 * (pi[:, 1] - 0.5), -2 * (pi[:, 2] + 0.2)], -1).detach()
+    for add in (False, True):
+        loss = model_slot_actor_loss(critic, obs, pi, log_pi, r(pi), known, 0.1, add, weight=2.0)
+        want = (0.1 * log_pi - torch.min(q[0], q[1]) - 2.0 * r(pi).detach()).mean()
+        assert loss.item() == pytest.approx(want.item())
+        (dpi,) = torch.autograd.grad(loss, pi)
+        wq = torch.stack([w[which[b]] for b in range(2)])
+        crit = wq if add else torch.where(known, torch.zeros_like(wq), wq)
+        torch.testing.assert_close(dpi, (-crit - 2.0 * dr) / 2)
+
+
+def test_reward_grad_source_model_needs_the_slot_reward_and_its_batches():
+    cfg = SACConfig(hidden=(8,), batch_size=4, reward_grad_actor=True, reward_grad_source="model")
+    agent = SAC(3, 2, cfg, seed=0)
+    assert agent.uses_slot_model and not agent.uses_reward_grads
+    with pytest.raises(ValueError, match="reward_grad_source"):
+        agent.update(tiny_batch(act_dim=2))
+    assert not SAC(3, 2, SACConfig(hidden=(8,), reward_grad_source="model")).uses_slot_model
 
 
 def test_reward_grad_recent_gives_the_policy_step_its_own_batch():

@@ -475,5 +475,44 @@ def test_reward_grad_actor_stores_the_environments_gradients_and_trains(tmp_path
         train(pendulum(), SACConfig(**{**SMALL, "reward_grad_actor": True}), RunConfig(seed=0))
     assert TASK_HYPERPARAMETERS["maisac/MAISAC-v0"]["reward_grad_actor"] is True
     task = task_hyperparameters("sac", "maisac/MAISAC-v0")
-    assert task["reward_grad_actor"] is True and task["reward_grad_weight"] == 3.0
+    assert task["reward_grad_actor"] is True and task["reward_grad_source"] == "model"
+    assert task["reward_grad_mode"] == "replace" and task["reward_grad_step_db"] == 1.0
     assert "reward_grad_actor" not in task_hyperparameters("ddpg", "maisac/MAISAC-v0")
+
+
+def test_reward_grad_source_model_stores_the_slot_models_and_trains(tmp_path):
+    """With reward_grad_source='model' the loop switches the environment's slot model on, keeps
+    it in the buffer (no gradient column), gives the agent the model's reward, and trains; a
+    resume reloads the buffer; an environment without a slot model is refused by name."""
+    from maisac.env import MAISACEnv
+    from maisac.train import SlotReward
+
+    env = MAISACEnv(episode_slots=8)
+    hp = {**SMALL, "epochs": 3, "reward_grad_actor": True, "reward_grad_source": "model"}
+    res = train(env, SACConfig(**hp), RunConfig(seed=0, out_dir=str(tmp_path)))
+    assert env.report_slot_model and not env.reward_gradient
+    assert isinstance(res.agent.slot_reward, SlotReward)
+    assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss"))
+    buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
+    assert buf["slot_model"] == env.core.slot_model_size and not buf["reward_grads"]
+    O, A = buf["obs_dim"], buf["act_dim"]
+    rows = buf["rows"]
+    assert rows.shape[1] == 2 * O + A + 2 + env.core.slot_model_size
+    # the stored model gives the stored reward back (the flight's penalties are zero here)
+    models, actions = rows[:, 2 * O + A + 2 :], rows[:, O : O + A]
+    torch.testing.assert_close(
+        res.agent.slot_reward(models, actions), rows[:, O + A], rtol=1e-4, atol=1e-3
+    )
+    more = train(
+        MAISACEnv(episode_slots=8),
+        SACConfig(**{**hp, "epochs": 4}),
+        RunConfig(seed=0, out_dir=str(tmp_path)),
+        resume=True,
+    )
+    assert more.metrics[-1]["epoch"] == 4
+    with pytest.raises(ValueError, match="reward_grad_source"):
+        train(
+            pendulum(),
+            SACConfig(**{**SMALL, "reward_grad_actor": True, "reward_grad_source": "model"}),
+            RunConfig(seed=0),
+        )

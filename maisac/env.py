@@ -161,26 +161,23 @@ class ActionLayout:
         """[size] bool: the entries whose effect ends with the slot (beam reals and power
         logits: they change the slot's reward and nothing of the next state), as opposed to the
         velocity and the antennas, which also move the next state."""
-        N, xi = self.n_uav, self.xi
-        f = torch.zeros(N, 3 + self.per_antennas, dtype=torch.float64)
-        beams = None
-        if self.beam_reals:
-            one = torch.ones(N, xi, self.n_antennas, dtype=torch.float64)
-            beams = torch.complex(one, one)
-        logits = torch.ones(self.n_entities if self.entity_power else (N, xi), dtype=torch.float64)
-        return self.join(f[:, :3], f[:, 3:], beams, logits) > 0
+        return self._entries(beams=True)
 
     def logit_entries(self) -> Tensor:
         """[size] bool: the power-logit entries (what `ScenarioCore.slot_model_reward` depends
         on)."""
+        return self._entries(beams=False)
+
+    def _entries(self, beams: bool) -> Tensor:
+        """[size] bool: the power logits, and the beam reals if ``beams``."""
         N, xi = self.n_uav, self.xi
         f = torch.zeros(N, 3 + self.per_antennas, dtype=torch.float64)
-        beams = None
+        w = None
         if self.beam_reals:
-            zero = torch.zeros(N, xi, self.n_antennas, dtype=torch.float64)
-            beams = torch.complex(zero, zero)
+            part = torch.full((N, xi, self.n_antennas), float(beams), dtype=torch.float64)
+            w = torch.complex(part, part)
         logits = torch.ones(self.n_entities if self.entity_power else (N, xi), dtype=torch.float64)
-        return self.join(f[:, :3], f[:, 3:], beams, logits) > 0
+        return self.join(f[:, :3], f[:, 3:], w, logits) > 0
 
     def join(self, vel: Tensor, ant: Tensor, beams: Tensor | None, logits: Tensor) -> Tensor:
         """Inverse of `split`: the parts (as `split` returns them) -> flat [..., size]."""

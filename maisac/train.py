@@ -244,17 +244,26 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
         raise ValueError(f"environment {env_id!r} cannot be made: {exc}") from exc
 
 
+def _maisac_env(env: gym.Env, attribute: str, message: str) -> Any:
+    """``env.unwrapped`` if it has ``attribute`` (maisac's environment), else ValueError with
+    ``message`` (its ``{name}``: the environment's class)."""
+    inner = env.unwrapped
+    if not hasattr(inner, attribute):
+        raise ValueError(message.format(name=type(inner).__name__))
+    return inner
+
+
 def enable_reward_gradient(env: gym.Env, step_db: float = 0.0) -> None:
     """Ask ``env`` to report ``info['reward_action_grad']`` (`maisac.env.MAISACEnv`'s
     ``reward_gradient``), with the sensing step seen through a logistic of scale ``step_db``
     (its ``reward_grad_step_db``; 0: the exact gradient), for a learner with
     ``reward_grad_actor``; an environment that cannot is an error naming the setting."""
-    inner = env.unwrapped
-    if not hasattr(inner, "reward_gradient"):
-        raise ValueError(
-            f"reward_grad_actor: {type(inner).__name__} cannot report the gradient of its "
-            "reward in the action (only maisac's environment can); set reward_grad_actor=false"
-        )
+    inner = _maisac_env(
+        env,
+        "reward_gradient",
+        "reward_grad_actor: {name} cannot report the gradient of its reward in the action (only "
+        "maisac's environment can); set reward_grad_actor=false",
+    )
     inner.reward_gradient = True
     inner.reward_grad_step_db = step_db
 
@@ -267,12 +276,12 @@ class SlotReward:
     in float64 and returned in the actions' dtype (`maisac.env.ScenarioCore.slot_model_reward`)."""
 
     def __init__(self, env: gym.Env, step_db: float = 0.0) -> None:
-        inner = env.unwrapped
-        if not hasattr(inner, "report_slot_model"):
-            raise ValueError(
-                f"reward_grad_source: {type(inner).__name__} has no model of its slot's reward "
-                "(only maisac's environment has); set reward_grad_source='stored'"
-            )
+        inner = _maisac_env(
+            env,
+            "report_slot_model",
+            "reward_grad_source: {name} has no model of its slot's reward (only maisac's "
+            "environment has); set reward_grad_source='stored'",
+        )
         inner.report_slot_model = True
         self.core = inner.core
         self.step_db = float(step_db)

@@ -341,21 +341,24 @@ def test_config_from_dict_names_unknown_keys_and_accepts_json_types():
     assert SACConfig(hidden=64).hidden == (64,) and SACConfig(steps_per_epoch=None).epochs == 1200
 
 
+class LinearCritics(torch.nn.Module):
+    """Q_1 = w_0 . a and Q_2 = w_1 . a, stacked as the twin critics return them."""
+
+    def __init__(self, w):
+        super().__init__()
+        self.w = w
+
+    def forward(self, obs, a):
+        return torch.stack([a @ self.w[0], a @ self.w[1]])
+
+
 def test_exact_slot_actor_loss_uses_the_given_gradient_on_known_entries():
     """Linear critics Q_i = w_i . a: the loss's gradient in a is -w_min (the smaller critic's)
     on the entries without a known gradient and -g on the others, plus alpha d log pi; its value
     is (24)'s minus g . a on the known entries."""
 
-    class Linear(torch.nn.Module):
-        def __init__(self, w):
-            super().__init__()
-            self.w = w
-
-        def forward(self, obs, a):
-            return torch.stack([a @ self.w[0], a @ self.w[1]])
-
     w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
-    critic = Linear(w)
+    critic = LinearCritics(w)
     obs = torch.zeros(2, 1)
     pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
     log_pi = torch.tensor([0.5, -0.5], requires_grad=True)
@@ -391,16 +394,8 @@ def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
     the policy's own action: the loss is (24) minus weight r(pi); its gradient on the known
     entries is -weight dr/da alone ('replace') or plus -w_min ('add'), -w_min elsewhere."""
 
-    class Linear(torch.nn.Module):
-        def __init__(self, w):
-            super().__init__()
-            self.w = w
-
-        def forward(self, obs, a):
-            return torch.stack([a @ self.w[0], a @ self.w[1]])
-
     w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
-    critic, obs = Linear(w), torch.zeros(2, 1)
+    critic, obs = LinearCritics(w), torch.zeros(2, 1)
     pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
     log_pi = torch.tensor([0.5, -0.5])
     known = torch.tensor([False, True, True])

@@ -536,7 +536,9 @@ class ScenarioCore:
             "clutter": clutter,
             "power": p,
             "beams": torch.cat([w_e, w_u], dim=-2),
-            "slot_model": self._slot_model(alpha, g, sig, clut, tx),
+            "comm_gains": g,
+            "sensing_gains": sig,
+            "clutter_gains": clut,
         }
 
     # ------------------------------------------------------------------ the slot's reward model
@@ -548,15 +550,19 @@ class ScenarioCore:
         E = cfg.k_targets + cfg.k_users
         return cfg.n_uav * E + cfg.n_uav * cfg.k_users**2 + 3 * cfg.k_targets
 
-    def _slot_model(self, alpha: Tensor, g: Tensor, sig: Tensor, clut: Tensor, tx: Tensor):
-        lead = alpha.shape[:-2]
-        parts = [alpha, g, sig, clut, tx.to(sig.dtype)]
-        return torch.cat([x.reshape(*lead, -1) for x in parts], dim=-1)
+    def slot_model(self, out: dict[str, Tensor]) -> Tensor:
+        """The slot's reward model [B, `slot_model_size`] from `evaluate`'s output: alpha, the
+        users' beam gains (`comm_gains`), the targets' signal and clutter gains
+        (`target_sensing_gains`) and their transmitters, flat (`slot_model_reward`'s input)."""
+        sig = out["sensing_gains"]
+        parts = [self._alpha(), out["comm_gains"], sig, out["clutter_gains"]]
+        parts.append(self.assoc.serving_target.to(sig.dtype))
+        return torch.cat([x.reshape(self.B, -1) for x in parts], dim=-1)
 
     def slot_model_reward(self, model: Tensor, action: Tensor, step_db: float = 0.0) -> Tensor:
         """The slot's se - sensing penalty (`slot_objective`) as a function of the action's power
         logits, from a stored `slot_model` row (beyond the paper; model.md §10): [...] for model
-        [..., `slot_model_size`] (``evaluate(...)["slot_model"]`` of the slot) and action
+        [..., `slot_model_size`] (`slot_model` of the slot's `evaluate`) and action
         [..., size]. With the beams and antennas of the slot fixed, both SINRs are ratios of
         linear forms in the powers (`comm_sinr_of_gains`, `sensing_sinr_of_gains`), so this is
         the reward `step` gives for any action that differs from the stored one only in its
@@ -769,7 +775,7 @@ class ScenarioCore:
         if grad is not None:
             info["reward_action_grad"] = grad.numpy()
         if self.report_slot_model:
-            info["slot_model"] = out["slot_model"].numpy()
+            info["slot_model"] = self.slot_model(out).numpy()
         # Ground motion and the next slot.
         self.t += 1
         self._move_ground()

@@ -272,10 +272,12 @@ class ScenarioConfig:
     (`ScenarioCore.heuristic_velocity`): displacement = clip_norm(V (g F_n + h + s a), V) with
     s = `flight_residual_scale`, so a zero action flies as the heuristic does. 'absolute' (the
     paper's action): displacement = clip_norm(V (g F_n + a), V). See model.md §7, §10."""
-    flight_residual_scale: float = 0.25
-    """s, the weight of the action's correction under ``flight_action='residual'``: at 0.25 a
-    full correction moves a UAV up to 1 m per slot away from the heuristic's 4 m; 1 lets it
-    override the heuristic's command entirely (model.md §10)."""
+    flight_residual_scale: float = 0.1
+    """s, the weight of the action's correction under ``flight_action='residual'``: at 0.1 (the
+    default) a full correction moves a UAV up to 0.4 m per slot away from the heuristic's 4 m
+    (0.25, the default until 2026-12-17: 1 m); 1 lets it override the heuristic's command
+    entirely. SAC's learned correction earned no more than a random one of the same size, so
+    the smaller one bounds what its critic's error costs (model.md §10)."""
     antenna_action: str = "fixed"
     """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`. 'fixed'
     (the default, beyond the paper): none; every array holds the lambda/2 layout, because

@@ -599,7 +599,7 @@ def _band(ax, x, ys, label):
 
 def reading_label(scenario: dict[str, Any]) -> str:
     """The action reading of a scenario (model.md §7, §10) in a few words, for figure titles:
-    beams, power, flight and antennas, e.g. ``"beams slnr, power entity, flight residual x0.25,
+    beams, power, flight and antennas, e.g. ``"beams slnr, power entity, flight residual x0.1,
     antennas fixed"``. Fields missing from an older record fall back to today's defaults."""
     cfg = ScenarioConfig().to_dict() | dict(scenario)
     flight = cfg["flight_action"]

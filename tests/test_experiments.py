@@ -199,7 +199,7 @@ def test_figures_name_their_reading():
     from maisac.experiments import reading_label
 
     assert reading_label(ScenarioConfig().to_dict()) == (
-        "beams slnr, power entity, flight residual x0.25, antennas fixed"
+        "beams slnr, power entity, flight residual x0.1, antennas fixed"
     )
     literal = ScenarioConfig(
         beam_action="absolute", power_action="slot", flight_action="absolute",

@@ -14,6 +14,12 @@ half-range of every action (the TD3 paper's and CleanRL's Gaussian noise; the DD
 Ornstein-Uhlenbeck process, which Fujimoto et al. 2018 found no better). The replay buffer stores
 the clipped action, the one the environment executed.
 
+On maisac's environment the task's settings (`maisac.train.TASK_HYPERPARAMETERS`) also give
+DDPG SAC's fix of the power split (beyond DDPG; model.md §10): with ``reward_grad_actor`` the
+actor loss takes the slot's reward at the policy's own action from the environment's model of
+the slot on the power logits, in place of the critic's gradient there
+(`ddpg_model_slot_actor_loss`).
+
 The agent is an `maisac.agent.OffPolicyAgent`, as SAC is, so `maisac.train.train` runs it the
 same way (Algorithm 2's loop: T steps into the replay buffer, then K updates from it); its
 networks and guards come from `maisac.nets`. Actions live in [-1, 1]^dim(A).
@@ -23,6 +29,8 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -55,6 +63,7 @@ __all__ = [
     "ddpg_target",
     "ddpg_critic_loss",
     "ddpg_actor_loss",
+    "ddpg_model_slot_actor_loss",
 ]
 
 
@@ -91,11 +100,46 @@ class DDPGConfig(HyperparameterDict):
     exploration_noise: float = 0.1
     """sigma_e, standard deviation of the Gaussian action noise in units of the half-range of
     each action, i.e. on the agent's [-1, 1] scale (TD3 paper, CleanRL: 0.1)."""
+    reward_grad_actor: bool = False
+    """The actor loss also takes the slot's reward at the policy's own action from the
+    environment's model of the slot, on the power logits (beyond DDPG; SAC's fix, model.md §10:
+    `ddpg_model_slot_actor_loss`, combined by ``reward_grad_mode``). False: DDPG's actor loss.
+    maisac/MAISAC-v0 sets True with 'replace', weight 1 and ``reward_grad_step_db`` 1
+    (`maisac.train.TASK_HYPERPARAMETERS`); it needs an environment that reports
+    ``info['slot_model']``."""
+    reward_grad_source: str = "model"
+    """Where the slot's reward comes from: 'model' only (the slot's stored model; SAC's 'stored'
+    gradient, which was worse there, is not offered here). The field exists so that the task's
+    settings read the same for both learners."""
+    reward_grad_mode: str = "add"
+    """With ``reward_grad_actor``: 'add' (the critic's gradient plus the slot reward's on the
+    power logits) or 'replace' (the slot reward's alone there), as SAC's."""
+    reward_grad_weight: float = 1.0
+    """With ``reward_grad_actor``: the slot's reward enters the actor loss times this."""
+    reward_grad_step_db: float = 0.0
+    """With ``reward_grad_actor``: the scale (dB) of the logistic through which the actor's
+    gradient sees the sensing term's step at Gamma_thr (the value is unchanged; as SAC's)."""
 
     def __post_init__(self) -> None:
         check_common_fields(self)
         need = functools.partial(check_rule, self)  # need(ok, name, rule)
         need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
+        need(self.reward_grad_weight > 0, "reward_grad_weight", "must be > 0")
+        need(
+            math.isfinite(self.reward_grad_step_db) and self.reward_grad_step_db >= 0,
+            "reward_grad_step_db",
+            "must be a finite number >= 0",
+        )
+        need(
+            self.reward_grad_source == "model",
+            "reward_grad_source",
+            "must be 'model' (DDPG has no stored-gradient variant)",
+        )
+        need(
+            self.reward_grad_mode in ("add", "replace"),
+            "reward_grad_mode",
+            "must be 'add' or 'replace'",
+        )
 
 
 # ----------------------------------------------------------------------------- networks
@@ -133,6 +177,29 @@ def ddpg_actor_loss(qf_pi: Tensor) -> Tensor:
     return -qf_pi.mean()
 
 
+def ddpg_model_slot_actor_loss(
+    critic: nn.Module,
+    obs: Tensor,
+    pi: Tensor,
+    slot_reward: Tensor,
+    known: Tensor,
+    add: bool = False,
+    weight: float = 1.0,
+) -> Tensor:
+    """L(phi) = -E[Q_theta(s, a~) + weight r_slot(s, mu_phi(s))] (beyond DDPG; model.md §10):
+    the slot's reward at the policy's own action, from the slot's stored model, on the entries
+    ``known`` (the power logits), where dQ/da = dr/da because they do not move the next state.
+    ``add=False`` ('replace'): a~ is mu_phi(s) with the known entries detached, so there the
+    policy follows r_slot alone; ``add=True``: the critic's gradient as well. SAC's counterpart
+    is `maisac.sac.model_slot_actor_loss`.
+
+    Inputs: obs [B, O]; pi [B, A]; slot_reward [B] (a function of pi); known [A] bool.
+    Returns a scalar.
+    """
+    qf_pi = critic(obs, pi if add else torch.where(known, pi.detach(), pi))
+    return ddpg_actor_loss(qf_pi) - weight * slot_reward.float().mean()
+
+
 # ----------------------------------------------------------------------------- the agent
 class DDPG(OffPolicyAgent):
     """DDPG agent (`maisac.agent.OffPolicyAgent`, as SAC).
@@ -167,6 +234,17 @@ class DDPG(OffPolicyAgent):
         self.generator = torch.Generator(self.device).manual_seed(noise_seed)
         self.actor_optimizer = fused_adam(self.actor.parameters(), cfg.lr, self.device)
         self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
+        self.slot_reward: Callable[[Tensor, Tensor], Tensor] | None = None
+        """With ``reward_grad_actor``: (slot models [B, S], actions [B, A]) -> the slot's reward
+        [B], with ``known`` [A] (`maisac.train.SlotReward`; the loop sets it)."""
+
+    @property
+    def uses_slot_model(self) -> bool:
+        return self.cfg.reward_grad_actor
+
+    @property
+    def reward_grad_step_db(self) -> float:
+        return self.cfg.reward_grad_step_db
 
     def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
         """Actions in [-1, 1], [B, A]: mu_phi(s), plus clipped Gaussian noise sigma_e eps unless
@@ -200,8 +278,25 @@ class DDPG(OffPolicyAgent):
 
         # --- actor: through the just-updated critic (DDPG's order), whose weights are frozen
         # for this backward as in SAC (L(phi) trains phi only)
+        if self.uses_slot_model and (data.slot_models is None or self.slot_reward is None):
+            raise ValueError(
+                "reward_grad_actor needs batches with slot_models and the agent's slot_reward "
+                "(maisac.train sets it from the environment)"
+            )
         with frozen(self.critic):
-            pi_loss = ddpg_actor_loss(self.critic(data.obs, self.actor(data.obs)))
+            pi = self.actor(data.obs)
+            if self.uses_slot_model:  # beyond DDPG (model.md §10)
+                pi_loss = ddpg_model_slot_actor_loss(
+                    self.critic,
+                    data.obs,
+                    pi,
+                    self.slot_reward(data.slot_models, pi),
+                    self.slot_reward.known.to(pi.device),
+                    add=cfg.reward_grad_mode == "add",
+                    weight=cfg.reward_grad_weight,
+                )
+            else:
+                pi_loss = ddpg_actor_loss(self.critic(data.obs, pi))
         check_finite("actor_loss", pi_loss)
         self.actor_optimizer.zero_grad(set_to_none=True)
         pi_loss.backward()

@@ -139,7 +139,7 @@ reward: with 0.99 the critic's Q is about 100 rewards and the part those actions
 takes the slot's reward on the power logits from the environment's model of the slot, at the
 policy's own action, in place of the critics' gradient there (the critics' was at chance
 level), with the sensing step seen through a 1 dB logistic (`maisac.sac.SACConfig`'s
-``reward_grad_*``; model.md §10)."""
+``reward_grad_*``; DDPG's actor loss takes the same, `maisac.ddpg.DDPGConfig`; model.md §10)."""
 
 
 def task_hyperparameters(
@@ -279,8 +279,9 @@ class SlotReward:
         inner = _maisac_env(
             env,
             "report_slot_model",
-            "reward_grad_source: {name} has no model of its slot's reward (only maisac's "
-            "environment has); set reward_grad_source='stored'",
+            "reward_grad_source='model': {name} has no model of its slot's reward (only "
+            "maisac's environment has); set reward_grad_actor=false (SAC: or "
+            "reward_grad_source='stored')",
         )
         inner.report_slot_model = True
         self.core = inner.core

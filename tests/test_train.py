@@ -477,7 +477,8 @@ def test_reward_grad_actor_stores_the_environments_gradients_and_trains(tmp_path
     task = task_hyperparameters("sac", "maisac/MAISAC-v0")
     assert task["reward_grad_actor"] is True and task["reward_grad_source"] == "model"
     assert task["reward_grad_mode"] == "replace" and task["reward_grad_step_db"] == 1.0
-    assert "reward_grad_actor" not in task_hyperparameters("ddpg", "maisac/MAISAC-v0")
+    assert task_hyperparameters("ddpg", "maisac/MAISAC-v0")["reward_grad_actor"] is True
+    assert "reward_grad_actor" not in task_hyperparameters("ppo", "maisac/MAISAC-v0")
 
 
 def test_reward_grad_source_model_stores_the_slot_models_and_trains(tmp_path):

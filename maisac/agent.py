@@ -235,14 +235,19 @@ _LOOP_RULES = (
     ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
     ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
     ("learning_starts", lambda v: v >= 0, "must be >= 0"),
+    # the slot's reward in the policy loss (SAC, DDPG; model.md §10)
+    ("reward_grad_weight", lambda v: v > 0, "must be > 0"),
+    ("reward_grad_step_db", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0"),
+    ("reward_grad_mode", lambda v: v in ("add", "replace"), "must be 'add' or 'replace'"),
 )
 
 
 def check_common_fields(cfg: Any) -> None:
     """The checks every learner's config shares (hidden sizes, field types, and the fields of
     `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
-    steps_per_epoch, updates_per_epoch, gamma, tau, learning_starts, buffer_size), applied to the
-    fields that ``cfg`` has. Each learner adds the checks of its own fields."""
+    steps_per_epoch, updates_per_epoch, gamma, tau, learning_starts, buffer_size; and SAC's and
+    DDPG's reward_grad_weight, reward_grad_step_db, reward_grad_mode), applied to the fields that
+    ``cfg`` has. Each learner adds the checks of its own fields."""
     check_hidden(cfg)
     check_field_types(cfg, skip=("hidden",))
     for name, ok, rule in _LOOP_RULES:

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -124,21 +123,10 @@ class DDPGConfig(HyperparameterDict):
         check_common_fields(self)
         need = functools.partial(check_rule, self)  # need(ok, name, rule)
         need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
-        need(self.reward_grad_weight > 0, "reward_grad_weight", "must be > 0")
-        need(
-            math.isfinite(self.reward_grad_step_db) and self.reward_grad_step_db >= 0,
-            "reward_grad_step_db",
-            "must be a finite number >= 0",
-        )
         need(
             self.reward_grad_source == "model",
             "reward_grad_source",
             "must be 'model' (DDPG has no stored-gradient variant)",
-        )
-        need(
-            self.reward_grad_mode in ("add", "replace"),
-            "reward_grad_mode",
-            "must be 'add' or 'replace'",
         )
 
 

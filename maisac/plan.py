@@ -41,9 +41,9 @@ __all__ = ["EPOCH_SECONDS", "RUN_SECONDS", "PlannedRun", "plan", "format_plan", 
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 5.30, "ddpg": 2.66, "ppo": 0.76, "cmaes": 0.69},
-    "quick": {"sac": 5.30, "ddpg": 2.66, "ppo": 0.76, "cmaes": 0.69},
-    "paper": {"sac": 5.30, "ddpg": 2.66, "ppo": 0.76, "cmaes": 0.64},
+    "quick30": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "quick": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "paper": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -54,7 +54,8 @@ tell included. The two paper-profile SAC runs of `maisac train` on that machine,
 core beside the other, took 5.6 and 6.0 s per epoch over their last 100 epochs: the table is a
 lower bound there. SAC re-measured on the idle machine with the slot model of its task defaults
 (`maisac.sac.SACConfig.reward_grad_source`): 5.30 s (it was 3.97 before, on the loaded machine,
-with the critics' gradient alone)."""
+with the critics' gradient alone); DDPG on the idle machine with the slot model that the task's
+settings now give it: 3.46 s (2.66 before, loaded, without it)."""
 
 RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 8.0, "quick": 8.0, "paper": 8.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the

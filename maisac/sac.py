@@ -176,12 +176,6 @@ class SACConfig(HyperparameterDict):
         need(self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
         need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
-        need(self.reward_grad_weight > 0, "reward_grad_weight", "must be > 0")
-        need(
-            math.isfinite(self.reward_grad_step_db) and self.reward_grad_step_db >= 0,
-            "reward_grad_step_db",
-            "must be a finite number >= 0",
-        )
         need(
             self.reward_grad_recent is None or self.reward_grad_recent >= 1,
             "reward_grad_recent",
@@ -191,11 +185,6 @@ class SACConfig(HyperparameterDict):
             self.reward_grad_source in ("stored", "model"),
             "reward_grad_source",
             "must be 'stored' or 'model'",
-        )
-        need(
-            self.reward_grad_mode in ("add", "replace"),
-            "reward_grad_mode",
-            "must be 'add' or 'replace'",
         )
 
 

@@ -11,6 +11,14 @@ Each run is LABEL=FOLDER. ``--hline LABEL=VALUE`` draws a horizontal reference l
 evaluation panel (for example the heuristic's return on the same evaluation episodes; give it in
 the label which episodes). Writes the PNG and a JSON beside it with the block means and the
 evaluations, so every number in the figure can be read back.
+
+``--from-json LABEL=FILE`` draws the run LABEL as an earlier call of this script saved it in
+FILE (its JSON), for a run whose folder is gone; ``LABEL=FILE#SAVED`` takes the run saved as
+SAVED and draws it as LABEL. Its block must be ``--block``. A figure can so be redrawn with a new
+run beside the old ones:
+
+    python benchmarks/learning_curves.py "new=runs/new" --block 20 --train-only \
+        --from-json "old=docs/figures/paper_runs.json" --out docs/figures/paper_runs.png
 """
 
 from __future__ import annotations
@@ -54,6 +62,21 @@ def block_means(epochs: list[int], values: list[float], block: int) -> tuple[lis
     return centres, means
 
 
+def saved_run(label: str, file: Path, block: int) -> dict:
+    """The run ``label`` from the JSON an earlier call wrote (its block means and evaluations)."""
+    if not file.is_file():
+        raise SystemExit(f"--from-json: no file {file}")
+    saved = json.loads(file.read_text())
+    runs = saved.get("runs", {})
+    if label not in runs:
+        raise SystemExit(f"--from-json: {file} has no run {label!r} (it has {sorted(runs)})")
+    if saved.get("block") != block:
+        raise SystemExit(
+            f"--from-json: {file} holds blocks of {saved.get('block')} epochs, --block is {block}"
+        )
+    return runs[label]
+
+
 def _pair(text: str, what: str) -> tuple[str, str]:
     if "=" not in text:
         raise SystemExit(f"{what}: expected LABEL=VALUE, got {text!r}")
@@ -63,7 +86,14 @@ def _pair(text: str, what: str) -> tuple[str, str]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("runs", nargs="+", help="LABEL=FOLDER, one per run")
+    p.add_argument("runs", nargs="*", help="LABEL=FOLDER, one per run")
+    p.add_argument(
+        "--from-json",
+        action="append",
+        default=[],
+        metavar="LABEL=FILE",
+        help="a run as an earlier call saved it in its JSON (FILE#SAVED: the run saved as SAVED)",
+    )
     p.add_argument("--out", type=Path, required=True, help="PNG to write (JSON beside it)")
     p.add_argument("--block", type=int, default=10, help="epochs per block of training returns")
     p.add_argument("--hline", action="append", default=[], help="LABEL=VALUE reference line")
@@ -76,6 +106,8 @@ def main() -> None:
     args = p.parse_args()
     if args.block < 1:
         raise SystemExit(f"--block: must be >= 1, got {args.block}")
+    if not args.runs and not args.from_json:
+        raise SystemExit("give at least one LABEL=FOLDER or --from-json LABEL=FILE")
 
     if args.train_only:
         fig, ax_t = plt.subplots(1, 1, figsize=(7, 4.5))
@@ -83,21 +115,35 @@ def main() -> None:
     else:
         fig, (ax_t, ax_e) = plt.subplots(1, 2, figsize=(12, 4.5), sharex=True)
     summary: dict[str, dict] = {"block": args.block, "runs": {}, "lines": {}}
+    entries = []
+    for spec in args.from_json:
+        label, file = _pair(spec, "--from-json")
+        file, _, saved = file.partition("#")
+        entries.append((label, saved_run(saved or label, Path(file), args.block)))
     for spec in args.runs:
         label, folder = _pair(spec, "run")
         run = read_run(Path(folder))
         centres, means = block_means(run["epoch"], run["return"], args.block)
-        ax_t.plot(centres, means, marker=".", label=label)
-        if ax_e is not None and run["eval_epoch"]:
-            ax_e.plot(run["eval_epoch"], run["eval_return"], marker=".", label=label)
-        summary["runs"][label] = {
-            "folder": folder,
-            "epochs": run["epoch"][-1],
-            "block_centres": centres,
-            "block_mean_return": means,
-            "eval_epoch": run["eval_epoch"],
-            "eval_return": run["eval_return"],
-        }
+        entries.append(
+            (
+                label,
+                {
+                    "folder": folder,
+                    "epochs": run["epoch"][-1],
+                    "block_centres": centres,
+                    "block_mean_return": means,
+                    "eval_epoch": run["eval_epoch"],
+                    "eval_return": run["eval_return"],
+                },
+            )
+        )
+    for label, entry in entries:
+        if label in summary["runs"]:
+            raise SystemExit(f"run label {label!r} given twice")
+        ax_t.plot(entry["block_centres"], entry["block_mean_return"], marker=".", label=label)
+        if ax_e is not None and entry["eval_epoch"]:
+            ax_e.plot(entry["eval_epoch"], entry["eval_return"], marker=".", label=label)
+        summary["runs"][label] = entry
     for spec in args.hline:
         label, value = _pair(spec, "--hline")
         ax = ax_t if ax_e is None else ax_e

@@ -1,0 +1,82 @@
+"""benchmarks/learning_curves.py: block means of a run folder and the redraw from its saved JSON."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "learning_curves.py"
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, check=False
+    )
+
+
+def _folder(tmp_path: Path, name: str, returns: list[float], evals: dict[int, float]) -> Path:
+    folder = tmp_path / name
+    folder.mkdir()
+    with open(folder / "metrics.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=["epoch", "cumulative_reward", "eval_return"])
+        w.writeheader()
+        for i, r in enumerate(returns, start=1):
+            w.writerow({"epoch": i, "cumulative_reward": r, "eval_return": evals.get(i, "")})
+    return folder
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory) -> tuple[Path, Path]:
+    tmp = tmp_path_factory.mktemp("curves")
+    folder = _folder(tmp, "a", [1.0, 3.0, 5.0, 7.0, 9.0], {2: 10.0, 4: 20.0, 5: 30.0})
+    out = tmp / "first.png"
+    done = _run(f"run a={folder}", "--block", "2", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    return tmp, out.with_suffix(".json")
+
+
+def test_block_means_and_evaluations_by_hand(saved):
+    _, file = saved
+    run = json.loads(file.read_text())["runs"]["run a"]
+    assert run["block_centres"] == [1.5, 3.5, 5.0]
+    assert run["block_mean_return"] == [2.0, 6.0, 9.0]
+    assert run["eval_epoch"] == [2, 4, 5] and run["eval_return"] == [10.0, 20.0, 30.0]
+    assert run["epochs"] == 5
+
+
+def test_redraw_from_json_keeps_the_numbers_and_renames(saved):
+    tmp, file = saved
+    new = _folder(tmp, "b", [0.0, 2.0], {2: 4.0})
+    out = tmp / "second.png"
+    done = _run(
+        f"run b={new}", "--block", "2", "--from-json", f"old a={file}#run a", "--out", str(out)
+    )
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(out.with_suffix(".json").read_text())["runs"]
+    assert list(runs) == ["old a", "run b"]
+    assert runs["old a"] == json.loads(file.read_text())["runs"]["run a"]
+    assert runs["run b"]["block_mean_return"] == [1.0]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--block", "3", "--from-json", "run a={file}"], "holds blocks of 2 epochs, --block is 3"),
+        (["--block", "2", "--from-json", "x={file}"], "has no run 'x'"),
+        (
+            ["--block", "2", "--from-json", "x={file}#run a", "--from-json", "x={file}#run a"],
+            "given twice",
+        ),
+        (["--block", "2"], "at least one"),
+    ],
+)
+def test_bad_input_names_the_argument(saved, args, message):
+    tmp, file = saved
+    done = _run(*[a.format(file=file) for a in args], "--out", str(tmp / "bad.png"))
+    assert done.returncode != 0
+    assert message in done.stderr

@@ -18,7 +18,8 @@ SAVED and draws it as LABEL. Its block must be ``--block``. A figure can so be r
 run beside the old ones:
 
     python benchmarks/learning_curves.py "new=runs/new" --block 20 --train-only \
-        --from-json "old=docs/figures/paper_runs.json" --out docs/figures/paper_runs.png
+        --from-json "literal action=docs/figures/paper_runs.json#literal action" \
+        --out docs/figures/paper_runs.png
 """
 
 from __future__ import annotations

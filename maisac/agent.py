@@ -232,6 +232,7 @@ _LOOP_RULES = (
     ("epochs", lambda v: v >= 1, "must be >= 1"),
     ("steps_per_epoch", lambda v: v is None or v >= 1, "must be None or >= 1"),
     ("updates_per_epoch", lambda v: v is None or v >= 0, "must be None or >= 0"),
+    ("episodes_per_epoch", lambda v: v >= 1, "must be >= 1"),
     ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
     ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
     ("learning_starts", lambda v: v >= 0, "must be >= 0"),
@@ -245,9 +246,10 @@ _LOOP_RULES = (
 def check_common_fields(cfg: Any) -> None:
     """The checks every learner's config shares (hidden sizes, field types, and the fields of
     `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
-    steps_per_epoch, updates_per_epoch, gamma, tau, learning_starts, buffer_size; and SAC's and
-    DDPG's reward_grad_weight, reward_grad_step_db, reward_grad_mode), applied to the fields that
-    ``cfg`` has. Each learner adds the checks of its own fields."""
+    steps_per_epoch, updates_per_epoch, episodes_per_epoch, gamma, tau, learning_starts,
+    buffer_size; and SAC's and DDPG's reward_grad_weight, reward_grad_step_db,
+    reward_grad_mode), applied to the fields that ``cfg`` has. Each learner adds the checks of
+    its own fields."""
     check_hidden(cfg)
     check_field_types(cfg, skip=("hidden",))
     for name, ok, rule in _LOOP_RULES:

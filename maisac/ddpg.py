@@ -84,10 +84,15 @@ class DDPGConfig(HyperparameterDict):
     epochs: int = 1200
     """N_epoch of Algorithm 2 (paper: 1200)."""
     steps_per_epoch: int | None = None
-    """T_step, environment steps per epoch. None: the environment's episode length."""
+    """T_step, environment steps per epoch. None: ``episodes_per_epoch`` times the environment's
+    episode length."""
+    episodes_per_epoch: int = 1
+    """Episodes an epoch plays before its K updates, as `maisac.sac.SACConfig`'s (maisac sets 4
+    for every learner that has the field)."""
     updates_per_epoch: int | None = None
-    """K, gradient steps after each epoch. None: steps_per_epoch (one update per transition, as
-    the DDPG paper and CleanRL do)."""
+    """K, gradient steps after each epoch. None: the steps of one episode, steps_per_epoch /
+    episodes_per_epoch (one update per transition at one episode per epoch, as the DDPG paper
+    and CleanRL do)."""
     gamma: float = 0.99
     """Discount factor gamma (DDPG paper: 0.99)."""
     tau: float = 0.005

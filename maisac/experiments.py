@@ -547,7 +547,9 @@ def collect(
                             "scheme": s.scheme,
                             "seed": s.seed,
                             "epoch": int(m["epoch"]),
-                            "cumulative_reward": float(m["cumulative_reward"]),
+                            # per episode: SAC and DDPG play several an epoch on maisac
+                            "cumulative_reward": float(m["cumulative_reward"])
+                            / max(1, int(float(m.get("episodes") or 1))),
                             "mean_sum_rate_mbps": float(m["mean_sum_rate_mbps"]),
                             "sensing_ok_frac": float(m["sensing_ok_frac"]),
                         }
@@ -633,7 +635,9 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
             epochs = sorted(set.intersection(*(set(d) for d in by_seed.values())))
             _band(ax, epochs, [[d[e] for e in epochs] for d in by_seed.values()], name)
         ax.set_xlabel("epoch")
-        ax.set_ylabel("sum rate per slot (Mbit/s)" if fig == "fig2" else "cumulative reward")
+        ax.set_ylabel(
+            "sum rate per slot (Mbit/s)" if fig == "fig2" else "cumulative reward per episode"
+        )
         ax.legend()
     elif fig == "fig4":
         ax = f.add_subplot(projection="3d")

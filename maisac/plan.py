@@ -37,7 +37,15 @@ from maisac.experiments import (
     figure_runs,
 )
 
-__all__ = ["EPOCH_SECONDS", "RUN_SECONDS", "PlannedRun", "plan", "format_plan", "seconds_left"]
+__all__ = [
+    "EPOCH_SECONDS",
+    "EPISODE_SECONDS",
+    "RUN_SECONDS",
+    "PlannedRun",
+    "plan",
+    "format_plan",
+    "seconds_left",
+]
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
@@ -56,6 +64,12 @@ lower bound there. SAC re-measured on the idle machine with the slot model of it
 (`maisac.sac.SACConfig.reward_grad_source`): 5.30 s (it was 3.97 before, on the loaded machine,
 with the critics' gradient alone); DDPG on the idle machine with the slot model that the task's
 settings now give it: 3.46 s (2.66 before, loaded, without it)."""
+
+EPISODE_SECONDS: dict[str, float] = {"smoke": 0.004, "quick30": 1.55, "quick": 1.55, "paper": 1.55}
+"""Seconds each further episode of an epoch adds (``episodes_per_epoch`` > 1, the maisac
+default of SAC and DDPG, whose EPOCH_SECONDS are of one episode): its collection, one torch
+thread; quick and paper from the ``collect_s`` column of two quick SAC runs of four episodes an
+epoch beside one other run (6.26 s for the four, 2026-12-18); smoke scaled by its 5 slots."""
 
 RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 8.0, "quick": 8.0, "paper": 8.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the
@@ -133,6 +147,7 @@ def plan(
     prof = _profile(profile, scenario, hyperparameters)
     runs_root = _run_root(Path(out), profile, _variant_name(scenario, hyperparameters))
     planned: dict[str, PlannedRun] = {}
+    table: dict[str, float] = {}  # each run's table cost, its episodes per epoch counted
     for fig in figs:
         specs = figure_runs(fig, seeds)
         algos = sorted({s.algo for s in specs} - {"heuristic"})
@@ -142,7 +157,9 @@ def plan(
                 planned[s.name].figures.append(fig)
                 continue
             run_dir = runs_root / s.name
-            epochs = 0 if s.algo == "heuristic" else _hyperparameters(s.algo, prof).epochs
+            hp = None if s.algo == "heuristic" else _hyperparameters(s.algo, prof)
+            epochs = 0 if hp is None else hp.epochs
+            extra = (getattr(hp, "episodes_per_epoch", 1) - 1) * EPISODE_SECONDS[profile]
             done_epochs, rate = _metrics(run_dir)
             if _is_done(run_dir, prof.eval_episodes):
                 status, done_epochs = "done", epochs
@@ -154,6 +171,7 @@ def plan(
                 "run" if rate is not None else "",
                 RUN_SECONDS[profile],
             )  # fmt: skip
+            table[s.name] = EPOCH_SECONDS[profile].get(s.algo, 0.0) + extra
     by_algo: dict[str, list[float]] = {}
     for p in planned.values():
         if p.cost_source == "run":
@@ -166,7 +184,7 @@ def plan(
         elif p.spec.algo == "heuristic":
             p.epoch_seconds, p.cost_source = 0.0, "-"
         else:
-            p.epoch_seconds, p.cost_source = EPOCH_SECONDS[profile][p.spec.algo], "table"
+            p.epoch_seconds, p.cost_source = table[p.spec.name], "table"
     return list(planned.values())
 
 

@@ -88,11 +88,20 @@ class SACConfig(HyperparameterDict):
     epochs: int = 1200
     """N_epoch of Algorithm 2 (paper: 1200)."""
     steps_per_epoch: int | None = None
-    """T_step of Algorithm 2, environment steps per epoch. None: the environment's episode length
-    (T = `episode_slots` = 200 for maisac, 200 for Pendulum-v1)."""
+    """T_step of Algorithm 2, environment steps per epoch. None: ``episodes_per_epoch`` times
+    the environment's episode length (T = `episode_slots` = 200 for maisac, 200 for
+    Pendulum-v1)."""
+    episodes_per_epoch: int = 1
+    """Episodes an epoch plays, one after the other, each from a fresh reset (its own random
+    layout), before its K updates (Algorithm 2 plays one; several are a departure, model.md
+    §10). K stays one episode's steps unless ``updates_per_epoch`` is set, so more episodes give
+    the same updates more layouts to learn from. maisac/MAISAC-v0 sets 4
+    (`maisac.train.TASK_HYPERPARAMETERS`): with one, the policy fitted the 100 layouts of its
+    buffer and its power split generalised poorly to fresh ones (the README's measurements)."""
     updates_per_epoch: int | None = None
-    """K of Algorithm 2, gradient steps after each epoch. None: steps_per_epoch (one update per
-    transition, the usual SAC update-to-data ratio; the paper does not give K)."""
+    """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
+    steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,
+    the usual SAC update-to-data ratio; the paper does not give K)."""
     gamma: float = 0.99
     """Discount factor gamma of (21)-(22) (paper silent; the usual 0.99)."""
     tau: float = 0.005

@@ -95,6 +95,7 @@ __all__ = [
     "run_updates",
     "RolloutBuffer",
     "epoch_steps",
+    "epoch_updates",
     "EpochStats",
     "evaluate",
     "agent_policy",
@@ -129,6 +130,7 @@ TASK_HYPERPARAMETERS: dict[str, dict[str, Any]] = {
         "reward_grad_mode": "replace",
         "reward_grad_weight": 1.0,
         "reward_grad_step_db": 1.0,
+        "episodes_per_epoch": 4,
     },
 }
 """Defaults a task sets for every learner whose config has the field, under a profile's and the
@@ -139,7 +141,10 @@ reward: with 0.99 the critic's Q is about 100 rewards and the part those actions
 takes the slot's reward on the power logits from the environment's model of the slot, at the
 policy's own action, in place of the critics' gradient there (the critics' was at chance
 level), with the sensing step seen through a 1 dB logistic (`maisac.sac.SACConfig`'s
-``reward_grad_*``; DDPG's actor loss takes the same, `maisac.ddpg.DDPGConfig`; model.md §10)."""
+``reward_grad_*``; DDPG's actor loss takes the same, `maisac.ddpg.DDPGConfig`; model.md §10);
+and an epoch of four episodes, four random layouts, before the same K = 200 updates (SAC's and
+DDPG's ``episodes_per_epoch``): with one, SAC's policy fitted the 100 layouts of its buffer and
+its power split earned on fresh layouts a fifth of what it earned on those (README)."""
 
 
 def task_hyperparameters(
@@ -358,12 +363,31 @@ def episode_seed(seed: int, epoch: int, episode: int = 0) -> int:
 # ----------------------------------------------------------------------------- collection
 def epoch_steps(cfg: Any, env: gym.Env) -> int:
     """T, environment steps per epoch: ``steps_per_epoch`` (SAC, DDPG) or ``rollout_steps``
-    (PPO) where the config has it and it is set, else the episode length (always for CMA-ES)."""
+    (PPO) where the config has it and it is set, else ``episodes_per_epoch`` (SAC, DDPG; 1
+    where the config has none) times the episode length (always one episode for CMA-ES).
+    ValueError if both ``steps_per_epoch`` and ``episodes_per_epoch`` > 1 are given."""
+    episodes = int(getattr(cfg, "episodes_per_epoch", 1))
+    if episodes > 1 and getattr(cfg, "steps_per_epoch", None) is not None:
+        raise ValueError(
+            f"steps_per_epoch: {cfg.steps_per_epoch} and episodes_per_epoch: {episodes} both "
+            "set the epoch's length; give one of them"
+        )
     for name in ("steps_per_epoch", "rollout_steps"):
         value = getattr(cfg, name, None)
         if value is not None:
             return int(value)
-    return episode_length(env)
+    return episodes * episode_length(env)
+
+
+def epoch_updates(cfg: Any, steps: int) -> int:
+    """K, gradient steps after an epoch of ``steps`` environment steps (SAC, DDPG):
+    ``updates_per_epoch`` if set, else one per step of one of the epoch's episodes, ``steps /
+    episodes_per_epoch`` (one update per transition when the epoch is one episode, Algorithm 2
+    as SB3 and CleanRL run it; with several episodes the same K on more data)."""
+    value = getattr(cfg, "updates_per_epoch", None)
+    if value is not None:
+        return int(value)
+    return steps // int(getattr(cfg, "episodes_per_epoch", 1))
 
 
 def collect_epoch(
@@ -569,8 +593,7 @@ class _Run:
         steps = epoch_steps(cfg, env)
         on_policy = issubclass(agent_cls, OnPolicyAgent)
         # SAC's loop fields; a config without them (PPO, CMA-ES) has no warm-up and no replay
-        updates_per_epoch = getattr(cfg, "updates_per_epoch", None)
-        n_updates = updates_per_epoch if updates_per_epoch is not None else steps
+        n_updates = epoch_updates(cfg, steps)
         if env_spec is None:
             env_spec = {"id": env.spec.id if env.spec is not None else type(env.unwrapped).__name__}
         self.env, self.cfg, self.run, self.env_spec = env, cfg, run, env_spec

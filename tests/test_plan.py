@@ -9,7 +9,7 @@ import pytest
 
 from maisac.cli import main
 from maisac.experiments import figure_runs, reproduce
-from maisac.plan import EPOCH_SECONDS, RUN_SECONDS, format_plan, plan
+from maisac.plan import EPISODE_SECONDS, EPOCH_SECONDS, RUN_SECONDS, format_plan, plan
 from maisac.profiles import PROFILES
 
 
@@ -17,22 +17,33 @@ def test_a_fresh_folder_plans_every_run_at_the_table_cost(tmp_path):
     runs = plan(["fig5"], "paper", [0, 1], tmp_path)
     assert [p.spec for p in runs] == figure_runs("fig5", [0, 1])
     assert {p.status for p in runs} == {"pending"} and {p.cost_source for p in runs} == {"table"}
+    by_algo = {p.spec.algo: p for p in runs}
+    # SAC and DDPG play maisac's four episodes an epoch; PPO and CMA-ES one
+    per_epoch = EPOCH_SECONDS["paper"]["sac"] + 3 * EPISODE_SECONDS["paper"]
+    assert by_algo["sac"].seconds_left == pytest.approx(1200 * per_epoch + 8.0)
+    per_epoch = EPOCH_SECONDS["paper"]["ddpg"] + 3 * EPISODE_SECONDS["paper"]
+    assert by_algo["ddpg"].seconds_left == pytest.approx(1200 * per_epoch + 8.0)
+    assert by_algo["ppo"].seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["ppo"] + 8.0)
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_one_episode_an_epoch_plans_at_the_table_cost_alone(tmp_path):
+    """``--hp episodes_per_epoch=1`` (Algorithm 2's one episode) costs EPOCH_SECONDS itself."""
+    runs = plan(["fig5"], "paper", [0], tmp_path, hyperparameters={"episodes_per_epoch": 1})
     sac = next(p for p in runs if p.spec.algo == "sac")
     assert sac.seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["sac"] + 8.0)
-    assert list(tmp_path.iterdir()) == []  # nothing written
 
 
 @pytest.mark.parametrize("profile", sorted(PROFILES))
 def test_every_profile_can_be_planned(profile, tmp_path):
     """Each profile of maisac.profiles has a cost in both tables (quick30 once had none, and
     ``--dry-run --profile quick30`` failed with a KeyError)."""
-    assert set(EPOCH_SECONDS) == set(RUN_SECONDS) == set(PROFILES)
+    assert set(EPOCH_SECONDS) == set(EPISODE_SECONDS) == set(RUN_SECONDS) == set(PROFILES)
     runs = plan(["fig5"], profile, [0], tmp_path)
     epochs = PROFILES[profile].epochs
     sac = next(p for p in runs if p.spec.algo == "sac")
-    assert sac.seconds_left == pytest.approx(
-        epochs * EPOCH_SECONDS[profile]["sac"] + RUN_SECONDS[profile]
-    )
+    per_epoch = EPOCH_SECONDS[profile]["sac"] + 3 * EPISODE_SECONDS[profile]
+    assert sac.seconds_left == pytest.approx(epochs * per_epoch + RUN_SECONDS[profile])
 
 
 def test_shared_runs_count_once_and_heuristics_cost_their_evaluation(tmp_path):

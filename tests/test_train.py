@@ -133,6 +133,48 @@ def test_an_episode_that_ends_inside_an_epoch_is_followed_by_a_reset():
     assert len(res.buffer) == 30 and res.buffer.terminated[:30].sum() == 0
 
 
+def test_episodes_per_epoch_plays_that_many_fresh_episodes_before_one_episodes_updates():
+    """episodes_per_epoch = 3 on 6-step episodes: 18 steps an epoch, three episodes from their
+    own reset seeds (the same as one-episode epochs' first, then the next `episode_seed`s), and
+    K = 6 updates (one episode's steps) unless updates_per_epoch says otherwise."""
+    small = {k: v for k, v in SMALL.items() if k not in ("steps_per_epoch", "updates_per_epoch")}
+    cfg = SACConfig(**{**small, "episodes_per_epoch": 3, "epochs": 2, "learning_starts": 0})
+    seeds: list[int] = []
+
+    class Seeds(InfoEnv):
+        config = type("Config", (), {"episode_slots": 6})()  # the length `train` reads
+
+        def reset(self, *, seed=None, options=None):
+            seeds.append(seed)
+            return super().reset(seed=seed, options=options)
+
+    res = train(Seeds(), cfg, RunConfig(seed=4))
+    assert [r["episodes"] for r in res.metrics] == [3, 3]
+    assert [r["env_steps"] for r in res.metrics] == [18, 36]
+    assert [r["updates"] for r in res.metrics] == [6, 12]
+    assert seeds == [episode_seed(4, e, i) for e in (1, 2) for i in range(3)]
+    assert len(res.buffer) == 36
+    res = train(Seeds(), SACConfig(**{**cfg.to_dict(), "updates_per_epoch": 2}), RunConfig())
+    assert [r["updates"] for r in res.metrics] == [2, 4]
+
+
+def test_episodes_per_epoch_with_steps_per_epoch_is_refused_naming_both():
+    cfg = SACConfig(**{**SMALL, "episodes_per_epoch": 2})
+    with pytest.raises(ValueError, match="steps_per_epoch.*episodes_per_epoch"):
+        train(InfoEnv(), cfg, RunConfig())
+    with pytest.raises(ValueError, match="episodes_per_epoch"):
+        SACConfig(episodes_per_epoch=0)
+
+
+def test_maisac_sets_four_episodes_an_epoch_for_the_learners_that_have_the_field():
+    from maisac.train import ENV_ID, task_hyperparameters
+
+    assert task_hyperparameters("sac", ENV_ID)["episodes_per_epoch"] == 4
+    assert task_hyperparameters("ddpg", ENV_ID)["episodes_per_epoch"] == 4
+    assert "episodes_per_epoch" not in task_hyperparameters("ppo", ENV_ID)
+    assert "episodes_per_epoch" not in task_hyperparameters("sac", "Pendulum-v1")
+
+
 # ----------------------------------------------------------------------------- determinism
 def test_same_seed_same_run_other_seed_other_run():
     cfg = SACConfig(**{**SMALL, "epochs": 3})

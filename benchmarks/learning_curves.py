@@ -37,7 +37,8 @@ import numpy as np  # noqa: E402
 
 
 def read_run(folder: Path) -> dict[str, list[float]]:
-    """Epochs, training returns and (epoch, eval return) pairs of one run folder."""
+    """Epochs, training returns per episode (an epoch's cumulative reward over its ``episodes``:
+    SAC and DDPG play four an epoch on maisac) and (epoch, eval return) pairs of one run folder."""
     path = folder / "metrics.csv"
     if not path.is_file():
         raise SystemExit(f"{folder}: no metrics.csv (is it a run folder?)")
@@ -47,7 +48,9 @@ def read_run(folder: Path) -> dict[str, list[float]]:
         raise SystemExit(f"{folder}: metrics.csv has no rows yet")
     return {
         "epoch": [int(r["epoch"]) for r in rows],
-        "return": [float(r["cumulative_reward"]) for r in rows],
+        "return": [
+            float(r["cumulative_reward"]) / max(1, int(float(r.get("episodes") or 1))) for r in rows
+        ],
         "eval_epoch": [int(r["epoch"]) for r in rows if r.get("eval_return")],
         "eval_return": [float(r["eval_return"]) for r in rows if r.get("eval_return")],
     }

@@ -1,4 +1,5 @@
-"""benchmarks/learning_curves.py: block means of a run folder and the redraw from its saved JSON."""
+"""benchmarks/learning_curves.py: block means of a run folder (per episode) and the redraw from
+its saved JSON."""
 
 from __future__ import annotations
 
@@ -19,14 +20,18 @@ def _run(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def _folder(tmp_path: Path, name: str, returns: list[float], evals: dict[int, float]) -> Path:
+def _folder(
+    tmp_path: Path, name: str, returns: list[float], evals: dict[int, float], episodes: int = 1
+) -> Path:
     folder = tmp_path / name
     folder.mkdir()
     with open(folder / "metrics.csv", "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=["epoch", "cumulative_reward", "eval_return"])
+        fields = ["epoch", "cumulative_reward", "episodes", "eval_return"]
+        w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         for i, r in enumerate(returns, start=1):
-            w.writerow({"epoch": i, "cumulative_reward": r, "eval_return": evals.get(i, "")})
+            row = {"epoch": i, "cumulative_reward": r, "episodes": episodes}
+            w.writerow({**row, "eval_return": evals.get(i, "")})
     return folder
 
 
@@ -61,6 +66,16 @@ def test_redraw_from_json_keeps_the_numbers_and_renames(saved):
     assert list(runs) == ["old a", "run b"]
     assert runs["old a"] == json.loads(file.read_text())["runs"]["run a"]
     assert runs["run b"]["block_mean_return"] == [1.0]
+
+
+def test_training_returns_are_per_episode(tmp_path):
+    # an epoch of two episodes whose cumulative reward is 4 and 8: 2 and 4 per episode
+    folder = _folder(tmp_path, "two", [4.0, 8.0], {}, episodes=2)
+    out = tmp_path / "two.png"
+    done = _run(f"two={folder}", "--block", "2", "--train-only", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    run = json.loads(out.with_suffix(".json").read_text())["runs"]["two"]
+    assert run["block_mean_return"] == [3.0]
 
 
 @pytest.mark.parametrize(

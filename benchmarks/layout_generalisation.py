@@ -44,7 +44,7 @@ def scores(core, models, actions, policy_logits, iters: int) -> dict[str, float]
     with torch.no_grad():
         pol = value(policy_logits.double())
         zero = value(torch.zeros_like(policy_logits, dtype=torch.float64))
-    z = torch.zeros_like(zero.new_zeros(len(zero), int(known.sum())), requires_grad=True)
+    z = zero.new_zeros(len(zero), int(known.sum()), requires_grad=True)
     opt = torch.optim.Adam([z], lr=0.1)
     best = torch.maximum(pol, zero)
     for _ in range(iters):
@@ -74,7 +74,7 @@ def main() -> None:
     cfg = ScenarioConfig.from_saved(spec["scenario"])
     buf = ReplayBuffer(b["obs_dim"], b["act_dim"], b["capacity"], slot_model=b["slot_model"])
     buf.load_state_dict({**b, "reward_grads": False})
-    rows = buf._split(buf.rows[: len(buf)])
+    rows = buf._split(buf.rows[: len(buf)])  # the filled rows (in any order)
     venv = MAISACVectorEnv(args.episodes, cfg)
     core = venv.core
     known = core.layout.logit_entries()

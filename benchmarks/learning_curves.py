@@ -35,6 +35,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from maisac.metrics import return_per_episode  # noqa: E402
+
 
 def read_run(folder: Path) -> dict[str, list[float]]:
     """Epochs, training returns per episode (an epoch's cumulative reward over its ``episodes``:
@@ -48,9 +50,7 @@ def read_run(folder: Path) -> dict[str, list[float]]:
         raise SystemExit(f"{folder}: metrics.csv has no rows yet")
     return {
         "epoch": [int(r["epoch"]) for r in rows],
-        "return": [
-            float(r["cumulative_reward"]) / max(1, int(float(r.get("episodes") or 1))) for r in rows
-        ],
+        "return": [return_per_episode(r) for r in rows],
         "eval_epoch": [int(r["epoch"]) for r in rows if r.get("eval_return")],
         "eval_return": [float(r["eval_return"]) for r in rows if r.get("eval_return")],
     }

@@ -42,6 +42,7 @@ import numpy as np
 
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.env import ENV_ID
+from maisac.metrics import return_per_episode
 from maisac.profiles import PROFILES, Profile
 from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
@@ -548,8 +549,7 @@ def collect(
                             "seed": s.seed,
                             "epoch": int(m["epoch"]),
                             # per episode: SAC and DDPG play several an epoch on maisac
-                            "cumulative_reward": float(m["cumulative_reward"])
-                            / max(1, int(float(m.get("episodes") or 1))),
+                            "cumulative_reward": return_per_episode(m),
                             "mean_sum_rate_mbps": float(m["mean_sum_rate_mbps"]),
                             "sensing_ok_frac": float(m["sensing_ok_frac"]),
                         }

@@ -63,7 +63,7 @@ from maisac.checkpoint import (
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.ddpg import DDPG, DDPGConfig
 from maisac.env import ENV_ID
-from maisac.metrics import EpochStats, MetricsWriter, Progress
+from maisac.metrics import EpochStats, MetricsWriter, Progress, return_per_episode
 from maisac.nets import NonFiniteError
 from maisac.ppo import PPO, PPOConfig
 from maisac.runfolder import (
@@ -107,6 +107,7 @@ __all__ = [
     "load_checkpoint",
     "load_agent",
     "MetricsWriter",
+    "return_per_episode",
     "Progress",
     "MAISAC_ENV_ID",
     "CHECKPOINT_NAME",

@@ -559,3 +559,11 @@ def test_reward_grad_source_model_stores_the_slot_models_and_trains(tmp_path):
             SACConfig(**{**SMALL, "reward_grad_actor": True, "reward_grad_source": "model"}),
             RunConfig(seed=0),
         )
+
+
+def test_return_per_episode_by_hand():
+    from maisac.train import return_per_episode
+
+    assert return_per_episode({"cumulative_reward": "12.0", "episodes": "4"}) == 3.0
+    assert return_per_episode({"cumulative_reward": 5.0}) == 5.0  # an older row: one episode
+    assert return_per_episode({"cumulative_reward": 5.0, "episodes": "0"}) == 5.0

@@ -9,6 +9,7 @@ generation (``popsize`` episodes, its ``tell`` included). The evaluation is `eva
 profile's ``eval_episodes`` (plus the fig4 trajectory episode for trained runs: one more).
 
     python benchmarks/epoch_cost.py --profile paper [--algos sac ddpg ppo cmaes] [--epochs 3]
+        [--collect-batched]
 """
 
 from __future__ import annotations
@@ -25,11 +26,17 @@ from maisac.experiments import EVAL_SEED, PROFILES, RunSpec, _hyperparameters
 from maisac.train import RunConfig, evaluate, train
 
 
-def epoch_cost(algo: str, profile_name: str, measured: int) -> tuple[float, int]:
+def epoch_cost(
+    algo: str, profile_name: str, measured: int, batched: bool = False
+) -> tuple[float, int, float, float]:
+    """Seconds per epoch after the warm-up, the epochs measured, and their mean collect_s and
+    update_s (metrics.csv's columns); ``batched``: SAC's and DDPG's ``collect_batched``."""
     profile = PROFILES[profile_name]
     scenario = RunSpec(algo, "proposed").scenario(profile)
     env = MAISACEnv(scenario)
     hp = _hyperparameters(algo, profile)
+    if batched and hasattr(hp, "collect_batched"):
+        hp = dataclasses.replace(hp, collect_batched=True)
     slots = scenario.episode_slots
     warm = -(-getattr(hp, "learning_starts", 0) // slots)  # epochs without updates
     if algo == "cmaes":
@@ -39,7 +46,10 @@ def epoch_cost(algo: str, profile_name: str, measured: int) -> tuple[float, int]
     result = train(env, hp, RunConfig(seed=0, threads=1), algorithm=algo)
     walls = [0.0] + [float(r["wall_time_s"]) for r in result.metrics]
     per = [walls[i + 1] - walls[i] for i in range(len(walls) - 1)][warm:]
-    return sum(per) / len(per), len(per)
+    rows = result.metrics[warm:]
+    collect = sum(float(r.get("collect_s", 0.0)) for r in rows) / len(rows)
+    update = sum(float(r.get("update_s", 0.0)) for r in rows) / len(rows)
+    return sum(per) / len(per), len(per), collect, update
 
 
 def eval_cost(profile_name: str) -> float:
@@ -55,13 +65,22 @@ def main() -> None:
     ap.add_argument("--profile", default="paper", choices=sorted(PROFILES))
     ap.add_argument("--algos", nargs="+", default=["sac", "ddpg", "ppo", "cmaes"])
     ap.add_argument("--epochs", type=int, default=3, help="measured epochs after the warm-up")
+    ap.add_argument(
+        "--collect-batched",
+        action="store_true",
+        help="SAC and DDPG play an epoch's episodes at once (collect_batched=true)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     out: dict[str, object] = {"profile": args.profile}
     for algo in args.algos:
-        sec, n = epoch_cost(algo, args.profile, args.epochs)
+        sec, n, collect, update = epoch_cost(algo, args.profile, args.epochs, args.collect_batched)
         out[algo] = round(sec, 4)
-        print(f"{algo:6s} {sec:8.4f} s/epoch (mean of {n} epochs)", flush=True)
+        print(
+            f"{algo:6s} {sec:8.4f} s/epoch (mean of {n} epochs; collection {collect:.3f} s, "
+            f"updates {update:.3f} s)",
+            flush=True,
+        )
     out["eval"] = round(eval_cost(args.profile), 3)
     print(f"eval   {out['eval']:8.3f} s ({PROFILES[args.profile].eval_episodes} episodes)")
     print(json.dumps(out))

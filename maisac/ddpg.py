@@ -89,6 +89,9 @@ class DDPGConfig(HyperparameterDict):
     episodes_per_epoch: int = 1
     """Episodes an epoch plays before its K updates, as `maisac.sac.SACConfig`'s (maisac sets 4
     for every learner that has the field)."""
+    collect_batched: bool = False
+    """Play the epoch's episodes at once in a `maisac.env.MAISACVectorEnv`, as
+    `maisac.sac.SACConfig`'s."""
     updates_per_epoch: int | None = None
     """K, gradient steps after each epoch. None: the steps of one episode, steps_per_epoch /
     episodes_per_epoch (one update per transition at one episode per epoch, as the DDPG paper

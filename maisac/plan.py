@@ -40,6 +40,7 @@ from maisac.experiments import (
 __all__ = [
     "EPOCH_SECONDS",
     "EPISODE_SECONDS",
+    "BATCHED_EPISODE_SECONDS",
     "RUN_SECONDS",
     "PlannedRun",
     "plan",
@@ -70,6 +71,18 @@ EPISODE_SECONDS: dict[str, float] = {"smoke": 0.004, "quick30": 1.55, "quick": 1
 default of SAC and DDPG, whose EPOCH_SECONDS are of one episode): its collection, one torch
 thread; quick and paper from the ``collect_s`` column of two quick SAC runs of four episodes an
 epoch beside one other run (6.26 s for the four, 2026-12-18); smoke scaled by its 5 slots."""
+
+BATCHED_EPISODE_SECONDS: dict[str, float] = {
+    "smoke": 0.0002,
+    "quick30": 0.07,
+    "quick": 0.07,
+    "paper": 0.07,
+}
+"""What each further episode adds instead when the epoch's episodes are played at once
+(``collect_batched``): `benchmarks/epoch_cost.py --profile quick --algos sac` with and without
+``--collect-batched``, 2026-12-18, beside two other runs on the two cores: the four episodes'
+collection took 3.04 s at once against 10.71 s one by one (2.68 s an episode), so 0.12 s a
+further episode there, scaled to one core by that run's 2.68 s against `EPISODE_SECONDS`' 1.55."""
 
 RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 8.0, "quick": 8.0, "paper": 8.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the
@@ -159,7 +172,12 @@ def plan(
             run_dir = runs_root / s.name
             hp = None if s.algo == "heuristic" else _hyperparameters(s.algo, prof)
             epochs = 0 if hp is None else hp.epochs
-            extra = (getattr(hp, "episodes_per_epoch", 1) - 1) * EPISODE_SECONDS[profile]
+            per_episode = (
+                BATCHED_EPISODE_SECONDS
+                if getattr(hp, "collect_batched", False)
+                else EPISODE_SECONDS
+            )
+            extra = (getattr(hp, "episodes_per_epoch", 1) - 1) * per_episode[profile]
             done_epochs, rate = _metrics(run_dir)
             if _is_done(run_dir, prof.eval_episodes):
                 status, done_epochs = "done", epochs

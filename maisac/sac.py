@@ -98,6 +98,14 @@ class SACConfig(HyperparameterDict):
     the same updates more layouts to learn from. maisac/MAISAC-v0 sets 4
     (`maisac.train.TASK_HYPERPARAMETERS`): with one, the policy fitted the 100 layouts of its
     buffer and its power split generalised poorly to fresh ones (the README's measurements)."""
+    collect_batched: bool = False
+    """Play the epoch's ``episodes_per_epoch`` episodes at once, as the copies of one
+    `maisac.env.MAISACVectorEnv`, instead of one after the other (maisac's own environment,
+    unwrapped, only; `maisac.train.collect_epoch_batched`). The same episodes (their reset
+    seeds), the same policy and the same K updates, stored episode by episode as the one-by-one
+    loop stores them: only the stream of action noise and the rounding of the batched products
+    differ, so a run's numbers change and their distribution does not. The collection of four
+    episodes costs about a third (the README's measurement)."""
     updates_per_epoch: int | None = None
     """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
     steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,

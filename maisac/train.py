@@ -455,6 +455,109 @@ def collect_epoch(
     return stats
 
 
+def batched_copies(env: gym.Env, cfg: Any) -> Any:
+    """The `maisac.env.MAISACVectorEnv` that ``collect_batched`` plays an epoch in: one copy of
+    ``env``'s scenario per episode of the epoch (``cfg.episodes_per_epoch``), reporting what
+    ``env`` reports (the reward's gradient, the slot's model; call it after
+    `enable_reward_gradient` and `SlotReward`). ValueError naming ``collect_batched`` unless
+    ``env`` is a bare `maisac.env.MAISACEnv` (a wrapper's work would be bypassed) and the epoch
+    is whole episodes (``steps_per_epoch`` None)."""
+    from maisac.env import MAISACEnv, MAISACVectorEnv
+
+    if type(env) is not MAISACEnv:
+        what = "" if isinstance(env.unwrapped, MAISACEnv) else " (only maisac's environment has)"
+        raise ValueError(
+            f"collect_batched: {type(env).__name__} has no batched copies{what}; train on a bare "
+            "maisac.env.MAISACEnv or set collect_batched=false"
+        )
+    if getattr(cfg, "steps_per_epoch", None) is not None:
+        raise ValueError(
+            f"collect_batched plays whole episodes; steps_per_epoch: {cfg.steps_per_epoch} "
+            "must be None (give episodes_per_epoch)"
+        )
+    venv = MAISACVectorEnv(cfg.episodes_per_epoch, env.config, dtype=env.core.dtype)
+    for name in ("reward_gradient", "reward_grad_step_db", "report_slot_model"):
+        setattr(venv.core, name, getattr(env.core, name))
+    return venv
+
+
+def collect_epoch_batched(
+    venv: Any,
+    act: Callable[[np.ndarray], np.ndarray],
+    buffer: ReplayBuffer | None,
+    *,
+    seed: int,
+    epoch: int,
+) -> EpochStats:
+    """`collect_epoch` for an epoch of E whole episodes played at once (``collect_batched``).
+
+    Copy e of ``venv`` (a `maisac.env.MAISACVectorEnv` of E copies, `batched_copies`) plays
+    episode e of the epoch, reset with ``episode_seed(seed, epoch, e)`` as `collect_epoch`
+    resets it; ``act(obs [E, O])`` returns the E actions [E, A] in [-1, 1]. The transitions go
+    into ``buffer`` episode by episode (episode 0's T first, as `collect_epoch` stores them);
+    none is terminated (the episodes' last ones are time-limit cuts: bootstrap).
+
+    Raises `TrainingDiverged` if a copy returns a non-finite reward or observation.
+    """
+    E, T = venv.num_envs, venv.config.episode_slots
+    obs, _ = venv.reset(seed=[episode_seed(seed, epoch, e) for e in range(E)])
+    obs = np.asarray(obs, dtype=np.float32)
+    keep = buffer is not None
+    grads = keep and buffer.reward_grads
+    models = keep and bool(buffer.slot_model)
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "action", "reward", "next")}
+    columns.update(grad=[], model=[])
+    stats = EpochStats()
+    returns = np.zeros(E)
+    for t in range(T):
+        action = np.asarray(act(obs), dtype=np.float32).reshape(E, -1)
+        next_obs, reward, _, truncated, info = venv.step(
+            to_env_action(action, venv.single_action_space)
+        )
+        next_obs = np.asarray(next_obs, dtype=np.float32)
+        reward = np.asarray(reward, dtype=np.float64)
+        if not np.all(np.isfinite(reward)):
+            bad = float(reward[~np.isfinite(reward)][0])
+            raise TrainingDiverged(epoch, "reward", bad, f"environment step {t}")
+        if not np.all(np.isfinite(next_obs)):
+            raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
+        if keep:
+            for name, value in (("obs", obs), ("action", action), ("reward", reward)):
+                columns[name].append(value)
+            columns["next"].append(next_obs)
+            if grads:
+                if "reward_action_grad" not in info:
+                    raise ValueError(
+                        "reward_grad_actor: the environment reports no info['reward_action_grad']"
+                    )
+                columns["grad"].append(info["reward_action_grad"])
+            if models:
+                columns["model"].append(info["slot_model"])
+        stats.steps += E
+        stats.reward_sum += float(reward.sum())
+        stats.add_info(info, copies=E)
+        returns += reward
+        obs = next_obs
+    if not np.all(truncated):
+        raise RuntimeError(f"collect_batched: the episodes did not end after their {T} slots")
+    if keep:
+        stacked = {k: np.stack(v, axis=1) for k, v in columns.items() if v}  # [E, T, ...]
+        for e in range(E):
+            buffer.add(
+                stacked["obs"][e],
+                stacked["action"][e],
+                stacked["reward"][e],
+                stacked["next"][e],
+                np.zeros(T),
+                stacked["grad"][e] if grads else None,
+                stacked["model"][e] if models else None,
+            )
+    stats.episodes = E
+    stats.episode_returns = returns.tolist()
+    stats.episode_ends = [e * T + T - 1 for e in range(E)]
+    return stats
+
+
 def _versions() -> dict[str, str]:
     import maisac
 
@@ -622,6 +725,9 @@ class _Run:
                 reward_grads=grads,
                 slot_model=model_size,
             )
+        # after the reward's gradient and the slot's model are switched on: the copies report them
+        batched = getattr(cfg, "collect_batched", False)
+        self.collect_env = batched_copies(env, cfg) if batched else None
         self.loop_generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
         )
@@ -721,11 +827,14 @@ class _Run:
 
     # ------------------------------------------------------------------ one epoch
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """The action of the next environment step: uniform random before learning starts."""
+        """The action of the next environment step, [A] for an observation [O] (or of the next
+        steps of E batched copies, [E, A] for [E, O]): uniform random before learning starts."""
+        n = 1 if obs.ndim == 1 else obs.shape[0]
         warm_up = self.global_step < self.learning_starts
-        self.global_step += 1
+        self.global_step += n
         if warm_up:
-            return (torch.rand(self.act_dim, generator=self.loop_generator) * 2.0 - 1.0).numpy()
+            shape = (self.act_dim,) if obs.ndim == 1 else (n, self.act_dim)
+            return (torch.rand(shape, generator=self.loop_generator) * 2.0 - 1.0).numpy()
         return self.agent.act(obs).cpu().numpy()
 
     def collect(self, epoch: int) -> EpochStats:
@@ -733,6 +842,10 @@ class _Run:
         if self.on_policy:
             self.buffer.clear()
         try:
+            if self.collect_env is not None:
+                return collect_epoch_batched(
+                    self.collect_env, self.act, self.buffer, seed=self.run.seed, epoch=epoch
+                )
             return collect_epoch(
                 self.env, self.act, self.buffer, steps=self.steps, seed=self.run.seed, epoch=epoch
             )

@@ -175,6 +175,108 @@ def test_maisac_sets_four_episodes_an_epoch_for_the_learners_that_have_the_field
     assert "episodes_per_epoch" not in task_hyperparameters("sac", "Pendulum-v1")
 
 
+def _batched_sac(**over):
+    """SAC at maisac's task settings (the reward's gradient and the slot's model reported),
+    small networks, three episodes an epoch played at once."""
+    from maisac.train import ENV_ID, task_hyperparameters
+
+    small = {k: v for k, v in SMALL.items() if k not in ("steps_per_epoch", "updates_per_epoch")}
+    hp = {**task_hyperparameters("sac", ENV_ID), **small, "episodes_per_epoch": 3}
+    return SACConfig(**{**hp, "collect_batched": True, "learning_starts": 0, **over})
+
+
+@pytest.mark.parametrize("source", ["model", "stored"])
+def test_collect_batched_stores_each_episode_as_its_own_environment_replays_it(source):
+    """Three 5-slot episodes an epoch played at once: the buffer holds them episode by episode,
+    and replaying each one's stored actions in a fresh MAISACEnv reset with its `episode_seed`
+    gives back its stored observations, rewards, next observations, and slot models (the task's
+    ``reward_grad_source='model'``) or reward gradients ('stored'): real (s, a, r, s')
+    transitions, from the one-by-one loop's episodes."""
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+    from maisac.train import SlotReward, enable_reward_gradient
+
+    scenario = ScenarioConfig(episode_slots=5)
+    cfg = _batched_sac(epochs=2, reward_grad_source=source)
+    res = train(MAISACEnv(scenario), cfg, RunConfig(seed=3))
+    assert [r["episodes"] for r in res.metrics] == [3, 3]
+    assert [r["env_steps"] for r in res.metrics] == [15, 30]
+    assert [r["updates"] for r in res.metrics] == [5, 10]  # K: one episode's steps
+    buf = res.buffer
+    assert len(buf) == 30 and buf.terminated[:30].sum() == 0
+    rows = buf._split(buf.rows[:30])
+    for epoch in (1, 2):
+        for episode in range(3):
+            env = MAISACEnv(scenario)
+            enable_reward_gradient(env, 1.0)
+            SlotReward(env, 1.0)  # switches the slot's model on
+            first = 15 * (epoch - 1) + 5 * episode
+            obs, _ = env.reset(seed=episode_seed(3, epoch, episode))
+            np.testing.assert_allclose(rows.obs[first].numpy(), obs, rtol=1e-5, atol=1e-6)
+            for t in range(5):
+                i = first + t
+                action = rows.actions[i].numpy()
+                obs, reward, term, trunc, info = env.step(to_env_action(action, env.action_space))
+                assert not term and trunc == (t == 4)
+                np.testing.assert_allclose(rows.next_obs[i].numpy(), obs, rtol=1e-5, atol=1e-6)
+                if t < 4:
+                    assert torch.equal(rows.obs[i + 1], rows.next_obs[i])
+                assert rows.rewards[i].item() == pytest.approx(reward, rel=1e-5, abs=1e-5)
+                if source == "stored":
+                    assert rows.slot_models is None
+                    grad = info["reward_action_grad"]
+                    stored = rows.reward_grads[i].numpy()
+                    np.testing.assert_allclose(stored, grad, rtol=1e-4, atol=1e-5)
+                else:
+                    assert rows.reward_grads is None
+                    model = info["slot_model"]
+                    stored = rows.slot_models[i].numpy()
+                    np.testing.assert_allclose(stored, model, rtol=1e-5, atol=1e-6)
+
+
+def test_collect_batched_plays_the_one_by_one_loops_episodes_and_resumes_exactly(tmp_path):
+    """The same epochs' layouts as the one-by-one loop (the first observations of its episodes
+    agree) and other actions (another noise stream); a batched run resumed after epoch 2 equals
+    the run trained straight through."""
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+
+    scenario = ScenarioConfig(episode_slots=5)
+    one_by_one = train(
+        MAISACEnv(scenario), _batched_sac(epochs=3, collect_batched=False), RunConfig()
+    )
+    batched = train(MAISACEnv(scenario), _batched_sac(epochs=3), RunConfig())
+    starts = torch.arange(0, 45, 5)
+    assert torch.allclose(one_by_one.buffer.obs[starts], batched.buffer.obs[starts], atol=1e-6)
+    assert not torch.equal(one_by_one.buffer.actions[:45], batched.buffer.actions[:45])
+    straight = train(
+        MAISACEnv(scenario), _batched_sac(epochs=3), RunConfig(out_dir=str(tmp_path / "a"))
+    )
+    part = RunConfig(out_dir=str(tmp_path / "b"))
+    train(MAISACEnv(scenario), _batched_sac(epochs=2), part)
+    resumed = train(MAISACEnv(scenario), _batched_sac(epochs=3), part, resume=True)
+    assert torch.equal(params(straight), params(resumed))
+    assert [r["cumulative_reward"] for r in straight.metrics[2:]] == [
+        r["cumulative_reward"] for r in resumed.metrics
+    ]
+
+
+def test_collect_batched_is_refused_where_it_cannot_play_whole_episodes_of_maisac():
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+
+    with pytest.raises(ValueError, match="collect_batched: TimeLimit has no batched copies \\("):
+        train(pendulum(), _batched_sac(reward_grad_actor=False), RunConfig())
+    wrapped = gym.wrappers.TransformReward(MAISACEnv(episode_slots=5), lambda r: r)
+    with pytest.raises(ValueError, match="collect_batched: TransformReward .*bare"):
+        train(wrapped, _batched_sac(), RunConfig())
+    with pytest.raises(ValueError, match="collect_batched.*steps_per_epoch: 10"):
+        env = MAISACEnv(ScenarioConfig(episode_slots=5))
+        train(env, _batched_sac(episodes_per_epoch=1, steps_per_epoch=10), RunConfig())
+    with pytest.raises(ValueError, match="collect_batched: must be a bool"):
+        SACConfig(collect_batched=1)
+
+
 # ----------------------------------------------------------------------------- determinism
 def test_same_seed_same_run_other_seed_other_run():
     cfg = SACConfig(**{**SMALL, "epochs": 3})
@@ -390,6 +492,21 @@ class NanReward(gym.Wrapper):
 def test_nan_reward_raises_with_epoch():
     with pytest.raises(TrainingDiverged, match="epoch 1: reward is nan"):
         train(NanReward(pendulum()), SACConfig(**SMALL), RunConfig(seed=0))
+
+
+def test_nan_reward_of_a_batched_copy_raises_with_epoch(monkeypatch):
+    from maisac.env import MAISACEnv, MAISACVectorEnv
+
+    step = MAISACVectorEnv.step
+
+    def nan_in_copy_1(self, actions):
+        obs, reward, term, trunc, info = step(self, actions)
+        reward[1] = np.nan
+        return obs, reward, term, trunc, info
+
+    monkeypatch.setattr(MAISACVectorEnv, "step", nan_in_copy_1)
+    with pytest.raises(TrainingDiverged, match="epoch 1: reward is nan.*environment step 0"):
+        train(MAISACEnv(episode_slots=5), _batched_sac(), RunConfig(seed=0))
 
 
 def test_unbounded_or_discrete_actions_are_refused():

@@ -613,6 +613,20 @@ def reading_label(scenario: dict[str, Any]) -> str:
     )
 
 
+def loop_label(runs: list[dict[str, Any]]) -> str:
+    """SAC's and DDPG's epoch in a few words, for figure titles: ``"4 episodes an epoch"``, with
+    ``", played at once"`` under ``collect_batched``, from the first SAC or DDPG run of
+    ``runs`` (a figure JSON's records: run name, hyperparameters); "" if it has none. A record
+    from before the field had one episode an epoch."""
+    for record in runs:
+        hp = record.get("hyperparameters")
+        if str(record.get("run", "")).split("-")[0] in ("sac", "ddpg") and isinstance(hp, dict):
+            n = int(hp.get("episodes_per_epoch", 1))
+            label = f"{n} episode{'' if n == 1 else 's'} an epoch"
+            return label + (", played at once" if hp.get("collect_batched") else "")
+    return ""
+
+
 def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     """Draw ``root/FIG.png`` from ``root/FIG*.csv`` only (mean over seeds, +-1 s.d. band/bars)."""
     import matplotlib
@@ -686,6 +700,8 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
     if meta.is_file():  # the runs' scenario names the reading
         runs = json.loads(meta.read_text(encoding="utf-8")).get("runs") or [{}]
         reading = "\n" + reading_label(runs[0].get("scenario") or {})
+        loop = loop_label(runs)
+        reading += f"; {loop}" if loop else ""
     ax.set_title(
         f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)}){reading}", fontsize=9
     )

@@ -210,6 +210,22 @@ def test_figures_name_their_reading():
     )
 
 
+def test_figures_name_the_learners_epoch():
+    from maisac.experiments import loop_label
+
+    heuristic = {"run": "heuristic-proposed-seed0", "hyperparameters": None}
+    ppo = {"run": "ppo-proposed-seed0", "hyperparameters": {"rollout_steps": None}}
+    sac = {"run": "sac-proposed-seed0", "hyperparameters": {"episodes_per_epoch": 4}}
+    assert loop_label([heuristic, ppo, sac]) == "4 episodes an epoch"
+    batched = {"run": "ddpg-x-seed1", "hyperparameters": {"episodes_per_epoch": 2,
+                                                          "collect_batched": True}}  # fmt: skip
+    assert loop_label([batched]) == "2 episodes an epoch, played at once"
+    assert loop_label([{"run": "sac-proposed-seed0", "hyperparameters": {}}]) == (
+        "1 episode an epoch"  # a record from before the field
+    )
+    assert loop_label([heuristic, ppo]) == ""
+
+
 def test_an_epochs_override_is_honoured(tmp_path):
     """--hp epochs=N trains N epochs (it was accepted, then overwritten by the profile's)."""
     paths = reproduce("fig4", "smoke", [0], tmp_path, jobs=1, hyperparameters={"epochs": 3})

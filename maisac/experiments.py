@@ -614,17 +614,20 @@ def reading_label(scenario: dict[str, Any]) -> str:
 
 
 def loop_label(runs: list[dict[str, Any]]) -> str:
-    """SAC's and DDPG's epoch in a few words, for figure titles: ``"4 episodes an epoch"``, with
-    ``", played at once"`` under ``collect_batched``, from the first SAC or DDPG run of
-    ``runs`` (a figure JSON's records: run name, hyperparameters); "" if it has none. A record
-    from before the field had one episode an epoch."""
+    """SAC's and DDPG's epoch in a few words, for figure titles, e.g. ``"SAC, DDPG: 4 episodes an
+    epoch"``, with ``", played at once"`` under ``collect_batched``, from the first run of each
+    in ``runs`` (a figure JSON's records: run name, hyperparameters); "" if there is none (PPO
+    and CMA-ES play one episode an epoch). A record from before the field had one episode."""
+    labels: dict[str, str] = {}
     for record in runs:
-        hp = record.get("hyperparameters")
-        if str(record.get("run", "")).split("-")[0] in ("sac", "ddpg") and isinstance(hp, dict):
+        algo, hp = str(record.get("run", "")).split("-")[0], record.get("hyperparameters")
+        if algo in ("sac", "ddpg") and algo not in labels and isinstance(hp, dict):
             n = int(hp.get("episodes_per_epoch", 1))
             label = f"{n} episode{'' if n == 1 else 's'} an epoch"
-            return label + (", played at once" if hp.get("collect_batched") else "")
-    return ""
+            labels[algo] = label + (", played at once" if hp.get("collect_batched") else "")
+    if len(set(labels.values())) == 1:
+        return f"{', '.join(a.upper() for a in labels)}: {next(iter(labels.values()))}"
+    return "; ".join(f"{a.upper()}: {label}" for a, label in labels.items())
 
 
 def plot_figure(fig: str, root: str | os.PathLike) -> Path:
@@ -701,7 +704,7 @@ def plot_figure(fig: str, root: str | os.PathLike) -> Path:
         runs = json.loads(meta.read_text(encoding="utf-8")).get("runs") or [{}]
         reading = "\n" + reading_label(runs[0].get("scenario") or {})
         loop = loop_label(runs)
-        reading += f"; {loop}" if loop else ""
+        reading += f"\n{loop}" if loop else ""
     ax.set_title(
         f"{fig}: {title}\n(profile {profile}, seeds {', '.join(seeds)}){reading}", fontsize=9
     )

@@ -216,12 +216,15 @@ def test_figures_name_the_learners_epoch():
     heuristic = {"run": "heuristic-proposed-seed0", "hyperparameters": None}
     ppo = {"run": "ppo-proposed-seed0", "hyperparameters": {"rollout_steps": None}}
     sac = {"run": "sac-proposed-seed0", "hyperparameters": {"episodes_per_epoch": 4}}
-    assert loop_label([heuristic, ppo, sac]) == "4 episodes an epoch"
+    ddpg = {"run": "ddpg-proposed-seed0", "hyperparameters": {"episodes_per_epoch": 4}}
+    assert loop_label([heuristic, ppo, sac, ddpg, sac]) == "SAC, DDPG: 4 episodes an epoch"
     batched = {"run": "ddpg-x-seed1", "hyperparameters": {"episodes_per_epoch": 2,
                                                           "collect_batched": True}}  # fmt: skip
-    assert loop_label([batched]) == "2 episodes an epoch, played at once"
+    assert loop_label([sac, batched]) == (
+        "SAC: 4 episodes an epoch; DDPG: 2 episodes an epoch, played at once"
+    )
     assert loop_label([{"run": "sac-proposed-seed0", "hyperparameters": {}}]) == (
-        "1 episode an epoch"  # a record from before the field
+        "SAC: 1 episode an epoch"  # a record from before the field
     )
     assert loop_label([heuristic, ppo]) == ""
 

@@ -104,8 +104,10 @@ class SACConfig(HyperparameterDict):
     unwrapped, only; `maisac.train.collect_epoch_batched`). The same episodes (their reset
     seeds), the same policy and the same K updates, stored episode by episode as the one-by-one
     loop stores them: only the stream of action noise and the rounding of the batched products
-    differ, so a run's numbers change and their distribution does not. The collection of four
-    episodes costs about a third (the README's measurement)."""
+    differ, so a run's numbers change and, by design, not their distribution (at 30 epochs,
+    seeds 0-2: the return within the seeds' spread, the sum rate 2.9 Mbit/s lower, which three
+    seeds cannot tell from chance). The collection of four episodes costs about a third (the
+    README's measurements)."""
     updates_per_epoch: int | None = None
     """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
     steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,

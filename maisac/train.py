@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import os
 import platform
 import time
@@ -391,6 +390,17 @@ def epoch_updates(cfg: Any, steps: int) -> int:
     return steps // int(getattr(cfg, "episodes_per_epoch", 1))
 
 
+def _check_step(reward: Any, next_obs: np.ndarray, epoch: int, t: int) -> None:
+    """`TrainingDiverged` if a step's reward (a number, or one per batched copy) or observation
+    is not finite."""
+    reward = np.asarray(reward, dtype=np.float64).reshape(-1)
+    bad = ~np.isfinite(reward)
+    if bad.any():
+        raise TrainingDiverged(epoch, "reward", float(reward[bad][0]), f"environment step {t}")
+    if not np.all(np.isfinite(next_obs)):
+        raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
+
+
 def collect_epoch(
     env: gym.Env,
     act: Callable[[np.ndarray], np.ndarray],
@@ -422,10 +432,7 @@ def collect_epoch(
         )
         next_obs = np.asarray(next_obs, dtype=np.float32).reshape(-1)
         reward = float(reward)
-        if not math.isfinite(reward):
-            raise TrainingDiverged(epoch, "reward", reward, f"environment step {t}")
-        if not np.all(np.isfinite(next_obs)):
-            raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
+        _check_step(reward, next_obs, epoch, t)
         if buffer is not None:
             grad = None
             if buffer.reward_grads:
@@ -516,11 +523,7 @@ def collect_epoch_batched(
         )
         next_obs = np.asarray(next_obs, dtype=np.float32)
         reward = np.asarray(reward, dtype=np.float64)
-        if not np.all(np.isfinite(reward)):
-            bad = float(reward[~np.isfinite(reward)][0])
-            raise TrainingDiverged(epoch, "reward", bad, f"environment step {t}")
-        if not np.all(np.isfinite(next_obs)):
-            raise TrainingDiverged(epoch, "observation", float("nan"), f"environment step {t}")
+        _check_step(reward, next_obs, epoch, t)
         if keep:
             for name, value in (("obs", obs), ("action", action), ("reward", reward)):
                 columns[name].append(value)

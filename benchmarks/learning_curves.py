@@ -17,8 +17,8 @@ FILE (its JSON), for a run whose folder is gone; ``LABEL=FILE#SAVED`` takes the 
 SAVED and draws it as LABEL. Its block must be ``--block``. A figure can so be redrawn with a new
 run beside the old ones:
 
-    python benchmarks/learning_curves.py "new=runs/new" --block 20 --train-only \
-        --from-json "literal action=docs/figures/paper_runs.json#literal action" \
+    python benchmarks/learning_curves.py "new=runs/new" --block 20 --train-only \\
+        --from-json "literal action=docs/figures/paper_runs.json#literal action" \\
         --out docs/figures/paper_runs.png
 """
 

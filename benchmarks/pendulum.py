@@ -11,7 +11,7 @@ Hyperparameters are the configs' defaults (the paper's common settings: [256, 25
 batch / minibatch 256) unless ``--hp`` overrides them.
 
     python benchmarks/pendulum.py --algo sac --seeds 0 1 2
-    python benchmarks/pendulum.py --algo sac --seeds 0 1 2 --hp amp_bf16=true \
+    python benchmarks/pendulum.py --algo sac --seeds 0 1 2 --hp amp_bf16=true \\
         --out benchmarks/results/pendulum_sac-bf16
     python benchmarks/pendulum.py --algo ddpg --seeds 0 1 2
     python benchmarks/pendulum.py --algo ppo --seeds 0 --steps 200000 --eval-every 25

@@ -27,7 +27,7 @@ import torch
 from maisac.buffers import ReplayBuffer
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACVectorEnv
-from maisac.train import load_agent
+from maisac.train import BufferFiles, load_agent
 
 
 def scores(core, models, actions, policy_logits, iters: int) -> dict[str, float]:
@@ -66,9 +66,11 @@ def main() -> None:
     if args.episodes < 1:
         p.error(f"--episodes: must be >= 1 (got {args.episodes})")
     torch.set_num_threads(1)
-    agent, state, _ = load_agent(args.run)
+    agent, state, ckpt_path = load_agent(args.run)
     spec = state["meta"]["env"]
     b = state["buffer"]
+    if "rows" not in b:  # a format-2 checkpoint keeps them beside it
+        b = {**b, "rows": BufferFiles(ckpt_path).read(b)}
     if spec.get("scenario") is None or not b.get("slot_model"):
         raise SystemExit("needs a maisac run whose buffer keeps the slot models")
     cfg = ScenarioConfig.from_saved(spec["scenario"])

@@ -71,6 +71,10 @@ class ReplayBuffer:
         self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
         self.pos = 0
         self.size = 0
+        self.added = 0
+        """Transitions added since the buffer was made (never reset, kept by checkpoints): a
+        checkpoint's buffer files (`maisac.checkpoint.BufferFiles`) tell from it which rows
+        changed since they were last written."""
 
     def __len__(self) -> int:
         return self.size
@@ -152,6 +156,7 @@ class ReplayBuffer:
         self.rows[idx.to(self.device)] = rows.to(self.device)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)
+        self.added += n
 
     def sample(
         self, batch_size: int, generator: torch.Generator | None = None, recent: int | None = None
@@ -168,9 +173,11 @@ class ReplayBuffer:
             idx = (self.pos - 1 - idx) % self.capacity
         return self._split(self.rows[idx])
 
-    def state_dict(self) -> dict[str, Any]:
-        """Sizes, ring position and the filled rows (a copy, not a view of the whole store)."""
-        return {
+    def state_dict(self, rows: bool = True) -> dict[str, Any]:
+        """Sizes, ring position, the count of transitions added and the filled rows (a copy, not
+        a view of the whole store); ``rows=False`` leaves the rows out (a checkpoint writes
+        them to its own files, `maisac.checkpoint.BufferFiles`)."""
+        state = {
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
             "capacity": self.capacity,
@@ -178,8 +185,11 @@ class ReplayBuffer:
             "slot_model": self.slot_model,
             "pos": self.pos,
             "size": self.size,
-            "rows": self.rows[: self.size].clone(),
+            "added": self.added,
         }
+        if rows:
+            state["rows"] = self.rows[: self.size].clone()
+        return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
@@ -196,6 +206,7 @@ class ReplayBuffer:
             raise ValueError(f"replay buffer rows: shape {tuple(rows.shape)} is wrong")
         self.rows[:size] = rows.to(self.device)
         self.pos, self.size = int(state["pos"]), size
+        self.added = int(state.get("added", size))  # checkpoints from before the count: size
 
 
 # ----------------------------------------------------------------------------- on-policy

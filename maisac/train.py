@@ -37,6 +37,7 @@ import copy
 import dataclasses
 import os
 import platform
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -52,7 +53,9 @@ from maisac.buffers import ReplayBuffer, RolloutBuffer
 from maisac.checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_NAME,
+    BufferFiles,
     CheckpointError,
+    buffer_dir,
     compare_meta,
     global_rng_state,
     load_checkpoint,
@@ -110,6 +113,8 @@ __all__ = [
     "Progress",
     "MAISAC_ENV_ID",
     "CHECKPOINT_NAME",
+    "BufferFiles",
+    "buffer_dir",
 ]
 
 MAISAC_ENV_ID = ENV_ID
@@ -747,6 +752,7 @@ class _Run:
 
         self.out = Path(run.out_dir) if run.out_dir is not None else None
         self.ckpt_path = self.out / CHECKPOINT_NAME if self.out is not None else None
+        self.buffer_files = BufferFiles(self.ckpt_path) if self.ckpt_path is not None else None
         self.metrics_writer: MetricsWriter | None = None
         self.start_epoch, self.global_step, self.n_updates_done, self.wall_before = 1, 0, 0, 0.0
         self.checkpoint_epoch: int | None = None  # the epoch the checkpoint on disk holds
@@ -770,7 +776,7 @@ class _Run:
                 f"no checkpoint at {ckpt_path}: the run in {out} stopped before writing its "
                 "first one; start it afresh (--force)"
             )
-        state = load_checkpoint(ckpt_path)
+        state = load_checkpoint(ckpt_path, buffer_rows=False)  # its rows once it fits the run
         done = int(state["epoch"])
         if cfg.epochs < done:
             raise ValueError(
@@ -782,9 +788,13 @@ class _Run:
         _check_scenario_json(out, self.env_spec)
         metrics_path = out / "metrics.csv"
         kept_rows = MetricsWriter.check_for_resume(metrics_path, done)
+        buffer_state = state["buffer"]
+        if "chunks" in buffer_state and "rows" not in buffer_state:
+            buffer_state = {**buffer_state, "rows": self.buffer_files.read(buffer_state)}
         try:
             self.agent.load_state_dict(state["agent"])
-            self.buffer.load_state_dict(state["buffer"])
+            self.buffer.load_state_dict(buffer_state)
+            self.buffer_files.adopt(buffer_state)
         except (RuntimeError, ValueError, KeyError) as exc:
             raise CheckpointError(f"{ckpt_path} does not fit this run: {exc}") from exc
         self.checkpoint_epoch = done
@@ -812,6 +822,8 @@ class _Run:
             )
         for p in existing:
             p.unlink()
+        if buffer_dir(ckpt_path).is_dir():  # the overwritten run's buffer files
+            shutil.rmtree(buffer_dir(ckpt_path))
         _write_run_json(out, self.meta, self.run, command)
         if self.env_spec.get("scenario") is not None:
             write_text_atomic(
@@ -918,6 +930,7 @@ class _Run:
             last_epoch or (run.checkpoint_every and epoch % run.checkpoint_every == 0)
         ):
             return
+        buffer_state = self.buffer_files.write(self.buffer)  # the chunks whose rows changed
         save_checkpoint(
             self.ckpt_path,
             {
@@ -928,11 +941,12 @@ class _Run:
                 "updates": self.n_updates_done,
                 "wall_time_s": row["wall_time_s"],
                 "agent": self.agent.state_dict(),
-                "buffer": self.buffer.state_dict(),
+                "buffer": buffer_state,
                 "loop_generator": self.loop_generator.get_state(),
                 "global_rng": global_rng_state(),
             },
         )
+        self.buffer_files.prune()  # the replaced checkpoint's chunks, now that none names them
         self.checkpoint_epoch = epoch
 
     def diverged(self, exc: TrainingDiverged, epoch: int, where: str = "") -> TrainingDiverged:
@@ -1039,7 +1053,7 @@ def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
     """
     path = Path(run)
     ckpt_path = path / CHECKPOINT_NAME if path.is_dir() else path
-    state = load_checkpoint(ckpt_path)
+    state = load_checkpoint(ckpt_path, buffer_rows=False)  # the agent only
     meta = state["meta"]
     config_cls, agent_cls = ALGORITHMS[meta["algorithm"]]
     cfg = config_cls.from_dict(meta["hyperparameters"])

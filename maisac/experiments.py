@@ -27,12 +27,13 @@ sweeps a parameter.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -407,6 +408,63 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _exit_with_parent(parent: int) -> None:
+    """A worker's initializer: a daemon thread ends the worker (exit status 70) once its parent
+    is gone (``os.getppid()`` changes: the parent was killed, even by SIGKILL), so that no
+    orphan goes on training; its run resumes from its last checkpoint next time."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(70)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def _worker_pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
+    """``jobs`` spawned worker processes that stop with the parent.
+
+    A ``KeyboardInterrupt`` in the parent (Ctrl-C; SIGINT or SIGTERM to the parent alone, which
+    this turns into one while the pool is open) cancels the tasks not started and terminates
+    the workers, whose runs resume from their last checkpoint next time; before, the pool's
+    exit waited for every running run to end. A parent killed outright (SIGKILL) takes its
+    workers with it within a second (`_exit_with_parent`). Any other exception leaves the
+    running tasks to finish, as before (their results are saved), and cancels the rest."""
+    import multiprocessing as mp
+    import signal
+    import threading
+
+    pool = ProcessPoolExecutor(
+        jobs,
+        mp_context=mp.get_context("spawn"),
+        initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if main else None
+    try:
+        yield pool
+    except KeyboardInterrupt:
+        workers = list((getattr(pool, "_processes", None) or {}).values())  # no public API
+        pool.shutdown(wait=False, cancel_futures=True)
+        for w in workers:
+            w.terminate()
+        for w in workers:
+            w.join(timeout=30)
+        _log("interrupted: the workers were stopped; the same command resumes their runs")
+        raise
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, previous)
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def reproduce(
     fig: str,
     profile: str,
@@ -484,9 +542,7 @@ def reproduce(
     _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
     t0 = time.perf_counter()
     if todo and jobs > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+        with _worker_pool(jobs) as pool:
             futures = {pool.submit(run_one, s, profile, str(root), *extra): s for s in todo}
             for i, fut in enumerate(as_completed(futures), 1):
                 try:
@@ -867,9 +923,7 @@ def _measure_optimum(
         return (base.replace(n_antennas=m).to_dict(), ep, list(prof.slots), settings)
 
     if tasks and jobs > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn")) as pool:
+        with _worker_pool(jobs) as pool:
             futures = {pool.submit(_optimum_task, *args(m, ep)): (m, ep) for m, ep in tasks}
             for i, fut in enumerate(as_completed(futures), 1):
                 append(fut.result())

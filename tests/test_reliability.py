@@ -4,6 +4,7 @@ is lost or rewritten. The concurrency cases run two real processes."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -246,6 +247,70 @@ def test_reproduce_refuses_a_run_another_process_works_on(tmp_path, holder):
     assert (run_dir / "eval.json").exists()
     with run_folder_lock(run_dir), run_folder_lock(run_dir):  # re-entrant in one process
         pass
+
+
+def _reproduce_with_two_workers(out: Path) -> tuple[subprocess.Popen, list[Path], list[int]]:
+    """`maisac reproduce` of two endless runs on two workers, in a session of its own, once
+    both have written a checkpoint: the process, the two run folders, the workers' pids."""
+    cmd = [sys.executable, "-m", "maisac.cli", "reproduce", "fig4", "--profile", "smoke"]
+    cmd += ["--seeds", "0", "1", "--jobs", "2", "--hp", "epochs=100000", "--out", str(out)]
+    p = subprocess.Popen(
+        cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    ckpts = lambda: sorted(out.glob(f"runs/*/*/{CHECKPOINT_NAME}"))  # noqa: E731
+    _wait_for(lambda: len(ckpts()) >= 2, "two runs' checkpoints", p)
+    folders = [c.parent for c in ckpts()]
+    pids = [json.loads((f / LOCK_NAME).read_text())["pid"] for f in folders]
+    assert p.pid not in pids and len(set(pids)) == 2  # the two workers
+    return p, folders, pids
+
+
+def _gone(pid: int) -> bool:
+    """The process has ended (a zombie not yet reaped by init counts as ended)."""
+    try:
+        os.kill(pid, 0)
+        stat = Path(f"/proc/{pid}/stat")
+        return stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except (ProcessLookupError, FileNotFoundError):
+        return True
+
+
+def _kill_session(p: subprocess.Popen) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(p.pid, signal.SIGKILL)  # the parent and any worker left
+    p.communicate(timeout=60)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_reproduce_stops_its_workers_and_their_runs_resume(tmp_path, signum):
+    """SIGINT or SIGTERM to `maisac reproduce --jobs 2` alone (not to its workers, as Ctrl-C
+    would): it stops its worker processes and exits, instead of waiting for their runs to
+    end; each run folder then resumes from its checkpoint."""
+    p, folders, pids = _reproduce_with_two_workers(tmp_path / "R")
+    try:
+        p.send_signal(signum)
+        _, err = p.communicate(timeout=90)
+    finally:
+        _kill_session(p)
+    assert p.returncode != 0 and "the workers were stopped" in err, err
+    assert all(_gone(pid) for pid in pids)
+    for f in folders:
+        done = load_checkpoint(f / CHECKPOINT_NAME, buffer_rows=False)["epoch"]
+        rc, _, err = run_cli(["train", "--out", f, "--resume", "--epochs", done + 1, "--quiet"])
+        assert rc == 0, err
+        assert epochs_of(f) == list(range(1, done + 2))
+
+
+def test_the_workers_of_a_killed_reproduce_do_not_go_on(tmp_path):
+    """SIGKILL to the `reproduce` process: its workers notice and end within seconds."""
+    p, _, pids = _reproduce_with_two_workers(tmp_path / "R")
+    try:
+        p.send_signal(signal.SIGKILL)
+        p.wait(timeout=60)
+        _wait_for(lambda: all(_gone(pid) for pid in pids), "the workers' end", timeout=30)
+    finally:
+        _kill_session(p)
 
 
 def test_duplicate_seeds_run_once(tmp_path):

@@ -35,7 +35,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +52,7 @@ __all__ = [
     "PROFILES",
     "Profile",
     "RunSpec",
+    "serving_run",
     "figure_runs",
     "run_one",
     "reproduce",
@@ -101,6 +102,23 @@ class RunSpec:
     def scenario(self, profile: Profile) -> ScenarioConfig:
         cfg = ScenarioConfig(scheme=self.scheme).replace(**dict(profile.scenario))
         return cfg.replace(**{self.param: self.value}) if self.param is not None else cfg
+
+
+MA_TWIN = {"scheme2": "scheme1", "scheme4": "scheme3"}
+"""Each fixed-array (FA) scheme and the movable-antenna scheme it differs from only in that."""
+
+
+def serving_run(spec: RunSpec, profile: Profile) -> RunSpec:
+    """The run whose results serve ``spec``: itself, or, for a fixed-array scheme (2, 4) when
+    the arrays are fixed anyway (``antenna_action='fixed'`` after ``profile``'s overrides, the
+    default), the same run of its movable-antenna twin (1, 3; `MA_TWIN`). The twins share
+    association and flight and differ only in whether the antennas may move
+    (`ScenarioConfig.uses_ma`); with fixed arrays neither moves them, so they are one system,
+    trained and evaluated alike to the bit (tested). `reproduce` trains it once and gives both
+    rows its numbers (their ``run_dir`` in the CSV names the twin's folder)."""
+    if spec.scheme in MA_TWIN and spec.scenario(profile).antenna_action == "fixed":
+        return replace(spec, scheme=MA_TWIN[spec.scheme])
+    return spec
 
 
 SWEEPS = {
@@ -522,24 +540,31 @@ def reproduce(
         PROFILES[profile].scenario + tuple(scenario.items()),
         PROFILES[profile].hyperparameters + tuple(hyperparameters.items()),
     )
-    stale = [m for m in (_stale(runs / s.name, s, profile, full) for s in specs) if m]
+    serving = {s.name: serving_run(s, full) for s in specs}
+    distinct = list({r.name: r for r in serving.values()}.values())
+    stale = [m for m in (_stale(runs / s.name, s, profile, full) for s in distinct) if m]
     if stale:
         more = f" (and {len(stale) - 1} more)" if len(stale) > 1 else ""
         raise ValueError(stale[0] + more)
     make_folder(root, "out")
+    shared = len(specs) - len(distinct)
+    note = f" ({shared} served by the same run of another scheme)" if shared else ""
     if runner is not None:
-        todo = [s for s in specs if not _is_done(runs / s.name, PROFILES[profile].eval_episodes)]
+        episodes = PROFILES[profile].eval_episodes
+        todo = [s for s in distinct if not _is_done(runs / s.name, episodes)]
         where = getattr(runner, "where", "the given runner")
-        _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, on {where}")
+        done = len(distinct) - len(todo)
+        _log(f"{fig}: {len(distinct)} runs{note}, {done} already done, on {where}")
         if todo:
             runner(fig, todo, profile, root, scenario, hyperparameters)
-        return collect(fig, specs, profile, seeds, root, variant)
+        return collect(fig, specs, profile, seeds, root, variant, serving)
     jobs = jobs or os.cpu_count() or 1
     episodes = PROFILES[profile].eval_episodes
-    todo = [s for s in specs if not _is_done(runs / s.name, episodes)]
+    todo = [s for s in distinct if not _is_done(runs / s.name, episodes)]
     jobs = max(1, min(jobs, len(todo)))
     extra = (scenario, hyperparameters)
-    _log(f"{fig}: {len(specs)} runs, {len(specs) - len(todo)} already done, {jobs} process(es)")
+    done = len(distinct) - len(todo)
+    _log(f"{fig}: {len(distinct)} runs{note}, {done} already done, {jobs} process(es)")
     t0 = time.perf_counter()
     if todo and jobs > 1:
         with _worker_pool(jobs) as pool:
@@ -558,17 +583,25 @@ def reproduce(
             rec = run_one(s, profile, root, *extra)
             _log(f"  [{i}/{len(todo)}] {rec['run']}: {rec['mean_sum_rate_mbps']:.1f} Mbit/s"
                  f" ({time.perf_counter() - t0:.0f} s)")  # fmt: skip
-    return collect(fig, specs, profile, seeds, root, variant)
+    return collect(fig, specs, profile, seeds, root, variant, serving)
 
 
 def collect(
-    fig: str, specs: list[RunSpec], profile: str, seeds: list[int], root: Path, variant: str = ""
+    fig: str,
+    specs: list[RunSpec],
+    profile: str,
+    seeds: list[int],
+    root: Path,
+    variant: str = "",
+    serving: dict[str, RunSpec] | None = None,
 ):
-    """Gather the runs' files into the figure's CSV/JSON files and draw its PNG."""
+    """Gather the runs' files into the figure's CSV/JSON files and draw its PNG. ``serving``:
+    spec name -> the run that serves it (`serving_run`; default: each its own)."""
     rows, curves, configs = [], [], []
     overrides: dict[str, Any] = {}
+    serving = serving or {}
     for s in specs:
-        run_dir = _run_root(root, profile, variant) / s.name
+        run_dir = _run_root(root, profile, variant) / serving.get(s.name, s).name
         rec = json.loads((run_dir / "eval.json").read_text(encoding="utf-8"))
         param, value = s.param, s.value
         if fig in SWEEPS and param is None:
@@ -618,7 +651,8 @@ def collect(
     if fig == "fig4":
         traj = []
         for s in specs:
-            traj_csv = _run_root(root, profile, variant) / s.name / "trajectory.csv"
+            traj_csv = _run_root(root, profile, variant) / serving.get(s.name, s).name
+            traj_csv = traj_csv / "trajectory.csv"
             with open(traj_csv, encoding="utf-8") as fh:
                 traj += [{"seed": s.seed, **r} for r in csv.DictReader(fh)]
         paths["trajectory"] = root / f"{fig}_trajectory.csv"

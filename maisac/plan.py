@@ -35,6 +35,7 @@ from maisac.experiments import (
     _run_root,
     _variant_name,
     figure_runs,
+    serving_run,
 )
 
 __all__ = [
@@ -165,7 +166,7 @@ def plan(
         specs = figure_runs(fig, seeds)
         algos = sorted({s.algo for s in specs} - {"heuristic"})
         _check_overrides(fig, scenario, hyperparameters, algos)
-        for s in specs:
+        for s in map(lambda spec: serving_run(spec, prof), specs):  # scheme2 = scheme1 (FA)
             if s.name in planned:
                 planned[s.name].figures.append(fig)
                 continue

@@ -333,6 +333,28 @@ def test_ma_scheme_uses_antenna_action():
     np.testing.assert_allclose(out[4]["antenna_positions"][0, [0, -1]], [-0.625, 0.625])
 
 
+@pytest.mark.parametrize("fa, ma", [("scheme2", "scheme1"), ("scheme4", "scheme3")])
+def test_with_fixed_arrays_a_fa_scheme_is_its_ma_twin(fa, ma):
+    """With antenna_action='fixed' (the default) scheme 2 is scheme 1 and scheme 4 is scheme 3,
+    bit for bit, along a random rollout: why `maisac.experiments.serving_run` trains one run
+    for both. With moving antennas the twins differ."""
+
+    def rollout(scheme, antenna_action):
+        env = MAISACEnv(scheme=scheme, antenna_action=antenna_action, **SMALL)
+        obs, _ = env.reset(seed=5)
+        rng = np.random.default_rng(0)
+        seen = [obs]
+        for _ in range(6):
+            obs, r, *_, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype("f4"))
+            seen += [obs, np.float64(r), info["sum_rate_mbps"], info["antenna_positions"]]
+        return seen
+
+    for a, b in zip(rollout(fa, "fixed"), rollout(ma, "fixed"), strict=True):
+        np.testing.assert_array_equal(a, b)
+    moved = zip(rollout(fa, "positions"), rollout(ma, "positions"), strict=True)
+    assert any(not np.array_equal(a, b) for a, b in moved)
+
+
 def test_fixed_trajectory_follows_circle_whatever_velocity():
     cfg = ScenarioConfig(scheme="scheme3", **SMALL)
     env_a, env_b = MAISACEnv(cfg), MAISACEnv(cfg)

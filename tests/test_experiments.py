@@ -126,6 +126,36 @@ def test_a_new_evaluation_size_reevaluates_without_retraining(smoke, capfd):
     assert other.stat().st_mtime_ns == other_mtime
 
 
+def test_a_fixed_array_scheme_is_served_by_its_twins_run(smoke):
+    """fig2 at the defaults (fixed arrays): scheme 2's rows are scheme 1's run and scheme 4's
+    scheme 3's (`serving_run`), so neither trains a run of its own; with moving antennas
+    (a variant) each scheme is its own run."""
+    from maisac.experiments import PROFILES, Profile, RunSpec, serving_run
+
+    out, paths = smoke
+    rows = {(r["scheme"], r["seed"]): r for r in read(paths["fig2"]["csv"])}
+    for fa, ma in (("scheme2", "scheme1"), ("scheme4", "scheme3")):
+        for seed in ("0", "1"):
+            a, b = rows[(fa, seed)], rows[(ma, seed)]
+            assert a["run_dir"] == b["run_dir"] == f"runs/smoke/sac-{ma}-seed{seed}"
+            assert all(a[k] == b[k] for k in METRICS)
+        assert not (out / "runs" / "smoke" / f"sac-{fa}-seed0").exists()
+    curves = read(paths["fig2"]["curves"])
+    pick = lambda scheme: [r["cumulative_reward"] for r in curves if r["scheme"] == scheme]  # noqa: E731
+    assert pick("scheme2") == pick("scheme1") and pick("scheme4") == pick("scheme3")
+    smoke_prof = PROFILES["smoke"]
+    moving = Profile(
+        smoke_prof.epochs,
+        smoke_prof.eval_episodes,
+        smoke_prof.scenario + (("antenna_action", "positions"),),
+        smoke_prof.hyperparameters,
+    )
+    spec = RunSpec("sac", "scheme2", "n_antennas", 6, 1)
+    assert serving_run(spec, smoke_prof) == RunSpec("sac", "scheme1", "n_antennas", 6, 1)
+    assert serving_run(spec, moving) == spec
+    assert serving_run(RunSpec("sac", "proposed"), smoke_prof) == RunSpec("sac", "proposed")
+
+
 def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):
     out, _ = smoke
     paths = reproduce("fig7", "smoke", [0, 1], tmp_path, jobs=2)

@@ -133,16 +133,18 @@ def test_reproduce_all_runs_every_figures_runs_as_one_batch(local_ray, tmp_path,
     """``maisac reproduce all --backend ray``: the distinct runs of the six figures are one batch
     of tasks (shared runs once), then each figure is only collected."""
     from maisac.cli import main
-    from maisac.experiments import FIGURES, figure_runs
+    from maisac.experiments import FIGURES, PROFILES, figure_runs, serving_run
 
     out = tmp_path / "results"
     argv = ["reproduce", "all", "--profile", "smoke", "--seeds", "0", "--out", str(out)]
     assert main([*argv, "--backend", "ray"]) == 0
     err = capfd.readouterr().err
-    distinct = {s.name for f in FIGURES for s in figure_runs(f, [0])}
+    runs_of = lambda fig: {serving_run(s, PROFILES["smoke"]).name for s in figure_runs(fig, [0])}  # noqa: E731
+    distinct = set().union(*(runs_of(f) for f in FIGURES))
     assert f"{','.join(sorted(FIGURES))}: {len(distinct)} distinct runs, 0 already done" in err
     for fig in FIGURES:
-        n = len(figure_runs(fig, [0]))
-        assert f"{fig}: {n} runs, {n} already done, on Ray" in err
-        assert len(read(out / f"{fig}.csv")) == n
+        n, rows = len(runs_of(fig)), len(figure_runs(fig, [0]))
+        shared = f" ({rows - n} served by the same run of another scheme)" if rows > n else ""
+        assert f"{fig}: {n} runs{shared}, {n} already done, on Ray" in err
+        assert len(read(out / f"{fig}.csv")) == rows
     assert {p.name for p in (out / "runs" / "smoke").iterdir()} == distinct

@@ -308,10 +308,10 @@ def _wait(ray, fig, refs, tracker, estimates, cpus, every, hms, seconds_left) ->
     def attempts(name: str) -> int:
         return len(starts.get(name, ()))
 
-    def poll() -> None:
+    def poll(timeout: float = 10.0) -> None:
         nonlocal starts
         try:
-            starts = ray.get(tracker.snapshot.remote(), timeout=10)
+            starts = ray.get(tracker.snapshot.remote(), timeout=timeout)
         except Exception:  # noqa: BLE001 - the tracker is for progress only
             pass
 
@@ -334,7 +334,7 @@ def _wait(ray, fig, refs, tracker, estimates, cpus, every, hms, seconds_left) ->
             if ready:  # and every other one that has ended meanwhile
                 rest = [r for r in pending if r not in ready]
                 ready += ray.wait(rest, num_returns=len(rest), timeout=0)[0] if rest else []
-                poll()
+                poll(60.0)  # the attempts reported with a result: worth a wait on a busy node
             for ref in ready:
                 spec = pending.pop(ref)
                 try:

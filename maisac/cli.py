@@ -624,8 +624,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="train a learner (Algorithm 2), writing metrics and checkpoints",
         description="Train a learner by Algorithm 2: each epoch plays T slots from a fresh "
         "reset, then runs K gradient updates. Writes run.json (every setting, versions), "
-        "scenario.json, metrics.csv (one row per epoch as it ends) and checkpoint.pt "
-        "(atomic) to the output folder.",
+        "scenario.json, metrics.csv (one row per epoch as it ends), checkpoint.pt "
+        "(atomic) and checkpoint.buffer/ (the replay buffer's rows, written where they "
+        "changed) to the output folder.",
     )
     p.add_argument(
         "--env",

@@ -28,7 +28,8 @@ the progress line) in `maisac.metrics`; their names are importable from here too
 
 Files in a run folder: ``run.json`` (algorithm, hyperparameters, run settings, environment and
 scenario, versions, command), ``scenario.json`` (maisac only, loadable by ``--scenario``),
-``metrics.csv`` (one row per epoch, written as it ends), ``checkpoint.pt`` (the latest).
+``metrics.csv`` (one row per epoch, written as it ends), ``checkpoint.pt`` (the latest) and
+``checkpoint.buffer/`` (its replay buffer's rows, `maisac.checkpoint.BufferFiles`).
 """
 
 from __future__ import annotations

@@ -254,9 +254,12 @@ def _reproduce_with_two_workers(out: Path) -> tuple[subprocess.Popen, list[Path]
     both have written a checkpoint: the process, the two run folders, the workers' pids."""
     cmd = [sys.executable, "-m", "maisac.cli", "reproduce", "fig4", "--profile", "smoke"]
     cmd += ["--seeds", "0", "1", "--jobs", "2", "--hp", "epochs=100000", "--out", str(out)]
+    # SIGINT as in a terminal: a test suite started in the background (`cmd &` without job
+    # control) ignores SIGINT, and its children would inherit that
+    sigint = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
     p = subprocess.Popen(
         cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True,
+        start_new_session=True, preexec_fn=sigint,
     )  # fmt: skip
     ckpts = lambda: sorted(out.glob(f"runs/*/*/{CHECKPOINT_NAME}"))  # noqa: E731
     _wait_for(lambda: len(ckpts()) >= 2, "two runs' checkpoints", p)

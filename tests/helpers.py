@@ -4,6 +4,18 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+SMALL = dict(
+    hidden=(16, 16),
+    batch_size=8,
+    buffer_size=500,
+    learning_starts=10,
+    steps_per_epoch=8,
+    updates_per_epoch=8,
+    epochs=5,
+)
+"""Off-policy settings (SAC, DDPG) for tests on Pendulum: 5 epochs of 8 steps, 8 updates each
+after a 10-step warm-up, about a second."""
+
 
 class CrashAt(gym.Wrapper):
     """Raises after ``n`` environment steps: a run stopped in the middle of an epoch."""

@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from helpers import SMALL
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -28,15 +29,7 @@ from maisac.train import (
     train,
 )
 
-SMALL = dict(
-    hidden=(16, 16),
-    batch_size=8,
-    buffer_size=500,
-    learning_starts=10,
-    steps_per_epoch=8,
-    updates_per_epoch=8,
-    epochs=4,
-)
+SMALL = {**SMALL, "epochs": 4}
 O, A = 3, 2  # a buffer row is 2 O + A + 2 = 10 floats, 40 bytes
 
 

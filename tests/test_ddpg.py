@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from helpers import CrashAt
+from helpers import SMALL, CrashAt
 
 from maisac.buffers import Batch
 from maisac.config import ScenarioConfig
@@ -29,15 +29,6 @@ from maisac.nets import NonFiniteError
 from maisac.train import RunConfig, load_checkpoint, train
 
 TINY = DDPGConfig(hidden=(8, 8), batch_size=4, buffer_size=64, learning_starts=0)
-SMALL = dict(
-    hidden=(16, 16),
-    batch_size=8,
-    buffer_size=500,
-    learning_starts=10,
-    steps_per_epoch=8,
-    updates_per_epoch=8,
-    epochs=5,
-)
 
 
 def tiny_batch(obs_dim=3, act_dim=2, n=4, seed=0) -> Batch:

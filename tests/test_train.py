@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from helpers import CrashAt
+from helpers import SMALL, CrashAt
 
 import maisac.sac
 from maisac.agent import OnPolicyAgent
@@ -33,17 +33,6 @@ from maisac.train import (
     save_checkpoint,
     to_env_action,
     train,
-)
-
-# 5 epochs of 8 Pendulum steps, 8 updates each after a 10-step warm-up: about a second.
-SMALL = dict(
-    hidden=(16, 16),
-    batch_size=8,
-    buffer_size=500,
-    learning_starts=10,
-    steps_per_epoch=8,
-    updates_per_epoch=8,
-    epochs=5,
 )
 
 

@@ -478,7 +478,7 @@ def _worker_pool(jobs: int) -> Iterator[ProcessPoolExecutor]:
         _log("interrupted: the workers were stopped; the same command resumes their runs")
         raise
     finally:
-        if main:
+        if main and previous is not None:  # None: a handler not set from Python, left as is
             signal.signal(signal.SIGTERM, previous)
         pool.shutdown(wait=True, cancel_futures=True)
 

@@ -166,7 +166,7 @@ def plan(
         specs = figure_runs(fig, seeds)
         algos = sorted({s.algo for s in specs} - {"heuristic"})
         _check_overrides(fig, scenario, hyperparameters, algos)
-        for s in map(lambda spec: serving_run(spec, prof), specs):  # scheme2 = scheme1 (FA)
+        for s in (serving_run(spec, prof) for spec in specs):  # scheme2 = scheme1 with FA
             if s.name in planned:
                 planned[s.name].figures.append(fig)
                 continue

@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
-from helpers import SMALL
+from helpers import SMALL, CrashAt
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -200,12 +200,16 @@ def test_a_format_1_checkpoint_still_resumes_and_becomes_format_2(tmp_path):
 
 
 def test_a_forced_fresh_run_removes_the_old_buffer_files(tmp_path):
+    """--force removes the old run's buffer files when it starts, not only at its first
+    checkpoint (which prunes them too): a fresh run stopped before that leaves none behind."""
     run = RunConfig(seed=0, out_dir=str(tmp_path))
     train(gym.make("Pendulum-v1"), SACConfig(**{**SMALL, "epochs": 2}), run)
-    stale = buffer_dir(tmp_path / "checkpoint.pt") / "rows-000099-0000000000000000.f32"
-    stale.write_bytes(b"old")
+    assert any(buffer_dir(tmp_path / "checkpoint.pt").iterdir())
+    with pytest.raises(KeyboardInterrupt):  # stopped in its first epoch, before a checkpoint
+        train(CrashAt(gym.make("Pendulum-v1"), 3), SACConfig(**SMALL), run, overwrite=True)
+    assert not (tmp_path / "checkpoint.pt").exists()
+    assert not buffer_dir(tmp_path / "checkpoint.pt").exists()
     train(gym.make("Pendulum-v1"), SACConfig(**{**SMALL, "epochs": 1}), run, overwrite=True)
-    assert not stale.exists()
     assert load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]["rows"].shape[0] == 8
 
 

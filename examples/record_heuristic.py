@@ -4,8 +4,10 @@
     python examples/record_heuristic.py runs/s4.rrd --scheme scheme4 --slots 50 --seed 1
     rerun runs/heuristic.rrd                                  # view it (needs a display)
 
-The heuristic (`MAISACEnv.heuristic_action`): maximum-ratio beams toward each served entity,
-equal power, antennas at the fixed layout, flight along the clustering guidance. The recording
+The heuristic (`MAISACEnv.heuristic_action`) of the default readings: signal-to-leakage-and-noise
+beams toward the users and clutter-aware beams toward the targets (``beam_action='slnr'``; with
+``beam_action='absolute'`` it would be maximum ratio), equal power, antennas at the fixed layout,
+flight along the clustering guidance while descending. The recording
 holds the 3-D scene per slot and the time series listed in `maisac.record`. Writing it needs no
 viewer; ``--spawn`` also streams it to a new viewer.
 """

@@ -12,6 +12,8 @@ import math
 import torch
 from torch import Tensor
 
+from maisac.config import COMPENSATIONS
+
 __all__ = [
     "rotation_matrix",
     "compensation_angle",
@@ -75,12 +77,6 @@ def compensation_angle(R: Tensor, iota: Tensor | float = 0.0) -> Tensor:
     Q = torch.linalg.cross(a, u, dim=-1)[..., 2]
     level = (P == 0) & (Q == 0)  # no tilt to undo; atan2(-0., -0.) would give -pi
     return torch.where(level, torch.zeros_like(P), torch.atan2(P, Q))
-
-
-COMPENSATIONS = ("level", "body_normal")
-"""How `array_axis` levels the array (eq. 5; docs/model.md, array compensation): "level" (the
-default Reading, the ground projection of R v) or "body_normal" (the literal rotation by mu about
-the body normal). The single list of the names; `ScenarioConfig.array_compensation` checks it."""
 
 
 def array_axis(R: Tensor, iota: Tensor | float = 0.0, mode: str = "level") -> Tensor:

@@ -21,10 +21,8 @@ import json
 import math
 import numbers
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
-
-from maisac.antenna import COMPENSATIONS
 
 SPEED_OF_LIGHT = 3.0e8
 """Speed of light, m/s, rounded as Table I rounds it (lambda = c / 2.4 GHz = 0.125 m exactly)."""
@@ -34,7 +32,12 @@ SCHEMES = ("proposed", "scheme1", "scheme2", "scheme3", "scheme4")
 
 USER_LAYOUTS = ("hotspots", "uniform")
 
-BEAM_ACTIONS = ("slnr", "absolute", "mr_residual")
+COMPENSATIONS = ("level", "body_normal")
+"""How `antenna.array_axis` levels the array (eq. 5; docs/model.md, array compensation): "level"
+(the default Reading, the ground projection of R v) or "body_normal" (the literal rotation by mu
+about the body normal). `ScenarioConfig.array_compensation` takes one of them."""
+
+BEAM_ACTIONS = ("slnr", "absolute")
 """Meanings of the action's beam entries (`ScenarioConfig.beam_action`)."""
 
 ANTENNA_ACTIONS = ("fixed", "positions", "aperture")
@@ -49,6 +52,36 @@ POWER_ACTIONS = ("entity", "slot")
 OBSERVATION_FEATURES = ("sinr", "none")
 """What the observation adds to the state (18) (`ScenarioConfig.observation_features`)."""
 
+
+CHOICES: dict[str, tuple[str, ...]] = {
+    "scheme": SCHEMES,
+    "user_layout": USER_LAYOUTS,
+    "array_compensation": COMPENSATIONS,
+    "beam_action": BEAM_ACTIONS,
+    "power_action": POWER_ACTIONS,
+    "flight_action": FLIGHT_ACTIONS,
+    "antenna_action": ANTENNA_ACTIONS,
+    "observation_features": OBSERVATION_FEATURES,
+}
+"""The string fields and the values each may take (checked once, in `ScenarioConfig`)."""
+
+REMOVED_CHOICES: dict[str, dict[str, str]] = {
+    "beam_action": {
+        "mr_residual": "the maximum-ratio residual beams (measured, not adopted; issue 29)"
+    },
+}
+"""Values a string field once took and no longer does, with what they were: refused with a
+message that says they were removed, by `ScenarioConfig` and so by `ScenarioConfig.from_saved`."""
+
+REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
+    "f2": (None, "the speed-violation penalty, which never fired (the flight map clips to V)"),
+    "power_logit_scale": (1.0, "the power logits' scale (the logits are the action's entries)"),
+    "extra": (dict, "free-form notes saved with the config"),
+}
+"""Fields a saved run may hold that the config no longer has (issue 29), with the value under
+which dropping them changes nothing (None: any value; a type: any value of it) and what they
+were. `ScenarioConfig.from_saved` drops them at that value and refuses a run saved with any
+other, naming the field."""
 
 SAVED_BEFORE: dict[str, Any] = {"observation_features": "none"}
 """What a run saved before a field existed did, for the fields whose default differs from it
@@ -110,16 +143,7 @@ _INT_FIELDS = {
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
-_STR_FIELDS = {
-    "scheme",
-    "user_layout",
-    "array_compensation",
-    "beam_action",
-    "power_action",
-    "flight_action",
-    "antenna_action",
-    "observation_features",
-}
+_STR_FIELDS = set(CHOICES)
 
 
 # Physical ranges of the numeric fields: (low, high, unit, why); low is exclusive where the
@@ -158,7 +182,6 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "attitude_std_deg": (0.0, 20.0, " degrees", "attitude noise of a flying UAV"),
     "iota_rad": (-2 * math.pi, 2 * math.pi, " rad", "an azimuth"),
     "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
-    "power_logit_scale": (0.0, 50.0, "", "softmax logits of the power split"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
     "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
@@ -174,12 +197,11 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "repulsion_range_factor": (0.0, 100.0, "", "D_rep in units of D_0"),
     "f1": (0.0, 1e4, "", "a reward weight"),
     "f_col": (0.0, 1e4, "", "a reward weight"),
-    "f2": (0.0, 1e4, "", "a reward weight"),
     "sensing_ratio_cap": (0.0, 1e6, "", "a cap on Gamma_thr / Gamma"),
 }
 _OPEN_LOW = {
     "z_min_m", "z_max_m", "v_max_m", "circle_height_m", "d_off_m", "d_min_m", "target_rcs_m2",
-    "flight_residual_scale", "power_logit_scale", "sensing_ratio_cap",
+    "flight_residual_scale", "sensing_ratio_cap",
 }  # fmt: skip
 
 
@@ -246,7 +268,7 @@ class ScenarioConfig:
     iota_rad: float = 0.0
     """iota_n, array azimuth when hovering (eq. 5) (Reading)."""
     array_compensation: str = "level"
-    """How eq. (5) levels the array, one of `antenna.COMPENSATIONS`: 'level' (the default Reading:
+    """How eq. (5) levels the array, one of `COMPENSATIONS`: 'level' (the default Reading:
     R v projected on the ground, so the azimuth stays near iota) or 'body_normal' (eq. 5 read
     literally: rotate by mu about the body normal; the azimuth then follows the tilt and is
     nearly random each slot). See `antenna.array_axis`."""
@@ -256,15 +278,14 @@ class ScenarioConfig:
     signal-to-leakage-and-noise beam (`channel.slnr_beams`) and each target the transmit beam
     that maximises its sensing SINR against the expected clutter (`sensing.clutter_aware_beam`),
     so the agent flies, places antennas and splits power. 'absolute' (the paper's action): 2M
-    reals per service slot are the beam, normalised to unit norm. 'mr_residual': the beam is the
-    maximum-ratio beam toward the slot's entity plus the 2M reals / sqrt(M), normalised. See
-    `ScenarioCore.service_beams` and model.md §7, §10."""
+    reals per service slot are the beam, normalised to unit norm. See `maisac.readings` and
+    model.md §7, §10."""
     power_action: str = "entity"
     """Where the power logits of (19) live, one of `POWER_ACTIONS`. 'entity' (the default,
     beyond the paper): one logit per ground entity, used by whichever UAV serves it. 'slot' (the
     paper's action): one logit per service slot of each UAV, slot i being its i-th entity, so a
     logit's entity changes whenever the association does. Either way each UAV's P_max is split by
-    a softmax over the entities it serves. See `ScenarioCore.entity_power`."""
+    a softmax over the entities it serves. See `maisac.readings.EntityPower`."""
 
     flight_action: str = "residual"
     """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'residual' (the
@@ -292,12 +313,7 @@ class ScenarioConfig:
     (equal power, the reading's beams, the current antenna positions, the clutter at its mean
     RCS), in dB / 20: what the coming slot gives each user and target before the action moves
     any power, computed from what (18) already holds. 'none': the state (18) alone (the paper's).
-    See `ScenarioCore.equal_power_sinr_db` and model.md §10."""
-    power_logit_scale: float = 1.0
-    """The power logits are the action's entries times this (model.md §7): with 1 (the
-    paper's action box) one UAV's shares range over a ratio of at most e^2 between two entities;
-    larger values let the agent give an entity almost nothing without pushing its action to
-    the box's edge."""
+    See `maisac.observation.equal_power_sinr_db` and model.md §10."""
 
     # --- ground entities and mobility (Table I; Readings) ---
     k_users: int = 9
@@ -336,24 +352,16 @@ class ScenarioConfig:
     """f_1, weight of the sensing penalty (eq. 20)."""
     f_col: float = 5.0
     """Penalty per UAV pair closer than D_0 (eq. 20)."""
-    f2: float = 1.0
-    """f_2, penalty per speed violation (eq. 20)."""
     sensing_ratio_cap: float = 10.0
     """Cap on Gamma_thr / Gamma_ks in the sensing penalty (Reading)."""
 
-    extra: dict = field(default_factory=dict, compare=False, repr=False)
-    """Unused by the physics; free-form notes saved with the config (e.g. an experiment label)."""
-
     # ------------------------------------------------------------------ validation
-    # Every numeric field is also bounded by RANGES (its physical range, named in the error).
+    # Types here; then every string field's choices (CHOICES), every numeric field's physical
+    # range (RANGES) and the rules across fields, in `_check_rules`.
     def __post_init__(self) -> None:
         for f in fields(self):
             name = f.name
             value = getattr(self, name)
-            if name == "extra":
-                if not isinstance(value, dict):
-                    raise ValueError(f"extra: must be a dict, got {type(value).__name__}")
-                continue
             if name in _STR_FIELDS:
                 if not isinstance(value, str):
                     raise ValueError(f"{name}: must be a str, got {type(value).__name__}")
@@ -388,45 +396,14 @@ class ScenarioConfig:
         self._check_rules()
 
     def _check_rules(self) -> None:
+        """The choices of the string fields (`CHOICES`), the ranges of the numeric ones
+        (`RANGES`), then the rules that tie fields together."""
         need = functools.partial(check_rule, self)  # need(ok, name, rule)
-
-        need(self.scheme in SCHEMES, "scheme", f"must be one of {SCHEMES}")
-        need(self.user_layout in USER_LAYOUTS, "user_layout", f"must be one of {USER_LAYOUTS}")
-        need(
-            self.array_compensation in COMPENSATIONS,
-            "array_compensation",
-            f"must be one of {COMPENSATIONS}",
-        )
-        need(
-            self.beam_action in BEAM_ACTIONS,
-            "beam_action",
-            f"must be one of {BEAM_ACTIONS}",
-        )
-        need(
-            0 < self.flight_residual_scale <= 2,
-            "flight_residual_scale",
-            "must be in (0, 2]",
-        )
-        need(
-            self.antenna_action in ANTENNA_ACTIONS,
-            "antenna_action",
-            f"must be one of {ANTENNA_ACTIONS}",
-        )
-        need(
-            self.flight_action in FLIGHT_ACTIONS,
-            "flight_action",
-            f"must be one of {FLIGHT_ACTIONS}",
-        )
-        need(
-            self.power_action in POWER_ACTIONS,
-            "power_action",
-            f"must be one of {POWER_ACTIONS}",
-        )
-        need(
-            self.observation_features in OBSERVATION_FEATURES,
-            "observation_features",
-            f"must be one of {OBSERVATION_FEATURES}",
-        )
+        for name, allowed in CHOICES.items():
+            value = getattr(self, name)
+            gone = REMOVED_CHOICES.get(name, {})
+            need(value not in gone, name, f"{value!r} was removed: {gone.get(value)}")
+            need(value in allowed, name, f"must be one of {allowed}")
         for name, (low, high, unit, why) in RANGES.items():
             value = getattr(self, name)
             if value is None:
@@ -435,13 +412,7 @@ class ScenarioConfig:
             if not (lo_ok and value <= high):
                 bracket = "(" if name in _OPEN_LOW else "["
                 need(False, name, f"must be in {bracket}{low:g}, {high:g}]{unit} ({why})")
-        need(self.area_m > 0, "area_m", "must be > 0")
-        need(self.n_uav >= 2, "n_uav", "must be >= 2 (bistatic sensing needs a second UAV)")
-        need(self.z_min_m > 0, "z_min_m", "must be > 0 (UAVs fly above the ground)")
         need(self.z_max_m >= self.z_min_m, "z_max_m", f"must be >= z_min_m = {self.z_min_m}")
-        need(self.v_max_m > 0, "v_max_m", "must be > 0")
-        need(self.d0_m >= 0, "d0_m", "must be >= 0")
-        need(self.circle_radius_m >= 0, "circle_radius_m", "must be >= 0")
         need(
             2 * self.circle_radius_m <= self.area_m,
             "circle_radius_m",
@@ -452,45 +423,18 @@ class ScenarioConfig:
             "circle_height_m",
             f"must lie in [z_min_m, z_max_m] = [{self.z_min_m}, {self.z_max_m}]",
         )
-        need(self.guidance_gain >= 0, "guidance_gain", "must be >= 0")
-        need(self.n_antennas >= 1, "n_antennas", "must be >= 1")
-        need(self.d_off_m > 0, "d_off_m", "must be > 0")
-        need(self.d_min_m > 0, "d_min_m", "must be > 0")
         need(
             (self.n_antennas - 1) * self.d_min_m <= 2 * self.d_off_m,
             "d_min_m",
             f"(M - 1) * d_min_m must be <= 2 * d_off_m = {2 * self.d_off_m} with M = "
             f"{self.n_antennas} (17c/17d cannot both hold)",
         )
-        need(self.carrier_hz > 0, "carrier_hz", "must be > 0")
-        need(self.bandwidth_hz > 0, "bandwidth_hz", "must be > 0")
-        need(self.target_rcs_m2 > 0, "target_rcs_m2", "must be > 0")
-        need(self.clutter_rcs_mean_m2 >= 0, "clutter_rcs_mean_m2", "must be >= 0")
-        need(0 <= self.attitude_std_deg <= 20, "attitude_std_deg", "must be in [0, 20] degrees")
-        need(self.k_users >= 0, "k_users", "must be >= 0")
-        need(self.k_targets >= 0, "k_targets", "must be >= 0")
-        need(self.user_speed_max >= 0, "user_speed_max", "must be >= 0")
-        need(self.user_resample_slots >= 1, "user_resample_slots", "must be >= 1")
-        need(self.n_hotspots >= 1, "n_hotspots", "must be >= 1")
-        need(self.hotspot_sigma_m >= 0, "hotspot_sigma_m", "must be >= 0")
-        need(self.episode_slots >= 1, "episode_slots", "must be >= 1")
-        need(self.recluster_slots >= 1, "recluster_slots", "must be >= 1")
-        if self.max_load is not None:
-            need(self.max_load >= 1, "max_load", "must be >= 1")
         need(
             self.xi * self.n_uav >= self.k_users + self.k_targets,
             "max_load",
             f"xi * n_uav = {self.xi} * {self.n_uav} must be >= k_users + k_targets = "
             f"{self.k_users + self.k_targets} (not everyone could be served, 17j)",
         )
-        need(self.hdbscan_min_cluster_size >= 2, "hdbscan_min_cluster_size", "must be >= 2")
-        need(self.hdbscan_min_samples >= 1, "hdbscan_min_samples", "must be >= 1")
-        need(self.hdbscan_epsilon_frac >= 0, "hdbscan_epsilon_frac", "must be >= 0")
-        need(self.repulsion_range_factor >= 0, "repulsion_range_factor", "must be >= 0")
-        for name in ("f1", "f_col", "f2"):
-            need(getattr(self, name) >= 0, name, "must be >= 0")
-        need(self.sensing_ratio_cap > 0, "sensing_ratio_cap", "must be > 0")
-        need(0 < self.power_logit_scale <= 50, "power_logit_scale", "must be in (0, 50]")
         # N UAVs D_0 apart must fit in the area (a grid of ceil(sqrt N) per side does, with
         # spacing area / (ceil(sqrt N) - 1)); beyond it every slot would count collisions
         side = math.ceil(math.sqrt(self.n_uav))
@@ -597,10 +541,26 @@ class ScenarioConfig:
     def from_saved(cls, data: dict[str, Any]) -> ScenarioConfig:
         """`from_dict` for a scenario that a run saved (run.json, a checkpoint): a run saves every
         field, so a missing one was added later, and takes its value of before the field where
-        it changed what a run does (`SAVED_BEFORE`); any other takes its default."""
+        it changed what a run does (`SAVED_BEFORE`); any other takes its default. A field that
+        was removed since (`REMOVED_FIELDS`) is dropped where its value is the one under which
+        the run did what it does now, and refused, naming it, where it is not; so is a removed
+        value of a field (`REMOVED_CHOICES`)."""
         if not isinstance(data, dict):
             raise ValueError(f"config: expected a dict, got {type(data).__name__}")
-        return cls.from_dict({**SAVED_BEFORE, **data})
+        kept = {k: v for k, v in data.items() if k not in REMOVED_FIELDS}
+        for name in REMOVED_FIELDS.keys() & data.keys():
+            harmless, what = REMOVED_FIELDS[name]
+            value = data[name]
+            if isinstance(harmless, type):
+                ok = isinstance(value, harmless)
+            else:
+                ok = harmless is None or value == harmless
+            if not ok:
+                raise ValueError(
+                    f"{name}: was removed ({what}); this run was saved with {value!r}, which "
+                    f"the package no longer supports"
+                )
+        return cls.from_dict({**SAVED_BEFORE, **kept})
 
     def to_json(self, path: str | os.PathLike | None = None) -> str:
         """Serialise to JSON text, also written to `path` when given."""

@@ -2,7 +2,7 @@
 beams and power at each layout found (beyond the paper; docs/model.md §10).
 
 For the UAV positions and association of a slot, `optimise_slot` maximises the part of reward
-(20) that the non-flight actions control, ``se - sensing penalty`` (`ScenarioCore.slot_objective`),
+(20) that the non-flight actions control, ``se - sensing penalty`` (`SlotPhysics.objective`),
 over the beams, power logits and antenna positions the reading leaves to the action. It splits
 the problem where it is hard:
 
@@ -43,8 +43,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from maisac.antenna import aperture_action, aperture_positions, ma_action, ma_positions
+from maisac.antenna import aperture_positions, ma_positions
 from maisac.env import MAISACEnv, ScenarioCore
+from maisac.readings import ApertureAntennas
+from maisac.scenario import SlotOutcome, SlotPhysics
 from maisac.sensing import sensing_ok_fraction
 
 __all__ = ["OptimiserSettings", "optimise_slot", "search_layouts", "upper_reference"]
@@ -87,49 +89,60 @@ def _atanh(x: Tensor) -> Tensor:
     return torch.atanh(x.clamp(-0.999, 0.999))
 
 
-def _searches_layout(core: ScenarioCore) -> bool:
-    cfg = core.cfg
-    return cfg.uses_ma and cfg.antenna_action in ("positions", "aperture")
+def _objective(physics: SlotPhysics, out: SlotOutcome) -> Tensor:
+    """se - sensing penalty of an outcome (`SlotPhysics.objective`)."""
+    se, pen = physics.objective(out.user_sinr, out.sensing_sinr)
+    return se - pen
 
 
 def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor]:
     """Score C layouts r [C, N, M] of copy b's slot with the closed-form beams of the slot
     (`beam_action='slnr'`) and an equal power split. Returns the objective [C] and those beams
     in service-slot form [C, N, xi, M]."""
-    view = core.slot_copies(b, r.shape[0], core.cfg.replace(beam_action="slnr"))
-    lay = core.layout
-    shape = (lay.n_entities,) if lay.entity_power else (lay.n_uav, lay.xi)
-    zero = torch.zeros(r.shape[0], *shape, dtype=core.dtype)  # equal power
-    out = view.evaluate(r, None, zero)
-    se, pen = view.slot_objective(out)
-    return se - pen, view.slot_beams(out["beams"])
+    physics = SlotPhysics(core.cfg.replace(beam_action="slnr"), core.dtype)
+    state = core.state.expand(b, r.shape[0])
+    zero = physics.layout.power.zero(r.shape[0], core.dtype)  # equal power
+    out = physics.evaluate(state, r, None, zero)
+    return _objective(physics, out), physics.slot_beams(state, out.beams)
 
 
 def search_layouts(core: ScenarioCore, b: int, settings: OptimiserSettings) -> Tensor:
     """Antenna layouts for copy b's slot from the per-antenna line search (module docstring).
 
     Returns [1 + layout_starts, N, M] metres: the search's result from the fixed layout and
-    from each random start ('aperture': [1, N, M], the best spacing of each UAV on a grid, UAV
-    by UAV). Every layout meets (17c) and (17d). With ``grid=0``: no layout.
+    from each random start (`ApertureAntennas`: [1, N, M], the best spacing of each UAV on a
+    grid, UAV by UAV). Every layout meets (17c) and (17d). With ``grid=0``: no layout.
     """
+    cfg = core.cfg
+    if settings.grid == 0:
+        return core.fa_r.expand(1, cfg.n_uav, cfg.n_antennas)[:0].clone()
+    if isinstance(core.layout.antennas, ApertureAntennas):
+        return _search_apertures(core, b, settings)
+    return _search_positions(core, b, settings)
+
+
+def _search_apertures(core: ScenarioCore, b: int, settings: OptimiserSettings) -> Tensor:
+    """One spacing per UAV: score the grid for each UAV in turn, the others held (from -1):
+    [1, N, M]."""
+    cfg = core.cfg
+    N, M, dt = cfg.n_uav, cfg.n_antennas, core.dtype
+    a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt)
+    cur = torch.full((N,), -1.0, dtype=dt)
+    for _ in range(max(settings.sweeps, 1)):
+        for n in range(N):
+            cand = cur.expand(len(a), N).clone()
+            cand[:, n] = a
+            obj, _ = _closed_form(core, b, aperture_positions(cand, M, cfg.d_off_m, cfg.d_min_m))
+            cur = cand[int(obj.argmax())].clone()
+    return aperture_positions(cur, M, cfg.d_off_m, cfg.d_min_m)[None]
+
+
+def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -> Tensor:
+    """The per-antenna line search from the fixed layout and ``layout_starts`` random ones:
+    [1 + layout_starts, N, M], sorted."""
     cfg = core.cfg
     N, M, dt = cfg.n_uav, cfg.n_antennas, core.dtype
     fa = core.fa_r.expand(1, N, M)
-    if settings.grid == 0:
-        return fa[:0].clone()
-    if cfg.antenna_action == "aperture":
-        a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt)
-        # one spacing per UAV: score the grid for each UAV in turn, the others held (from -1)
-        cur = torch.full((N,), -1.0, dtype=dt)
-        for _ in range(max(settings.sweeps, 1)):
-            for n in range(N):
-                cand = cur.expand(len(a), N).clone()
-                cand[:, n] = a
-                obj, _ = _closed_form(
-                    core, b, aperture_positions(cand, M, cfg.d_off_m, cfg.d_min_m)
-                )
-                cur = cand[int(obj.argmax())].clone()
-        return aperture_positions(cur, M, cfg.d_off_m, cfg.d_min_m)[None]
     gen = torch.Generator().manual_seed(settings.seed + 1)
     rand = torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt) * 2 - 1
     starts = torch.cat([fa, ma_positions(rand, cfg.d_off_m, cfg.d_min_m)], dim=0)  # [S, N, M]
@@ -156,33 +169,24 @@ def search_layouts(core: ScenarioCore, b: int, settings: OptimiserSettings) -> T
     return torch.sort(cur, dim=-1).values
 
 
-def _solve_at_layouts(
-    core: ScenarioCore, b: int, layouts: Tensor, settings: OptimiserSettings
-) -> tuple[Tensor, Tensor | None, Tensor, Tensor]:
-    """Beams and power logits for copy b's slot at each of L fixed layouts [L, N, M], by Adam
-    from the closed-form beams, the heuristic's beams and ``restarts`` random starts, all at
-    once. Returns the best of each layout: objective [L], beams [L, N, xi, M] (None when the
-    reading has none in the action), logits [L, ...] in [-1, 1], and the layouts."""
-    cfg = core.cfg
+def _starts(
+    core: ScenarioCore, b: int, layouts: Tensor, settings: OptimiserSettings, lg_shape
+) -> tuple[list[Tensor], list[Tensor]]:
+    """The starts of `_solve_at_layouts`: beams [L, N, xi, M] each (the closed-form beams,
+    the heuristic's maximum-ratio beams and ``restarts`` random ones; none when the reading has
+    no beams in the action) and logits [1, ...] each (zero, zero, and random ones)."""
     L, dt = layouts.shape[0], core.dtype
-    _, _, beams_h, logits_h = core.layout.split(core.heuristic_action()[b : b + 1])
-    has_beams, residual = beams_h is not None, cfg.beam_action == "mr_residual"
+    has_beams = core.layout.beams.per_slot > 0
     gen = torch.Generator().manual_seed(settings.seed)
-    # Starts: [S, ...] beams (the unconstrained parameters) and logits, the same for every layout
-    lg_shape = logits_h.shape[1:]
     starts_lg = [torch.zeros(1, *lg_shape, dtype=dt)]
     starts_b: list[Tensor] = []
     if has_beams:
-        if residual:  # the zero residual is maximum ratio: the heuristic's own beams
-            zero = torch.zeros(L, *beams_h.shape[1:], dtype=beams_h.dtype)
-            starts_b.append(zero)
-        else:
-            _, closed = _closed_form(core, b, layouts)  # [L, N, xi, M]
-            starts_b += [closed, core.slot_copies(b, L).mr_slot_beams(layouts)]
-            starts_lg.append(starts_lg[0])
+        _, closed = _closed_form(core, b, layouts)  # [L, N, xi, M]
+        starts_b += [closed, core.physics.mr_slot_beams(core.state.expand(b, L), layouts)]
+        starts_lg.append(starts_lg[0])
     for _ in range(settings.restarts):
         if has_beams:
-            shape = (L, *beams_h.shape[1:])
+            shape = closed.shape
             starts_b.append(
                 torch.complex(
                     torch.randn(shape, generator=gen, dtype=dt),
@@ -190,39 +194,48 @@ def _solve_at_layouts(
                 )
             )
         starts_lg.append(0.5 * torch.randn(1, *lg_shape, generator=gen, dtype=dt))
+    return starts_b, starts_lg
+
+
+def _to_action(br: Tensor, bi: Tensor, lg_u: Tensor, has_beams: bool):
+    """The unconstrained parameters -> the action's beams (scaled into [-1, 1]: only their
+    direction matters) and logits (tanh)."""
+    if not has_beams:
+        return None, torch.tanh(lg_u)
+    beams = torch.complex(br, bi)
+    scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
+    return beams / scale.clamp_min(1e-12), torch.tanh(lg_u)
+
+
+def _solve_at_layouts(
+    core: ScenarioCore, b: int, layouts: Tensor, settings: OptimiserSettings
+) -> tuple[Tensor, Tensor | None, Tensor, Tensor]:
+    """Beams and power logits for copy b's slot at each of L fixed layouts [L, N, M], by Adam
+    from the closed-form beams, the heuristic's beams and ``restarts`` random starts, all at
+    once. Returns the best of each layout: objective [L], beams [L, N, xi, M] (None when the
+    reading has none in the action), logits [L, ...] in [-1, 1], and the layouts."""
+    L, dt = layouts.shape[0], core.dtype
+    lg_shape = core.layout.power.shape
+    has_beams = core.layout.beams.per_slot > 0
+    starts_b, starts_lg = _starts(core, b, layouts, settings, lg_shape)
     S = len(starts_lg)
     C = S * L
-    view = core.slot_copies(b, C)
+    state, physics = core.state.expand(b, C), core.physics
     r = layouts.repeat(S, 1, 1)  # candidate c = start c // L at layout c % L
     lg_u = torch.cat([x.expand(L, *lg_shape) for x in starts_lg], dim=0).clone()
     if has_beams:
         br0 = torch.cat(starts_b, dim=0)
         br, bi = br0.real.clone(), br0.imag.clone()
-        if residual:
-            br, bi = _atanh(br), _atanh(bi)
     else:
         br, bi = torch.zeros(C, 0, dtype=dt), torch.zeros(C, 0, dtype=dt)
     params = [br.requires_grad_(True), bi.requires_grad_(True), lg_u.requires_grad_(True)]
-
-    def to_action(br, bi, lg_u):
-        if not has_beams:
-            beams = None
-        elif residual:  # the residual's entries are bounded, so squash each one
-            beams = torch.complex(torch.tanh(br), torch.tanh(bi))
-        else:  # only the direction matters: scale the entries into [-1, 1]
-            beams = torch.complex(br, bi)
-            scale = torch.maximum(br.abs().amax(-1, keepdim=True), bi.abs().amax(-1, keepdim=True))
-            beams = beams / scale.clamp_min(1e-12)
-        return beams, torch.tanh(lg_u)
-
     best_obj = torch.full((C,), -math.inf, dtype=dt)
     best_b: Tensor | None = None
     best_lg = torch.zeros_like(lg_u)
     opt = torch.optim.Adam(params, lr=settings.lr)
     for it in range(settings.iters + 1):
-        beams, logits = to_action(*params)
-        se, pen = view.slot_objective(view.evaluate(r, beams, logits))
-        obj = se - pen
+        beams, logits = _to_action(*params, has_beams)
+        obj = _objective(physics, physics.evaluate(state, r, beams, logits))
         better = obj.detach() > best_obj
         if better.any():
             best_obj = torch.where(better, obj.detach(), best_obj)
@@ -264,8 +277,8 @@ def optimise_slot(
         action : [B, size] in [-1, 1], the best action found
         objective : [B], its se - sensing penalty (bit/s/Hz)
     """
-    cfg, lay = core.cfg, core.layout
-    B, N, dt = core.B, cfg.n_uav, core.dtype
+    lay = core.layout
+    B, N, dt = core.B, core.cfg.n_uav, core.dtype
     if velocity is None:
         velocity = torch.zeros(B, N, 3, dtype=dt)
     heur = lay.split(core.heuristic_action())
@@ -275,8 +288,9 @@ def optimise_slot(
         # always a candidate: solved on its own, as the FA scheme solves it, so that the batch
         # shapes and with them every rounding are the same (Adam's path on this non-convex
         # objective depends on the last bit), and MA >= FA holds exactly on the same slot.
-        res = [_solve_at_layouts(core, b, core.r[b : b + 1].clone(), settings)]
-        searched = search_layouts(core, b, settings) if _searches_layout(core) else None
+        res = [_solve_at_layouts(core, b, core.state.r[b : b + 1].clone(), settings)]
+        searches = lay.antennas.searches_layout
+        searched = search_layouts(core, b, settings) if searches else None
         if searched is not None and len(searched):
             res.append(_solve_at_layouts(core, b, searched, settings))
         obj = torch.cat([x[0] for x in res])
@@ -284,12 +298,8 @@ def optimise_slot(
         logits = torch.cat([x[2] for x in res])
         layouts = torch.cat([x[3] for x in res])
         i = int(obj.argmax())
-        if not _searches_layout(core):
-            ant = heur.antennas[b]  # ignored by the environment
-        elif cfg.antenna_action == "aperture":  # the aperture action of the chosen spacing
-            ant = aperture_action(layouts[i], cfg.d_off_m, cfg.d_min_m)[:, None]
-        else:
-            ant = ma_action(layouts[i], cfg.d_off_m, cfg.d_min_m)
+        # the entries of the chosen layout (ignored by the environment without a search)
+        ant = lay.antennas.encode(layouts[i]) if searches else heur.antennas[b]
         acts.append(
             lay.join(
                 velocity[b].to(dt),
@@ -300,6 +310,35 @@ def optimise_slot(
         )
         objs.append(obj[i])
     return torch.stack(acts).clamp(-1, 1), torch.stack(objs)
+
+
+def _play(config, policy, seed: int, slots: int | None):
+    """One episode of `policy` (`upper_reference`): the environment after it, the actions
+    (clipped), the UAV positions before each, and the per-slot reward, sum rate and sensing."""
+    env = MAISACEnv(config)
+    obs, _ = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    T = slots or env.config.episode_slots
+    actions, pol = [], {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
+    positions = []
+    for _ in range(T):
+        positions.append(env.core.state.uav_pos.clone())
+        if policy == "heuristic":
+            a = env.heuristic_action()
+        elif policy == "random":
+            a = env.action_space.sample()
+        elif callable(policy):
+            a = np.asarray(policy(obs), dtype=np.float32)
+        else:
+            raise ValueError(f"policy: 'heuristic', 'random' or a callable, got {policy!r}")
+        actions.append(np.clip(a, -1, 1))
+        obs, r, _, trunc, info = env.step(a)
+        pol["reward"].append(r)
+        pol["sum_rate_mbps"].append(info["sum_rate_mbps"])
+        pol["sensing_ok"].append(_ok_fraction(info))
+        if trunc:
+            break
+    return env, actions, positions, pol
 
 
 def upper_reference(
@@ -339,48 +378,26 @@ def upper_reference(
             f"search: may differ from config only in {sorted(free)}, differs in "
             f"{sorted(set(differ) - free)}"
         )
-    env = MAISACEnv(config)
-    obs, _ = env.reset(seed=seed)
-    env.action_space.seed(seed)
-    T = slots or env.config.episode_slots
-    actions, pol = [], {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
-    positions = []
-    for _ in range(T):
-        positions.append(env.core.uav_pos.clone())
-        if policy == "heuristic":
-            a = env.heuristic_action()
-        elif policy == "random":
-            a = env.action_space.sample()
-        elif callable(policy):
-            a = np.asarray(policy(obs), dtype=np.float32)
-        else:
-            raise ValueError(f"policy: 'heuristic', 'random' or a callable, got {policy!r}")
-        actions.append(np.clip(a, -1, 1))
-        obs, r, _, trunc, info = env.step(a)
-        pol["reward"].append(r)
-        pol["sum_rate_mbps"].append(info["sum_rate_mbps"])
-        pol["sensing_ok"].append(_ok_fraction(info))
-        if trunc:
-            break
-
+    env, actions, positions, pol = _play(config, policy, seed, slots)
     own_layout = env.core.layout
     env = MAISACEnv(search)
     env.reset(seed=seed)
     core = env.core
     out = {"reward": [], "sum_rate_mbps": [], "sensing_ok": [], "heur": [], "opt": []}
     for t, a in enumerate(actions):
-        if not torch.allclose(core.uav_pos, positions[t]):
+        if not torch.allclose(core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
         vel, _, _, _ = own_layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
         heur = core.heuristic_action()
         _, ant, beams, logits = core.layout.split(heur)
-        se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
+        r = core.physics.antenna_positions(core.state, ant)
+        heur_obj = _objective(core.physics, core.physics.evaluate(core.state, r, beams, logits))
         act, obj = optimise_slot(core, vel, settings)
         _, r, _, _, info = env.step(act[0].numpy())
         out["reward"].append(r)
         out["sum_rate_mbps"].append(info["sum_rate_mbps"])
         out["sensing_ok"].append(_ok_fraction(info))
-        out["heur"].append(float(se - pen))
+        out["heur"].append(float(heur_obj))
         out["opt"].append(float(obj[0]))
     return {
         "policy_reward": np.array(pol["reward"]),
@@ -458,13 +475,13 @@ def ma_gain_episode(
         env.reset(seed=seed)
     want, rows = set(slots), []
     for t in range(max(slots) + 1):
-        ref = envs["ma"].core
+        ref = envs["ma"].core.state
         for name, env in envs.items():
-            core = env.core
+            state = env.core.state
             if not (
-                torch.equal(core.uav_pos, ref.uav_pos)
-                and torch.equal(core.assoc.alpha_users, ref.assoc.alpha_users)
-                and torch.equal(core.assoc.alpha_targets, ref.assoc.alpha_targets)
+                torch.equal(state.uav_pos, ref.uav_pos)
+                and torch.equal(state.assoc.alpha_users, ref.assoc.alpha_users)
+                and torch.equal(state.assoc.alpha_targets, ref.assoc.alpha_targets)
             ):
                 raise RuntimeError(f"ma_gain_episode: {name} left the common flight at slot {t}")
         for name, env in envs.items():

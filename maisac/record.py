@@ -34,7 +34,6 @@ antenna index):
 | ``beam_gain/targets/t{k}`` | Scalars | G/M of the beam illuminating target k, dB |
 | ``penalties/sensing`` | Scalars | the sensing penalty of (20), reward units |
 | ``penalties/collisions`` | Scalars | UAV pairs closer than D_0 (count) |
-| ``penalties/speed_violations`` | Scalars | speed violations (count) |
 | ``antennas/uav{n}/m{m}`` | Scalars | antenna position r_{n,m} along the array axis, m |
 | ``events`` | TextLog | re-clustering and collisions |
 | ``config`` | TextDocument | the scenario config as JSON (static) |
@@ -191,7 +190,6 @@ def _log_static(rec: rr.RecordingStream, base: MAISACEnv) -> None:
     style("reward/spectral_efficiency", "spectral efficiency (bit/s/Hz)")
     style("penalties/sensing", "sensing penalty")
     style("penalties/collisions", "UAV pairs closer than D_0")
-    style("penalties/speed_violations", "speed violations")
     style("sinr/targets/threshold", f"threshold ({cfg.gamma_thr_db:g} dB)", _GREY)
     for k in range(Kc):
         style(f"sinr/users/u{k}", f"user {k}")
@@ -207,18 +205,19 @@ def _log_static(rec: rr.RecordingStream, base: MAISACEnv) -> None:
 def _slot_beams(base: MAISACEnv, action) -> tuple[torch.Tensor, torch.Tensor]:
     """The unit beam each entity gets from ``action`` in the current slot, and its UAV.
 
-    Call before ``step``: the beams are the environment's own (`ScenarioCore.evaluate`,
+    Call before ``step``: the beams are the environment's own (`SlotPhysics.evaluate`,
     read-only), on the association of the slot the action is for. The action is clipped to
     [-1, 1] first, as ``step`` does.
     Returns w [N, E, M] complex (E = K_s + K_c, targets then users) and serving [E] long.
     """
     core = base.core
+    state, physics = core.state, core.physics
     a = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))[None]
     _, ant, beams, logits = core.layout.split(a.to(core.dtype))
     with torch.no_grad():
-        w = core.evaluate(core.ma_or_fixed(ant), beams, logits)["beams"]  # [1, N, E, M]
-    alpha = torch.cat([core.assoc.alpha_targets, core.assoc.alpha_users], dim=-1)  # [1, N, E]
-    return w[0], alpha[0].argmax(0)
+        r = physics.antenna_positions(state, ant)
+        w = physics.evaluate(state, r, beams, logits).beams  # [1, N, E, M]
+    return w[0], state.alpha[0].argmax(0)  # alpha [1, N, E]
 
 
 def _beam_gains(
@@ -313,14 +312,15 @@ def _record(env, base, act, p, tmp, T, seed, spawn, application_id) -> dict[str,
         trail: list[np.ndarray] = []
         for t in range(T):
             # The state the action of slot t is taken in.
-            uav = core.uav_pos[0].numpy().copy()
-            users = core.user_pos[0].numpy().copy()
-            targets = core.target_pos[0].numpy().copy()
-            axis = core.axis[0].numpy().copy()
-            centroids = core.assoc.centroid_of_uav[0].numpy().copy()
-            reclustered = bool(core.assoc.reclustered)
-            ent = torch.cat([core.target_pos, core.user_pos], dim=-2)
-            cos_all = cos_steering(core.axis, core.uav_pos, ent)[0]  # [N, E]
+            state = core.state
+            uav = state.uav_pos[0].numpy().copy()
+            users = state.user_pos[0].numpy().copy()
+            targets = state.target_pos[0].numpy().copy()
+            axis = state.axis[0].numpy().copy()
+            centroids = state.assoc.centroid_of_uav[0].numpy().copy()
+            reclustered = bool(state.assoc.reclustered)
+            ent = torch.cat([state.target_pos, state.user_pos], dim=-2)
+            cos_all = cos_steering(state.axis, state.uav_pos, ent)[0]  # [N, E]
             trail.append(uav)
 
             action = act(obs)
@@ -451,7 +451,6 @@ def _log_series(rec, cfg, reward, info, gain):
     rec.log("reward/spectral_efficiency", rr.Scalars(float(info["spectral_efficiency"])))
     rec.log("penalties/sensing", rr.Scalars(float(info["sensing_penalty"])))
     rec.log("penalties/collisions", rr.Scalars(float(info["collisions"])))
-    rec.log("penalties/speed_violations", rr.Scalars(float(info["speed_violations"])))
     rec.log("sinr/targets/threshold", rr.Scalars(cfg.gamma_thr_db))
     gain_db = _db(gain)
     for k, v in enumerate(_db(info["user_sinr"])):

@@ -55,7 +55,6 @@ SPEC_DEFAULTS = {
     "hdbscan_min_samples": 2,
     "f1": 1.0,
     "f_col": 5.0,
-    "f2": 1.0,
     "sensing_ratio_cap": 10.0,
     "scheme": "proposed",
     "circle_radius_m": 150.0,
@@ -199,10 +198,11 @@ REFUSALS = [
     ({"noise_psd_dbm_hz": "x"}, "noise_psd_dbm_hz"),
     ({"scheme": 3}, "scheme"),
     ({"user_layout": None}, "user_layout"),
-    ({"extra": []}, "extra"),
+    ({"beam_action": None}, "beam_action"),
     # nonsensical values
     ({"scheme": "scheme9"}, "scheme"),
     ({"user_layout": "grid"}, "user_layout"),
+    ({"beam_action": "mr_residual"}, "beam_action"),  # removed (issue 29)
     ({"area_m": 0.0}, "area_m"),
     ({"bandwidth_hz": 0.0}, "bandwidth_hz"),
     ({"carrier_hz": -2.4e9}, "carrier_hz"),
@@ -247,7 +247,6 @@ NON_DEFAULT = {
     "scheme": "scheme3",
     "user_layout": "uniform",
     "gamma_thr_db": 0.1,
-    "extra": {"label": "fig7", "seed": 3},
 }
 
 
@@ -257,7 +256,6 @@ def test_dict_round_trip(cfg):
     json.dumps(data)  # plain, JSON-serialisable
     back = ScenarioConfig.from_dict(data)
     assert back == cfg
-    assert back.extra == cfg.extra
     assert back.to_dict() == data
 
 
@@ -266,7 +264,6 @@ def test_json_text_round_trip(cfg):
     text = cfg.to_json()
     back = ScenarioConfig.from_json(text)
     assert back == cfg
-    assert back.extra == cfg.extra
 
 
 def test_json_file_round_trip(tmp_path):
@@ -276,7 +273,6 @@ def test_json_file_round_trip(tmp_path):
     assert json.loads(path.read_text()) == json.loads(text) == cfg.to_dict()
     assert ScenarioConfig.from_json(path) == cfg  # a Path
     assert ScenarioConfig.from_json(str(path)) == cfg  # a str path
-    assert ScenarioConfig.from_json(str(path)).extra == cfg.extra
 
 
 def test_partial_dict_uses_defaults():
@@ -351,9 +347,10 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
 def test_beam_action_is_validated():
     assert ScenarioConfig().beam_action == "slnr"  # the reading that learns (docs/model.md)
     assert ScenarioConfig(beam_action="absolute").beam_action == "absolute"  # the paper's
-    assert ScenarioConfig(beam_action="mr_residual").beam_action == "mr_residual"
     with pytest.raises(ValueError, match="beam_action"):
         ScenarioConfig(beam_action="relative")
+    with pytest.raises(ValueError, match="^beam_action: 'mr_residual' was removed"):
+        ScenarioConfig(beam_action="mr_residual")  # measured, not adopted (issue 29)
 
 
 def test_power_action_is_validated():
@@ -385,7 +382,7 @@ def test_every_numeric_field_has_a_physical_range():
     numeric = {
         f.name
         for f in dataclasses.fields(ScenarioConfig)
-        if f.name != "extra" and not isinstance(getattr(ScenarioConfig(), f.name), str)
+        if not isinstance(getattr(ScenarioConfig(), f.name), str)
     }
     assert set(RANGES) == numeric
     cfg = ScenarioConfig()
@@ -453,7 +450,7 @@ def test_from_saved_reads_a_scenario_saved_before_a_field_as_it_was_run():
     """A run saves every field; one saved before observation_features existed observed the
     state (18) alone, and reloads so (make_env, resume, checkpoint comparison all use it)."""
     from maisac.config import SAVED_BEFORE
-    from maisac.train import make_env
+    from maisac.tasks import make_env
 
     full = ScenarioConfig().to_dict()
     old = {k: v for k, v in full.items() if k != "observation_features"}
@@ -465,3 +462,69 @@ def test_from_saved_reads_a_scenario_saved_before_a_field_as_it_was_run():
         ScenarioConfig.from_saved({**old, "nonsense": 1})
     env = make_env({"id": "maisac/MAISAC-v0", "scenario": old})
     assert env.observation_space.shape == (385,)
+
+
+# ------------------------------------------------------------------ one table of choices (issue 29)
+def test_every_string_field_has_its_choices_in_one_table():
+    from maisac.config import CHOICES
+
+    cfg = ScenarioConfig()
+    strings = {f.name for f in dataclasses.fields(cfg) if isinstance(getattr(cfg, f.name), str)}
+    assert set(CHOICES) == strings
+    for name, allowed in CHOICES.items():
+        assert getattr(cfg, name) in allowed, name
+        for value in allowed:
+            assert getattr(cfg.replace(**{name: value}), name) == value
+        with pytest.raises(ValueError, match=rf"^{name}: must be one of"):
+            cfg.replace(**{name: "nonsense"})
+
+
+def test_config_does_not_import_the_physics():
+    """config.py is the ground floor: the reading names (COMPENSATIONS included) live there."""
+    import ast
+    from pathlib import Path
+
+    import maisac.antenna
+    import maisac.config
+
+    tree = ast.parse(Path(maisac.config.__file__).read_text(encoding="utf-8"))
+    names = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
+    assert not {m for m in names if m.startswith("maisac")}
+    assert maisac.antenna.COMPENSATIONS is maisac.config.COMPENSATIONS
+
+
+# ------------------------------------------------------------------ removed fields (issue 29)
+@pytest.mark.parametrize(
+    "removed",
+    [{"f2": 1.0}, {"f2": 7.5}, {"power_logit_scale": 1.0}, {"extra": {"label": "fig7"}}, {}],
+)
+def test_from_saved_drops_a_removed_field_at_a_value_that_changed_nothing(removed):
+    """f2 never fired (the flight map clips to V), so any value loads; power_logit_scale only
+    at 1 (the logits were the entries); extra was notes."""
+    saved = {**ScenarioConfig().to_dict(), **removed}
+    assert ScenarioConfig.from_saved(saved) == ScenarioConfig()
+
+
+@pytest.mark.parametrize(
+    ("removed", "name"),
+    [
+        ({"power_logit_scale": 3.0}, "power_logit_scale"),
+        ({"extra": ["not", "a", "dict"]}, "extra"),
+        ({"beam_action": "mr_residual"}, "beam_action"),
+    ],
+)
+def test_from_saved_refuses_a_removed_value_that_changed_behaviour(removed, name):
+    saved = {**ScenarioConfig().to_dict(), **removed}
+    with pytest.raises(ValueError, match=rf"^{name}: .*removed"):
+        ScenarioConfig.from_saved(saved)
+
+
+@pytest.mark.parametrize("name", ["f2", "power_logit_scale", "extra"])
+def test_user_input_with_a_removed_field_is_refused_as_unknown(name):
+    value = {"f2": 1.0, "power_logit_scale": 1.0, "extra": {}}[name]
+    with pytest.raises(ValueError, match=f"unknown config field.*{name}"):
+        ScenarioConfig.from_dict({name: value})
+    with pytest.raises(TypeError):
+        ScenarioConfig(**{name: value})

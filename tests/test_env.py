@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
 import warnings
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +21,8 @@ from maisac.antenna import ma_positions
 from maisac.channel import channel, comm_sinr, split_power
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.env import ENV_ID, ActionLayout, MAISACEnv, MAISACVectorEnv
+from maisac.observation import equal_power_sinr_db
+from maisac.scenario import SlotOutcome, SlotPhysics
 from maisac.sensing import select_receiver, target_sensing_sinr
 
 SMALL = dict(episode_slots=12, recluster_slots=4)
@@ -30,8 +34,8 @@ def rollout(env, policy, seed, slots=None):
     for _ in range(slots or env.config.episode_slots):
         a = env.heuristic_action() if policy == "heuristic" else env.action_space.sample()
         state = {
-            "uav": env.core.uav_pos[0].clone(),
-            "r": env.core.r[0].clone(),
+            "uav": env.core.state.uav_pos[0].clone(),
+            "r": env.core.state.r[0].clone(),
             "obs": obs,
         }
         obs, reward, term, trunc, info = env.step(a)
@@ -156,7 +160,6 @@ def test_constraints_hold_along_rollouts(seed, scheme, policy):
         assert np.all(info["receiver"] != info["serving_target"])
         assert np.all(np.isfinite(obs)) and math.isfinite(reward)
         assert np.all(info["user_sinr"] >= 0) and np.all(np.isfinite(info["user_sinr"]))
-        assert info["speed_violations"] == 0
 
 
 def _slnr_loop(h, p_n, noise):
@@ -200,14 +203,12 @@ def _clutter_aware_loop(cfg, uav, targets, users, a_t, a_u, tx, rx, p_t):
 
 
 READINGS = [
-    (beam, power, "positions")
-    for beam in ("slnr", "absolute", "mr_residual")
-    for power in ("entity", "slot")
+    (beam, power, "positions") for beam in ("slnr", "absolute") for power in ("entity", "slot")
 ] + [
     ("slnr", "entity", "aperture"),
     ("absolute", "slot", "aperture"),
     ("slnr", "entity", "fixed"),
-    ("mr_residual", "slot", "fixed"),
+    ("absolute", "entity", "fixed"),
 ]
 
 
@@ -225,12 +226,12 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action, ant
     env.reset(seed=5)
     for _ in range(3):
         env.step(env.action_space.sample())
-    core = env.core
-    uav, users, targets = core.uav_pos[0], core.user_pos[0], core.target_pos[0]
-    axis = core.axis[0]
-    res = core.assoc
+    state = env.core.state
+    uav, users, targets = state.uav_pos[0], state.user_pos[0], state.target_pos[0]
+    axis = state.axis[0]
+    res = state.assoc
     a = np.random.default_rng(1).uniform(-1, 1, env.action_space.shape).astype(np.float32)
-    clutter_rcs = core.clutter_rcs[0, core.t]
+    clutter_rcs = state.clutter_rcs[0]
     _, _, _, _, info = env.step(a)
 
     # Reference: parse the action by hand.
@@ -254,7 +255,6 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action, ant
 
     a_t = steering_vector(r, cos_steering(axis, uav, targets), cfg.wavelength_m)
     a_u = steering_vector(r, cos_steering(axis, uav, users), cfg.wavelength_m)
-    a_e = torch.cat([a_t, a_u], dim=-2)  # [N, E, M], targets first
     alpha = torch.cat([res.alpha_targets[0], res.alpha_users[0]], dim=-1)
     w = torch.zeros(N, E, M, dtype=torch.complex128)
     logits = torch.zeros(N, E, dtype=torch.float64)
@@ -264,8 +264,6 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action, ant
             block = A[n, 3 + n_ant + i * per_slot : 3 + n_ant + (i + 1) * per_slot]
             if reals:
                 v = torch.complex(block[:M], block[M : 2 * M])
-                if beam_action == "mr_residual":  # MR toward entity e, plus the action / sqrt(M)
-                    v = (a_e[n, e] + v) / math.sqrt(M)
                 w[n, e] = v / torch.linalg.vector_norm(v)
             logits[n, e] = block[-1] if power_action == "slot" else flat[N * per_uav + e]
     p = split_power(logits, alpha, cfg.p_max_w)
@@ -304,18 +302,19 @@ def _uav_blocks(action: np.ndarray, lay) -> np.ndarray:
 
 def _first_step(env, action):
     env.reset(seed=11)
-    before = env.core.uav_pos[0].clone()
+    before = env.core.state.uav_pos[0].clone()
     out = env.step(action)
-    return before, env.core.uav_pos[0].clone(), out
+    return before, env.core.state.uav_pos[0].clone(), out
 
 
 def test_fa_schemes_ignore_antenna_action():
     for scheme in ("scheme2", "scheme4"):
         env = MAISACEnv(scheme=scheme, antenna_action="positions", **SMALL)
         lay = env.core.layout
+        M = env.config.n_antennas
         a1 = np.zeros(lay.size, np.float32)
         a2 = a1.copy()
-        _uav_blocks(a2, lay)[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
+        _uav_blocks(a2, lay)[:, 3 : 3 + M] = np.linspace(-1, 1, M)
         _, _, o1 = _first_step(env, a1)
         _, _, o2 = _first_step(env, a2)
         assert o1[1] == o2[1]
@@ -327,8 +326,9 @@ def test_fa_schemes_ignore_antenna_action():
 def test_ma_scheme_uses_antenna_action():
     env = MAISACEnv(scheme="proposed", antenna_action="positions", **SMALL)
     lay = env.core.layout
+    M = env.config.n_antennas
     a = np.zeros(lay.size, np.float32)
-    _uav_blocks(a, lay)[:, 3 : 3 + lay.n_antennas] = np.linspace(-1, 1, lay.n_antennas)
+    _uav_blocks(a, lay)[:, 3 : 3 + M] = np.linspace(-1, 1, M)
     _, _, out = _first_step(env, a)
     np.testing.assert_allclose(out[4]["antenna_positions"][0, [0, -1]], [-0.625, 0.625])
 
@@ -367,8 +367,8 @@ def test_fixed_trajectory_follows_circle_whatever_velocity():
         _uav_blocks(b, lay)[:, :3] = 1.0
         env_a.step(a)
         env_b.step(b)
-        pa = env_a.core.uav_pos[0].numpy()
-        np.testing.assert_allclose(pa, env_b.core.uav_pos[0].numpy())
+        pa = env_a.core.state.uav_pos[0].numpy()
+        np.testing.assert_allclose(pa, env_b.core.state.uav_pos[0].numpy())
         c = cfg.area_m / 2
         np.testing.assert_allclose(np.hypot(pa[:, 0] - c, pa[:, 1] - c), cfg.circle_radius_m)
         np.testing.assert_allclose(pa[:, 2], cfg.circle_height_m)
@@ -382,20 +382,20 @@ def test_no_guidance_without_clustering():
         env = MAISACEnv(scheme=scheme, flight_action="absolute", **SMALL)
         env.reset(seed=3)
         for _ in range(5):
-            assert torch.all(env.core.assoc.guidance == 0)
-            before = env.core.uav_pos[0].clone()
+            assert torch.all(env.core.state.assoc.guidance == 0)
+            before = env.core.state.uav_pos[0].clone()
             env.step(np.zeros(env.action_space.shape, np.float32))
             # Zero velocity action and no guidance: the UAVs hover.
-            torch.testing.assert_close(env.core.uav_pos[0], before)
+            torch.testing.assert_close(env.core.state.uav_pos[0], before)
 
 
 def test_proposed_guidance_moves_uavs_with_zero_action():
     env = MAISACEnv(scheme="proposed", flight_action="absolute", **SMALL)
     env.reset(seed=3)
-    F = env.core.assoc.guidance[0].clone()
-    before = env.core.uav_pos[0].clone()
+    F = env.core.state.assoc.guidance[0].clone()
+    before = env.core.state.uav_pos[0].clone()
     env.step(np.zeros(env.action_space.shape, np.float32))
-    disp = env.core.uav_pos[0] - before
+    disp = env.core.state.uav_pos[0] - before
     expect = env.config.v_max_m * env.config.guidance_gain * F
     n = torch.linalg.vector_norm(expect, dim=-1, keepdim=True)
     expect = expect * torch.clamp(env.config.v_max_m / n.clamp_min(1e-12), max=1.0)
@@ -473,7 +473,7 @@ def test_heuristic_action_is_in_bounds_and_fixed_positions(
     np.testing.assert_allclose(info["antenna_positions"], np.broadcast_to(fa, (3, 4)), atol=1e-12)
 
 
-@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute"])
 def test_heuristic_beam_is_maximum_ratio(beam_action):
     """A single UAV-user pair: the heuristic's SINR equals M beta_0 P / (d^2 sigma^2) under every
     beam reading (a lone user's SLNR beam is maximum ratio: nobody to leak to)."""
@@ -482,9 +482,9 @@ def test_heuristic_beam_is_maximum_ratio(beam_action):
     )
     env = MAISACEnv(cfg)
     env.reset(seed=2)
-    core = env.core
-    d = torch.linalg.vector_norm(core.uav_pos[0] - core.user_pos[0, 0], dim=-1)
-    n = int(core.assoc.serving_user[0, 0])
+    state = env.core.state
+    d = torch.linalg.vector_norm(state.uav_pos[0] - state.user_pos[0, 0], dim=-1)
+    n = int(state.assoc.serving_user[0, 0])
     _, _, _, _, info = env.step(env.heuristic_action())
     want = cfg.n_antennas * cfg.beta0 * cfg.p_max_w / (d[n] ** 2 * cfg.noise_w)
     np.testing.assert_allclose(info["user_sinr"][0], want.item(), rtol=1e-9)
@@ -511,73 +511,21 @@ def test_action_layout_split_join_round_trip(beam_action, power_action, antenna_
         torch.testing.assert_close(parts.logits, x[:, -E:])
 
 
-@pytest.mark.parametrize("scale", [1.0, 3.0])
-def test_entity_power_follows_the_entity_whatever_its_slot(scale):
-    """power_action='entity': entity e's logit (times power_logit_scale) sets e's share at
-    whichever UAV serves it."""
-    env = MAISACEnv(power_logit_scale=scale, **SMALL)
+def test_entity_power_follows_the_entity_whatever_its_slot():
+    """power_action='entity': entity e's logit sets e's share at whichever UAV serves it."""
+    env = MAISACEnv(**SMALL)
     env.reset(seed=3)
     core = env.core
     E = env.config.k_targets + env.config.k_users
     logits = torch.linspace(-1, 1, E, dtype=torch.float64)[None]
-    p, alpha = core.entity_power(logits)
+    alpha = core.state.alpha
+    p = core.layout.power.watts(logits, alpha)
     for n in range(env.config.n_uav):
         served = alpha[0, n].bool()
         if served.any():
-            want = env.config.p_max_w * torch.softmax(scale * logits[0, served], dim=0)
+            want = env.config.p_max_w * torch.softmax(logits[0, served], dim=0)
             torch.testing.assert_close(p[0, n, served], want)
         assert torch.all(p[0, n, ~served] == 0)
-
-
-# ------------------------------------------------------------------ beam_action="mr_residual"
-def test_check_env_passes_with_mr_residual_beams():
-    env = MAISACEnv(beam_action="mr_residual", **SMALL)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        check_env(env, skip_render_check=True)
-
-
-def test_heuristic_is_the_same_policy_under_both_beam_actions():
-    """Zero residual = the absolute-mode heuristic's MR beams: same episode, same rewards (up to
-    the float32 rounding of the absolute beams in the action)."""
-    runs = {}
-    for mode in ("absolute", "mr_residual"):
-        env = MAISACEnv(beam_action=mode, episode_slots=15)
-        runs[mode] = rollout(env, "heuristic", 7)
-    for a, b in zip(runs["absolute"], runs["mr_residual"], strict=True):
-        np.testing.assert_allclose(a[2], b[2], rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(a[5]["sum_rate_mbps"], b[5]["sum_rate_mbps"], rtol=1e-5)
-        np.testing.assert_allclose(a[5]["sensing_sinr"], b[5]["sensing_sinr"], rtol=1e-5)
-        np.testing.assert_array_equal(a[5]["serving_user"], b[5]["serving_user"])
-    # and its beam part is zero
-    env = MAISACEnv(beam_action="mr_residual", **SMALL)
-    env.reset(seed=0)
-    _, _, beams, _ = env.core.layout.split(torch.as_tensor(env.heuristic_action())[None])
-    assert torch.count_nonzero(beams) == 0
-
-
-def test_mr_residual_single_link_is_maximum_ratio_at_zero_and_worse_otherwise():
-    """One UAV-user pair: a zero residual gives M beta_0 P / (d^2 sigma^2) whatever the antenna
-    action; a non-zero residual gives less (MR is optimal for one user, no sensing)."""
-    cfg = ScenarioConfig(
-        n_uav=2, k_users=1, k_targets=0, attitude_std_deg=0.0, beam_action="mr_residual", **SMALL
-    )
-    env = MAISACEnv(cfg)
-    rng = np.random.default_rng(0)
-    for _ in range(3):
-        env.reset(seed=2)
-        core = env.core
-        d = torch.linalg.vector_norm(core.uav_pos[0] - core.user_pos[0, 0], dim=-1)
-        n = int(core.assoc.serving_user[0, 0])
-        a = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
-        vel, ant, beams, logits = core.layout.split(torch.as_tensor(a, dtype=torch.float64)[None])
-        zero = core.layout.join(vel, ant, torch.zeros_like(beams), logits)[0].numpy()
-        _, _, _, _, info0 = env.step(zero)
-        want = cfg.n_antennas * cfg.beta0 * cfg.p_max_w / (d[n] ** 2 * cfg.noise_w)
-        np.testing.assert_allclose(info0["user_sinr"][0], want.item(), rtol=1e-6)
-        env.reset(seed=2)
-        _, _, _, _, info1 = env.step(a)
-        assert info1["user_sinr"][0] < info0["user_sinr"][0]
 
 
 # ------------------------------------------------------------------ reward (20), term by term
@@ -592,10 +540,13 @@ def _hand_slot(**overrides):
     env.reset(seed=0)
     core = env.core
     f64 = torch.float64
-    core.uav_pos = torch.tensor([[[100.0, 100.0, 100.0], [115.0, 100.0, 100.0]]], dtype=f64)
-    core.user_pos = torch.tensor([[[100.0, 100.0, 0.0]]], dtype=f64)
-    core.target_pos = torch.tensor([[[300.0, 250.0, 0.0]]], dtype=f64)
-    core._update_slot()  # the association of these positions
+    core.enter_slot(  # slot 0 at these positions, with their association
+        torch.tensor([[[100.0, 100.0, 100.0], [115.0, 100.0, 100.0]]], dtype=f64),
+        torch.tensor([[[100.0, 100.0, 0.0]]], dtype=f64),
+        torch.tensor([[[300.0, 250.0, 0.0]]], dtype=f64),
+        core.state.ground_vel,
+        core.state.r,
+    )
     action = np.zeros(env.action_space.shape, np.float32)  # no velocity: the UAVs stay put
     return env, cfg, action
 
@@ -624,12 +575,12 @@ def _hand_reward(cfg):
 )
 def test_reward_terms_signs_and_weights_on_a_hand_built_slot(weights):
     env, cfg, action = _hand_slot(**weights)
-    assert env.core.assoc.serving_user[0].tolist() == [0]
-    assert env.core.assoc.serving_target[0].tolist() == [1]
+    assert env.core.state.assoc.serving_user[0].tolist() == [0]
+    assert env.core.state.assoc.serving_target[0].tolist() == [1]
     _, reward, _, _, info = env.step(action)
     want, se, sense, col, Gamma = _hand_reward(cfg)
     assert Gamma < cfg.gamma_thr and sense > 0  # the sensing term is active, and below the cap
-    assert info["collisions"] == 1 and info["speed_violations"] == 0
+    assert info["collisions"] == 1 and "speed_violations" not in info  # f2 removed (issue 29)
     assert info["spectral_efficiency"] == pytest.approx(se, rel=1e-9)
     assert info["sensing_sinr"][0] == pytest.approx(Gamma, rel=1e-9)
     assert info["sensing_penalty"] == pytest.approx(sense, rel=1e-9)
@@ -681,16 +632,16 @@ def test_residual_flight_zero_action_is_the_heuristic_and_corrections_add(scale)
     lay = core.layout
     assert np.all(_uav_blocks(env.heuristic_action(), lay)[:, :3] == 0)
     h = core.heuristic_velocity()[0].numpy()
-    F = core.assoc.guidance[0].numpy()
+    F = core.state.assoc.guidance[0].numpy()
     a = np.zeros(lay.size, np.float32)
     _uav_blocks(a, lay)[:, :3] = [0.0, 0.0, 1.0]  # at scale 1: cancel the heuristic's descent
-    before = core.uav_pos[0].numpy().copy()
+    before = core.state.uav_pos[0].numpy().copy()
     env.step(a)
     cmd = cfg.v_max_m * (cfg.guidance_gain * F + h + scale * np.array([0.0, 0.0, 1.0]))
     norm = np.linalg.norm(cmd, axis=-1, keepdims=True)
     want = cmd * np.minimum(1.0, cfg.v_max_m / norm)  # clip_norm to V (17i)
     want[:, 2] = np.maximum(want[:, 2], cfg.z_min_m - before[:, 2])  # the altitude box (17g)
-    np.testing.assert_allclose(core.uav_pos[0].numpy() - before, want, atol=1e-9)
+    np.testing.assert_allclose(core.state.uav_pos[0].numpy() - before, want, atol=1e-9)
 
 
 # ---------------------------------------------------------------------------- per-slot views
@@ -706,8 +657,8 @@ def test_slot_beams_puts_each_served_entity_in_its_slot():
         torch.randn(3, core.cfg.n_uav, E, 4, generator=g, dtype=torch.float64),
         torch.randn(3, core.cfg.n_uav, E, 4, generator=g, dtype=torch.float64),
     )
-    got = core.slot_beams(ent)
-    alpha = core._alpha()
+    got = core.physics.slot_beams(core.state, ent)
+    alpha = core.state.alpha
     for b in range(3):
         for n in range(core.cfg.n_uav):
             served = [e for e in range(E) if alpha[b, n, e]]
@@ -716,36 +667,59 @@ def test_slot_beams_puts_each_served_entity_in_its_slot():
                 torch.testing.assert_close(got[b, n, i], want.to(got.dtype))
 
 
-def test_slot_copies_evaluate_like_the_copy_they_repeat():
+def test_an_expanded_slot_state_evaluates_like_the_copy_it_repeats():
+    """`SlotState.expand` repeats one copy's slot for many candidate actions (the optimiser's):
+    frozen, expanded views of the same tensors, scored like the copy itself; another reading of
+    the same slot is another `SlotPhysics`."""
     env = MAISACVectorEnv(2, episode_slots=6, beam_action="absolute", antenna_action="positions")
     env.reset(seed=3)
     env.step(env.heuristic_action())  # a slot after one flight step
     core = env.core
+    state, physics = core.state, core.physics
     act = torch.as_tensor(env.action_space.sample(), dtype=torch.float64)
     _, ant, beams, logits = core.layout.split(act)
-    r = core.ma_or_fixed(ant)
-    full = core.evaluate(r, beams, logits)
-    view = core.slot_copies(1, 3)
+    r = physics.antenna_positions(state, ant)
+    full = physics.evaluate(state, r, beams, logits)
+    view = state.expand(1, 3)
+    assert view.B == 3 and view.t == state.t
+    assert view.uav_pos.data_ptr() == state.uav_pos[1].data_ptr()  # a view, not a copy
     rep = lambda x: x[1:2].expand(3, *x.shape[1:])  # noqa: E731
-    out = view.evaluate(rep(r), rep(beams), rep(logits))
-    for k in ("user_sinr", "sensing_sinr", "power"):
-        torch.testing.assert_close(out[k], rep(full[k]), rtol=0, atol=0)
+    out = physics.evaluate(view, rep(r), rep(beams), rep(logits))
+    for k in ("user_sinr", "sensing_sinr", "power", "beams", "comm_gains"):
+        torch.testing.assert_close(getattr(out, k), rep(getattr(full, k)), rtol=0, atol=0)
     # another reading of the same slot: SLNR beams need no beams in the action
-    slnr = core.slot_copies(0, 1, core.cfg.replace(beam_action="slnr"))
-    assert slnr.layout.beam_reals is False
-    assert torch.isfinite(slnr.evaluate(r[:1], None, logits[:1])["user_sinr"]).all()
-    # a view has the exact gradient of its own slot's reward, like the copy it repeats
-    torch.testing.assert_close(
-        view.reward_action_grad(rep(act)), rep(core.reward_action_grad(act)), equal_nan=True
-    )
-    with pytest.raises(RuntimeError, match="reset"):
-        view.step(act[:1].expand(3, -1))
-    with pytest.raises(ValueError, match="k_users"):
-        core.slot_copies(0, 2, core.cfg.replace(k_users=6))
+    slnr = SlotPhysics(core.cfg.replace(beam_action="slnr"))
+    assert slnr.layout.beams.per_slot == 0
+    assert torch.isfinite(
+        slnr.evaluate(state.expand(0, 1), r[:1], None, logits[:1]).user_sinr
+    ).all()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        view.uav_pos = state.uav_pos
     with pytest.raises(ValueError, match="b:"):
-        core.slot_copies(2, 2)
+        state.expand(2, 2)
     with pytest.raises(ValueError, match="copies"):
-        core.slot_copies(0, 0)
+        state.expand(0, 0)
+
+
+def test_evaluate_returns_a_typed_outcome_with_documented_shapes():
+    env = MAISACVectorEnv(2, episode_slots=4, beam_action="absolute", power_action="slot")
+    env.reset(seed=1)
+    cfg, core = env.config, env.core
+    _, ant, beams, logits = core.layout.split(torch.as_tensor(env.heuristic_action()).double())
+    out = core.physics.evaluate(core.state, core.state.r, beams, logits)
+    assert isinstance(out, SlotOutcome)
+    B, N, Kc, Ks, M = 2, cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.n_antennas
+    shapes = {
+        "user_sinr": (B, Kc), "user_rate": (B, Kc), "sensing_sinr": (B, Ks),
+        "receiver": (B, Ks), "clutter": (B, Ks, Kc), "power": (B, N, Ks + Kc),
+        "beams": (B, N, Ks + Kc, M), "comm_gains": (B, N, Kc, Kc), "sensing_gains": (B, Ks),
+        "clutter_gains": (B, Ks),
+    }  # fmt: skip
+    assert SlotOutcome._fields == tuple(shapes)
+    for name, shape in shapes.items():
+        assert tuple(getattr(out, name).shape) == shape, name
+    norms = out.beams.abs().square().sum(-1)[out.power > 0]  # the served pairs' unit beams
+    torch.testing.assert_close(norms, torch.ones_like(norms))
 
 
 @pytest.mark.parametrize(
@@ -764,7 +738,8 @@ def test_observation_size_is_the_sum_of_its_parts(overrides):
         assert sum(n for _, n in observation_parts(bare)) == 385
     # the first part is the user channels of eq. (7), scaled by z_min / sqrt(beta0)
     cfg = env.config
-    h = channel(env.core.uav_pos, env.core.user_pos, env.core.r, env.core.axis,
+    state = env.core.state
+    h = channel(state.uav_pos, state.user_pos, state.r, state.axis,
                 cfg.wavelength_m, cfg.beta0)[0] * (cfg.z_min_m / math.sqrt(cfg.beta0))  # fmt: skip
     want = torch.view_as_real(h).movedim(-1, 0).reshape(-1).numpy().astype(np.float32)
     np.testing.assert_allclose(obs[: sizes[0]], np.clip(want, -1, 1), rtol=1e-6, atol=1e-7)
@@ -793,9 +768,10 @@ def test_equal_power_sinr_part_is_what_the_heuristic_then_gets(readings):
     env = MAISACEnv(episode_slots=6, **readings)
     env.reset(seed=3)
     core = env.core
-    x = core.equal_power_sinr_db()
-    core.clutter_rcs = core.clutter_rcs * 7.0  # another draw of the slot's clutter
-    torch.testing.assert_close(core.equal_power_sinr_db(), x, rtol=0, atol=0)
+    heur = core.heuristic_action()
+    x = equal_power_sinr_db(core.physics, core.state, heur)
+    other = replace(core.state, clutter_rcs=core.state.clutter_rcs * 7.0)  # another draw
+    torch.testing.assert_close(equal_power_sinr_db(core.physics, other, heur), x, rtol=0, atol=0)
 
 
 def test_observation_without_features_is_the_state_alone():
@@ -813,101 +789,25 @@ def test_observation_without_features_is_the_state_alone():
     "readings",
     [{}, {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}],
 )
-def test_reward_action_grad_is_the_gradient_of_the_reward_the_step_returns(readings):
-    """Central differences of the reward that `step` returns, each from a copy of the same
-    state, against info['reward_action_grad'] on the power-logit and beam entries; NaN on the
-    velocity and antenna entries; absent unless asked for."""
-    import copy
-
-    env = MAISACEnv(episode_slots=6, reward_gradient=True, **readings)
-    env.reset(seed=5)
-    for _ in range(2):
-        env.step(env.action_space.sample() * 0.5)
-    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
-    grad = copy.deepcopy(env).step(a)[4]["reward_action_grad"]
-    mask = env.core.layout.slot_only().numpy()
-    assert np.isnan(grad[~mask]).all() and np.isfinite(grad[mask]).all()
-    assert mask.sum() == env.core.layout.n_entities or readings  # default: the power logits
-    eps = 1e-6
-    for j in np.flatnonzero(mask)[:: max(1, mask.sum() // 12)]:
-        up, down = a.copy(), a.copy()
-        up[j] += eps
-        down[j] -= eps
-        r_up = copy.deepcopy(env).step(up)[1]
-        r_down = copy.deepcopy(env).step(down)[1]
-        assert grad[j] == pytest.approx((r_up - r_down) / (2 * eps), rel=1e-4, abs=1e-6)
-    plain = copy.deepcopy(env)  # the same state; the gradient changes nothing of the episode
-    plain.reward_gradient = False
-    obs_p, r_p, _, _, info_p = plain.step(a)
-    obs_g, r_g, _, _, info_g = copy.deepcopy(env).step(a)
-    assert "reward_action_grad" not in info_p and "reward_action_grad" in info_g
-    assert r_p == r_g
-    np.testing.assert_array_equal(obs_p, obs_g)
-
-
-def test_reward_grad_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_value():
-    """With reward_grad_step_db = tau, the reported gradient minus the exact one is the central
-    difference of -f_1 sum_ks sigmoid((Gamma_thr,dB - Gamma_ks,dB) / tau), computed by hand from
-    the sensing SINRs that `step` reports; the reward, the observation and the exact gradient
-    (tau = 0) are unchanged."""
-    import copy
-
-    env = MAISACEnv(episode_slots=6, reward_gradient=True)
-    env.reset(seed=5)
-    env.step(env.action_space.sample() * 0.5)
-    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
-    cfg = env.config
-    tau = 6.0  # wide, so that every target's term is well above rounding
-
-    def stand_in(action):
-        gamma = copy.deepcopy(env).step(action)[4]["sensing_sinr"]
-        x = (cfg.gamma_thr_db - 10 * np.log10(gamma)) / tau
-        return -cfg.f1 * np.sum(1 / (1 + np.exp(-x)))
-
-    exact = copy.deepcopy(env).step(a)
-    smooth_env = copy.deepcopy(env)
-    smooth_env.reward_grad_step_db = tau
-    smooth = smooth_env.step(a)
-    np.testing.assert_array_equal(smooth[0], exact[0])
-    assert smooth[1] == exact[1]
-    diff = smooth[4]["reward_action_grad"] - exact[4]["reward_action_grad"]
-    mask = env.core.layout.slot_only().numpy()
-    eps = 1e-6
-    checked = 0
-    for j in np.flatnonzero(mask):
-        up, down = a.copy(), a.copy()
-        up[j] += eps
-        down[j] -= eps
-        fd = (stand_in(up) - stand_in(down)) / (2 * eps)
-        assert diff[j] == pytest.approx(fd, rel=1e-4, abs=1e-7)
-        checked += abs(fd) > 1e-3
-    assert checked >= 3  # the term is not zero everywhere: the test can fail
-    with pytest.raises(ValueError, match="reward_grad_step_db"):
-        MAISACEnv(reward_grad_step_db=-1.0)
-
-
-@pytest.mark.parametrize(
-    "readings",
-    [{}, {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}],
-)
 def test_slot_model_gives_the_steps_reward_for_other_power_logits(readings):
     """The slot model a step reports, evaluated at another action that differs only in its power
-    logits, is the reward `step` returns for that action (less the flight's penalties, which the
-    logits do not touch), also from float32 rows; its gradient in the logits is the
-    step's reward_action_grad there, with and without the step's stand-in."""
+    logits, is the reward `step` returns for that action (less the collision penalty, which the
+    logits do not touch), also from float32 rows; its gradient in the logits is the central
+    difference of the step's reward, and nothing else of the action enters."""
     import copy
 
-    env = MAISACEnv(episode_slots=6, reward_gradient=True, report_slot_model=True, **readings)
+    env = MAISACEnv(episode_slots=6, **readings)
     env.reset(seed=7)
     env.step(env.action_space.sample() * 0.5)
-    layout = env.core.layout
-    logit = layout.logit_entries().numpy()
-    assert logit.sum() == (layout.n_entities if not readings else layout.n_uav * layout.xi)
+    logit = env.power_entries().numpy()
+    cfg = env.config
+    E = cfg.k_targets + cfg.k_users
+    assert logit.sum() == (E if not readings else cfg.n_uav * cfg.xi)
     a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
     info = copy.deepcopy(env).step(a)[4]
     model = info["slot_model"]
-    assert model.shape == (env.core.slot_model_size,)
-    flight = -env.config.f_col * info["collisions"] - env.config.f2 * info["speed_violations"]
+    assert model.shape == (env.slot_model_size,) and model.dtype == np.float64
+    flight = -cfg.f_col * info["collisions"]
     rng = np.random.default_rng(0)
     for _ in range(3):
         b = a.copy()
@@ -917,15 +817,78 @@ def test_slot_model_gives_the_steps_reward_for_other_power_logits(readings):
         assert got == pytest.approx(want, rel=1e-10, abs=1e-10)
         got32 = env.slot_model_reward(model.astype(np.float32), b.astype(np.float32)).item()
         assert got32 == pytest.approx(want, rel=1e-4, abs=1e-4)
-    for tau in (0.0, 4.0):
-        stepped = copy.deepcopy(env)
-        stepped.reward_grad_step_db = tau
-        grad = stepped.step(a)[4]["reward_action_grad"]
+    x = torch.tensor(a, requires_grad=True)
+    (g,) = torch.autograd.grad(env.slot_model_reward(model, x), x)
+    assert (g.numpy()[~logit] == 0).all()  # nothing else of the action enters
+    eps = 1e-6
+    for j in np.flatnonzero(logit)[:: max(1, logit.sum() // 6)]:
+        up, down = a.copy(), a.copy()
+        up[j] += eps
+        down[j] -= eps
+        fd = (copy.deepcopy(env).step(up)[1] - copy.deepcopy(env).step(down)[1]) / (2 * eps)
+        assert g[j].item() == pytest.approx(fd, rel=1e-4, abs=1e-6)
+
+
+def test_slot_model_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_value():
+    """With step_db = tau, the gradient minus the exact one is the central difference of
+    -f_1 sum_ks sigmoid((Gamma_thr,dB - Gamma_ks,dB) / tau), computed by hand from the sensing
+    SINRs that `step` reports; the value is unchanged (`SlotPhysics.sensing_step_surrogate`)."""
+    import copy
+
+    env = MAISACEnv(episode_slots=6)
+    env.reset(seed=5)
+    env.step(env.action_space.sample() * 0.5)
+    a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
+    cfg = env.config
+    tau = 6.0  # wide, so that every target's term is well above rounding
+    model = copy.deepcopy(env).step(a)[4]["slot_model"]
+
+    def stand_in(action):
+        gamma = copy.deepcopy(env).step(action)[4]["sensing_sinr"]
+        x = (cfg.gamma_thr_db - 10 * np.log10(gamma)) / tau
+        return -cfg.f1 * np.sum(1 / (1 + np.exp(-x)))
+
+    grads = {}
+    for t in (0.0, tau):
         x = torch.tensor(a, requires_grad=True)
-        (g,) = torch.autograd.grad(env.slot_model_reward(model, x, tau), x)
-        np.testing.assert_allclose(g.numpy()[logit], grad[logit], rtol=1e-8, atol=1e-10)
-        assert (g.numpy()[~logit] == 0).all()  # nothing else of the action enters
-    assert "slot_model" not in MAISACEnv(episode_slots=3).reset(seed=0)[1]
-    plain = MAISACEnv(episode_slots=3)
-    plain.reset(seed=0)
-    assert "slot_model" not in plain.step(plain.action_space.sample())[4]
+        value = env.slot_model_reward(model, x, t)
+        (grads[t],) = torch.autograd.grad(value, x)
+        grads[t, "value"] = value.item()
+    assert grads[tau, "value"] == grads[0.0, "value"]
+    diff = (grads[tau] - grads[0.0]).numpy()
+    eps = 1e-6
+    checked = 0
+    for j in np.flatnonzero(env.power_entries().numpy()):
+        up, down = a.copy(), a.copy()
+        up[j] += eps
+        down[j] -= eps
+        fd = (stand_in(up) - stand_in(down)) / (2 * eps)
+        assert diff[j] == pytest.approx(fd, rel=1e-4, abs=1e-7)
+        checked += abs(fd) > 1e-3
+    assert checked >= 3  # the term is not zero everywhere: the test can fail
+    with pytest.raises(ValueError, match="step_db"):
+        env.slot_model_reward(model, a, -1.0)
+
+
+def test_both_envs_expose_the_slot_model_contract():
+    """config, dtype, slot_model_size, power_entries and an unconditional info['slot_model']
+    ([S] for MAISACEnv, [B, S] float64 for the vector env); the removed keys are gone."""
+    env = MAISACEnv(episode_slots=3)
+    venv = MAISACVectorEnv(2, env.config, dtype=torch.float32)
+    assert venv.config == env.config and env.dtype == torch.float64
+    assert venv.dtype == torch.float32
+    assert env.slot_model_size == venv.slot_model_size == 3 * 12 + 3 * 81 + 9  # 288
+    assert torch.equal(env.power_entries(), venv.power_entries())
+    assert env.power_entries().shape == env.action_space.shape
+    env.reset(seed=0)
+    venv.reset(seed=0)
+    info = env.step(env.action_space.sample())[4]
+    vinfo = venv.step(venv.action_space.sample())[4]
+    assert info["slot_model"].shape == (env.slot_model_size,)
+    assert vinfo["slot_model"].shape == (2, venv.slot_model_size)
+    assert info["slot_model"].dtype == vinfo["slot_model"].dtype == np.float64
+    for gone in ("speed_violations", "reward_action_grad"):
+        assert gone not in info and gone not in vinfo
+    for name in ("reward_gradient", "reward_grad_step_db", "report_slot_model"):
+        with pytest.raises(ValueError, match=name):  # removed switches: unknown config fields
+            MAISACEnv(**{name: True})

@@ -27,7 +27,7 @@ FAST = OptimiserSettings(restarts=1, iters=25, grid=16, sweeps=1, layout_starts=
         ("proposed", 0, "absolute"),
         ("scheme2", 1, "absolute"),
         ("scheme3", 2, "absolute"),
-        ("proposed", 3, "mr_residual"),
+        ("proposed", 3, "slnr"),
     ],
 )
 def test_never_below_heuristic_on_fixed_seeds(scheme, seed, beam_action):
@@ -48,16 +48,16 @@ def test_replay_keeps_the_trajectory():
     path = []
     for _ in range(3):
         env.step(a)
-        path.append(env.core.uav_pos[0].clone())
+        path.append(env.core.state.uav_pos[0].clone())
     env.reset(seed=4)
     vel = env.core.layout.split(torch.as_tensor(a, dtype=torch.float64)[None])[0]
     for t in range(3):
         act, _ = optimise_slot(env.core, vel, FAST)
         env.step(act[0].numpy())
-        torch.testing.assert_close(env.core.uav_pos[0], path[t])
+        torch.testing.assert_close(env.core.state.uav_pos[0], path[t])
 
 
-@pytest.mark.parametrize("beam_action", ["absolute", "mr_residual"])
+@pytest.mark.parametrize("beam_action", ["absolute", "slnr"])
 def test_optimised_action_is_a_valid_action(beam_action):
     env = MAISACEnv(episode_slots=5, beam_action=beam_action)
     env.reset(seed=0)
@@ -152,7 +152,9 @@ def test_aperture_reading_is_searched_and_stays_valid():
     env.reset(seed=1)
     core = env.core
     _, ant, beams, logits = core.layout.split(core.heuristic_action())
-    se, pen = core.slot_objective(core.evaluate(core.ma_or_fixed(ant), beams, logits))
+    out = core.physics.evaluate(core.state, core.physics.antenna_positions(core.state, ant),
+                                beams, logits)  # fmt: skip
+    se, pen = core.physics.objective(out.user_sinr, out.sensing_sinr)
     act, obj = optimise_slot(core, settings=FAST)
     assert env.action_space.contains(act[0].numpy().astype(np.float32))
     assert obj[0] >= (se - pen)[0] - 1e-9

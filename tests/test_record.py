@@ -81,7 +81,6 @@ def test_entities_and_slots(heuristic_recording):
         "/reward/spectral_efficiency",
         "/penalties/sensing",
         "/penalties/collisions",
-        "/penalties/speed_violations",
         "/sinr/targets/threshold",
         *[f"/sinr/users/u{k}" for k in range(Kc)],
         *[f"/beam_gain/users/u{k}" for k in range(Kc)],
@@ -137,10 +136,10 @@ def test_heuristic_target_beam_is_maximum_ratio_under_absolute_beams(tmp_path):
         np.testing.assert_allclose(scalar(series, f"/beam_gain/users/u{k}"), 0.0, atol=1e-6)
 
 
-@pytest.mark.parametrize("beam_action", ["slnr", "absolute", "mr_residual"])
+@pytest.mark.parametrize("beam_action", ["slnr", "absolute"])
 def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     # Random beams and antenna positions: the logged gain |a^H w|^2 / M of each entity's beam
-    # equals the one built from ScenarioCore.evaluate's beams and steering on the slot's state.
+    # equals the one built from SlotPhysics.evaluate's beams and steering on the slot's state.
     cfg = dict(
         episode_slots=4, k_users=5, k_targets=2, beam_action=beam_action, antenna_action="positions"
     )
@@ -154,11 +153,12 @@ def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     for t in range(c.episode_slots):
         action = env.action_space.sample()
         _, ant, beams, logits = core.layout.split(torch.as_tensor(action[None], dtype=core.dtype))
-        r = core.ma_or_fixed(ant)
-        w = core.evaluate(r, beams, logits)["beams"][0]  # [N, E, M]
-        a_u, a_t = core.steering(r)
+        state, physics = core.state, core.physics
+        r = physics.antenna_positions(state, ant)
+        w = physics.evaluate(state, r, beams, logits).beams[0]  # [N, E, M]
+        a_u, a_t = physics.steering(state, r)
         a = torch.cat([a_t, a_u], dim=-2)[0]
-        alpha = torch.cat([core.assoc.alpha_targets, core.assoc.alpha_users], dim=-1)[0]
+        alpha = torch.cat([state.assoc.alpha_targets, state.assoc.alpha_users], dim=-1)[0]
         g = ((a.conj() * w).sum(-1).abs().square() * alpha).sum(0) / c.n_antennas  # [E]
         want = np.maximum(lin_to_db(g.numpy()), DB_FLOOR)
         got = [series[f"/beam_gain/targets/t{k}"][t]["Scalars:scalars"][0] for k in range(2)]

@@ -16,7 +16,7 @@ import argparse
 
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.env import MAISACEnv
-from maisac.train import evaluate
+from maisac.evaluation import evaluate
 
 
 def main() -> None:

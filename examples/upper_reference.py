@@ -20,8 +20,9 @@ import time
 import torch
 
 from maisac.config import ScenarioConfig
+from maisac.evaluation import agent_policy, load_agent
 from maisac.optimise import OptimiserSettings, upper_reference
-from maisac.train import agent_policy, load_agent, make_env
+from maisac.tasks import make_env
 
 
 def main() -> None:

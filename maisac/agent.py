@@ -28,7 +28,7 @@ import contextlib
 import math
 from collections.abc import Iterator
 from dataclasses import asdict, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import torch
@@ -41,6 +41,7 @@ __all__ = [
     "Agent",
     "OffPolicyAgent",
     "OnPolicyAgent",
+    "SlotRewardModel",
     "seed_streams",
     "seeded_init",
     "HyperparameterDict",
@@ -52,14 +53,14 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- the interface
 class Agent(abc.ABC):
-    """A learner as `maisac.train.train`, `maisac.train.evaluate` and the checkpoints use it.
+    """A learner as `maisac.train.train`, `maisac.evaluation.evaluate` and the checkpoints use it.
 
-    Actions live in [-1, 1]^dim(A) (`maisac.train.to_env_action` maps them onto the environment's
+    Actions live in [-1, 1]^dim(A) (`maisac.tasks.to_env_action` maps them onto the environment's
     bounds and clips what lies outside, e.g. PPO's Gaussian samples).
     """
 
     algorithm: ClassVar[str]
-    """The name `maisac.train.ALGORITHMS` lists the learner under (saved in run.json)."""
+    """The name `maisac.presets.ALGORITHMS` lists the learner under (saved in run.json)."""
     metric_names: ClassVar[tuple[str, ...]]
     """What its training step reports: the columns of metrics.csv after the environment's."""
 
@@ -98,38 +99,68 @@ class Agent(abc.ABC):
         """The learned values as one flat float64 vector (compared bit for bit by the tests)."""
 
 
+class SlotRewardModel(Protocol):
+    """The slot's reward as a function of the action, from the slot's stored model (beyond the
+    paper; model.md §10): what SAC's and DDPG's ``reward_grad_actor`` policy loss evaluates at the
+    policy's own action. `maisac.tasks.SlotReward` is maisac's."""
+
+    size: int
+    """S, the reals of one slot's model (the environment's ``info['slot_model']``)."""
+    known: Tensor
+    """[A] bool: the action entries the reward depends on (the power logits)."""
+
+    def __call__(self, models: Tensor, actions: Tensor) -> Tensor:
+        """[B] rewards from models [B, S] and actions [B, A] in [-1, 1], differentiable in the
+        actions' ``known`` entries."""
+
+
 class OffPolicyAgent(Agent):
-    """A learner trained on batches sampled from a replay buffer (SAC, DDPG)."""
+    """A learner trained on batches sampled from a replay buffer (SAC, DDPG).
+
+    ``slot_reward``: the slot's reward model (`SlotRewardModel`), given at construction exactly
+    when the config asks for it (`slot_reward_step_db` is not None); the loop then keeps each
+    transition's slot model in the replay buffer (`maisac.buffers.Batch.slot_models`)."""
 
     generator: torch.Generator
     """The agent's own random stream (policy noise); the loop draws the replay batches with it."""
 
-    @property
-    def uses_reward_grads(self) -> bool:
-        """True: `update` wants the environment's gradients of the reward in the action in its
-        batches (`maisac.buffers.Batch.reward_grads`), and the loop asks the environment for
-        them (SAC with ``reward_grad_actor``)."""
-        return False
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        device: str | torch.device,
+        slot_reward: SlotRewardModel | None = None,
+        wants_slot_reward: bool = False,
+    ) -> None:
+        super().__init__(obs_dim, act_dim, device)
+        if wants_slot_reward and slot_reward is None:
+            raise ValueError(
+                "reward_grad_actor: needs the slot's reward model, slot_reward= at construction "
+                "(maisac.tasks.SlotReward(env); only maisac's environment has one), or set "
+                "reward_grad_actor=false"
+            )
+        if slot_reward is not None and not wants_slot_reward:
+            raise ValueError("slot_reward: given, but reward_grad_actor is false (nothing uses it)")
+        self.slot_reward = slot_reward
 
-    @property
-    def uses_slot_model(self) -> bool:
-        """True: `update` wants the slots' reward models in its batches
-        (`maisac.buffers.Batch.slot_models`) and the function that evaluates them in
-        ``slot_reward`` (SAC with ``reward_grad_source='model'``); the loop provides both."""
-        return False
-
-    @property
-    def reward_grad_step_db(self) -> float:
-        """With `uses_reward_grads`: the scale (dB) of the sensing step's stand-in in the
-        environment's gradient (`maisac.env.MAISACEnv.reward_grad_step_db`); 0: exact."""
-        return 0.0
-
-    @property
-    def actor_batch_recent(self) -> int | None:
-        """An int n: the loop also draws a batch of the newest n transitions and passes it to
-        `update` as ``actor_data``, for the policy step (SAC's ``reward_grad_recent``); None: one
-        batch for everything."""
+    @classmethod
+    def slot_reward_step_db(cls, cfg: Any) -> float | None:
+        """None when ``cfg`` trains without the slot's reward model; else the scale (dB) of the
+        sensing step's stand-in that the model's gradient takes (0: exact), for the loop to build
+        it (`maisac.tasks.SlotReward`)."""
         return None
+
+    def slot_models(self, batch: Batch) -> Tensor | None:
+        """The batch's slot models [B, S] when the agent has a slot reward (None otherwise); a
+        batch without them is a ``ValueError``."""
+        if self.slot_reward is None:
+            return None
+        if batch.slot_models is None:
+            raise ValueError(
+                "reward_grad_actor: needs batches with slot_models (a replay buffer "
+                "made with slot_model=S)"
+            )
+        return batch.slot_models
 
     @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, Tensor]:
@@ -225,6 +256,62 @@ class HyperparameterDict:
         check_known_fields(cls, data, cls.__name__)
         return cls(**data)
 
+    @classmethod
+    def from_saved(cls, data: dict[str, Any], batched: bool = True):
+        """`from_dict` for the settings a run saved (run.json, a checkpoint): a field removed
+        since (`REMOVED_FIELDS`) is dropped where its saved value is what the code does now, and
+        refused with a ``ValueError`` naming it where it is not (the run could not continue as
+        it began). ``batched``: the run's environment plays an epoch's episodes at once
+        (maisac's own; `maisac.collect.Collector`)."""
+        data = dict(data)
+        for name, (same, why) in REMOVED_FIELDS.items():
+            if name in data and name not in {f.name for f in fields(cls)}:
+                value = data.pop(name)
+                if not same(data, value, batched):
+                    raise ValueError(
+                        f"{name}: {value!r} was removed ({why}); this run's settings can no "
+                        "longer be trained or resumed as they were"
+                    )
+        return cls.from_dict(data)
+
+
+def _slot_loss_off(data: dict[str, Any]) -> bool:
+    return not data.get("reward_grad_actor", False)
+
+
+def _batched_as_now(data: dict[str, Any], value: Any, batched: bool) -> bool:
+    whole = data.get("steps_per_epoch") is None and data.get("episodes_per_epoch", 1) > 1
+    return bool(value) == (batched and whole) or data.get("episodes_per_epoch", 1) == 1
+
+
+REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
+    "reward_grad_source": (
+        lambda d, v, b: v == "model" or _slot_loss_off(d),
+        "the stored reward gradient; the slot's model is the one source",
+    ),
+    "reward_grad_mode": (
+        lambda d, v, b: v == "replace" or _slot_loss_off(d),
+        "'add'; the slot's reward replaces the critics' gradient on the power logits",
+    ),
+    "reward_grad_weight": (
+        lambda d, v, b: v == 1.0 or _slot_loss_off(d),
+        "a weight on the slot's reward other than 1",
+    ),
+    "reward_grad_recent": (
+        lambda d, v, b: v is None or _slot_loss_off(d),
+        "a policy batch of the newest transitions",
+    ),
+    "fused_critics": (lambda d, v, b: v is True, "the twin critics as two separate networks"),
+    "amp_bf16": (lambda d, v, b: v is False, "bfloat16 autocast"),
+    "collect_batched": (
+        _batched_as_now,
+        "the one-by-one collection of maisac's episodes; an epoch's episodes are played at once",
+    ),
+}
+"""Hyperparameters that were measured and removed: name -> (is the saved value what the code
+does now: ``same(saved settings, value, batched)``, what was removed); read by
+`HyperparameterDict.from_saved`."""
+
 
 _LOOP_RULES = (
     ("lr", lambda v: v > 0, "must be > 0"),
@@ -237,9 +324,7 @@ _LOOP_RULES = (
     ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
     ("learning_starts", lambda v: v >= 0, "must be >= 0"),
     # the slot's reward in the policy loss (SAC, DDPG; model.md §10)
-    ("reward_grad_weight", lambda v: v > 0, "must be > 0"),
     ("reward_grad_step_db", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0"),
-    ("reward_grad_mode", lambda v: v in ("add", "replace"), "must be 'add' or 'replace'"),
 )
 
 
@@ -247,9 +332,8 @@ def check_common_fields(cfg: Any) -> None:
     """The checks every learner's config shares (hidden sizes, field types, and the fields of
     `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
     steps_per_epoch, updates_per_epoch, episodes_per_epoch, gamma, tau, learning_starts,
-    buffer_size; and SAC's and DDPG's reward_grad_weight, reward_grad_step_db,
-    reward_grad_mode), applied to the fields that ``cfg`` has. Each learner adds the checks of
-    its own fields."""
+    buffer_size; and SAC's and DDPG's reward_grad_step_db), applied to the fields that ``cfg``
+    has. Each learner adds the checks of its own fields."""
     check_hidden(cfg)
     check_field_types(cfg, skip=("hidden",))
     for name, ok, rule in _LOOP_RULES:

@@ -20,8 +20,7 @@ __all__ = ["Batch", "ReplayBuffer", "RolloutBuffer", "Rollout"]
 # ----------------------------------------------------------------------------- off-policy
 class Batch(NamedTuple):
     """A batch of transitions (s, a, r, s', d): [B, O], [B, A], [B], [B, O], [B] (d as 0/1), and
-    where the buffer keeps them, the environment's gradients of r in a, [B, A] (NaN where the
-    environment gives none), else None, and the slots' reward models [B, S] (the environment's
+    where the buffer keeps them, the slots' reward models [B, S] (the environment's
     ``info['slot_model']``), else None."""
 
     obs: Tensor
@@ -29,7 +28,6 @@ class Batch(NamedTuple):
     rewards: Tensor
     next_obs: Tensor
     terminated: Tensor
-    reward_grads: Tensor | None = None
     slot_models: Tensor | None = None
 
 
@@ -41,10 +39,8 @@ class ReplayBuffer:
     views of the store (and of a sampled `Batch`). ``add`` takes one transition or a batch of
     them (leading axis, e.g. from a vector env); ``sample`` draws uniformly with replacement
     using the given ``torch.Generator``; ``state_dict`` holds only the filled rows. With
-    ``reward_grads=True`` each row also keeps the environment's gradient of r in a, [A] (NaN
-    where it has none), for `maisac.sac.SACConfig.reward_grad_actor`; with ``slot_model=S`` it
-    keeps the environment's S-real model of the slot's reward (`maisac.env.MAISACEnv`'s
-    ``info['slot_model']``), for ``reward_grad_source='model'``.
+    ``slot_model=S`` each row also keeps the environment's S-real model of the slot's reward
+    (`maisac.env.MAISACEnv`'s ``info['slot_model']``), for the learners' ``reward_grad_actor``.
     """
 
     def __init__(
@@ -53,7 +49,6 @@ class ReplayBuffer:
         act_dim: int,
         capacity: int,
         device: str | torch.device = "cpu",
-        reward_grads: bool = False,
         slot_model: int = 0,
     ) -> None:
         if capacity < 1:
@@ -62,11 +57,8 @@ class ReplayBuffer:
         self.device = torch.device(device)
         if slot_model < 0:
             raise ValueError(f"slot_model: must be >= 0 (got {slot_model})")
-        self.reward_grads = bool(reward_grads)
         self.slot_model = int(slot_model)
-        self.width = (
-            2 * self.obs_dim + self.act_dim + 2 + (self.act_dim if reward_grads else 0) + slot_model
-        )
+        self.width = 2 * self.obs_dim + self.act_dim + 2 + slot_model
         # torch.empty: pages are committed by the OS only when written, so a 1e6 capacity is cheap
         self.rows = torch.empty((capacity, self.width), dtype=torch.float32, device=self.device)
         self.pos = 0
@@ -81,17 +73,14 @@ class ReplayBuffer:
 
     def _split(self, rows: Tensor) -> Batch:
         O, A = self.obs_dim, self.act_dim
-        G, S = (A if self.reward_grads else 0), self.slot_model
-        obs, actions, rewards, terminated, next_obs, grads, model = rows.split(
-            [O, A, 1, 1, O, G, S], dim=-1
-        )
+        S = self.slot_model
+        obs, actions, rewards, terminated, next_obs, model = rows.split([O, A, 1, 1, O, S], dim=-1)
         return Batch(
             obs,
             actions,
             rewards.squeeze(-1),
             next_obs,
             terminated.squeeze(-1),
-            grads if self.reward_grads else None,
             model if S else None,
         )
 
@@ -115,12 +104,9 @@ class ReplayBuffer:
     def terminated(self) -> Tensor:
         return self._split(self.rows).terminated
 
-    def add(
-        self, obs, action, reward, next_obs, terminated, reward_grad=None, slot_model=None
-    ) -> None:
-        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them, the
-        gradient of r in a and the slot's reward model (each required exactly when the buffer
-        keeps them)."""
+    def add(self, obs, action, reward, next_obs, terminated, slot_model=None) -> None:
+        """Store (s, a, r, s', d): arrays or tensors, one transition or [n, ...] of them, and the
+        slot's reward model (required exactly when the buffer keeps it)."""
 
         def column(x, width: int) -> Tensor:
             return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
@@ -134,13 +120,6 @@ class ReplayBuffer:
             column(terminated, 1),
             column(next_obs, self.obs_dim),
         ]
-        if (reward_grad is not None) != self.reward_grads:
-            raise ValueError(
-                "add: reward_grad must be given exactly when the buffer keeps reward gradients "
-                f"(reward_grads={self.reward_grads})"
-            )
-        if reward_grad is not None:
-            parts.append(column(reward_grad, self.act_dim))
         if (slot_model is not None) != bool(self.slot_model):
             raise ValueError(
                 "add: slot_model must be given exactly when the buffer keeps slot models "
@@ -158,19 +137,11 @@ class ReplayBuffer:
         self.size = min(self.size + n, self.capacity)
         self.added += n
 
-    def sample(
-        self, batch_size: int, generator: torch.Generator | None = None, recent: int | None = None
-    ) -> Batch:
-        """B transitions drawn uniformly with replacement from the filled part, or from its
-        ``recent`` newest transitions (all of them if fewer are stored)."""
+    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> Batch:
+        """B transitions drawn uniformly with replacement from the filled part."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        if recent is not None and recent < 1:
-            raise ValueError(f"recent: must be >= 1 or None (got {recent})")
-        n = self.size if recent is None else min(recent, self.size)
-        idx = torch.randint(0, n, (batch_size,), generator=generator, device=self.device)
-        if recent is not None:  # count back from the newest row
-            idx = (self.pos - 1 - idx) % self.capacity
+        idx = torch.randint(0, self.size, (batch_size,), generator=generator, device=self.device)
         return self._split(self.rows[idx])
 
     def state_dict(self, rows: bool = True) -> dict[str, Any]:
@@ -181,7 +152,6 @@ class ReplayBuffer:
             "obs_dim": self.obs_dim,
             "act_dim": self.act_dim,
             "capacity": self.capacity,
-            "reward_grads": self.reward_grads,
             "slot_model": self.slot_model,
             "pos": self.pos,
             "size": self.size,
@@ -195,7 +165,12 @@ class ReplayBuffer:
         """Restore from `state_dict`; another shape or capacity raises ``ValueError``."""
         # checkpoints from before a column had none of it
         state = {"reward_grads": False, "slot_model": 0, **state}
-        for key in ("obs_dim", "act_dim", "capacity", "reward_grads", "slot_model"):
+        if state["reward_grads"]:
+            raise ValueError(
+                "replay buffer reward_grads: the checkpoint keeps the stored reward gradients, "
+                "which were removed (reward_grad_source='stored')"
+            )
+        for key in ("obs_dim", "act_dim", "capacity", "slot_model"):
             if state[key] != getattr(self, key):
                 raise ValueError(
                     f"replay buffer {key} mismatch: checkpoint {state[key]}, "
@@ -240,5 +215,5 @@ class RolloutBuffer(ReplayBuffer):
 
     def rollout(self, episode_ends: list[int], reward_sum: float) -> Rollout:
         """The stored transitions with where their episodes ended and their reward sum (the
-        epoch's `maisac.train.EpochStats`)."""
+        epoch's `maisac.metrics.EpochStats`)."""
         return Rollout(self.contents(), list(episode_ends), float(reward_sum))

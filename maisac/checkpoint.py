@@ -266,12 +266,14 @@ def with_defaults(
     `ScenarioConfig` or a learner's config after the checkpoint was written takes its default
     (a scenario field whose default changed what a run does: its old value, `from_saved`),
     so an older checkpoint of the same configuration still resumes. ``algorithms``: the learners'
-    name -> (config class, agent class) table, `maisac.train.ALGORITHMS`."""
+    name -> (config class, agent class) table, `maisac.presets.ALGORITHMS`."""
     meta = dict(meta)
+    meta.setdefault("preset", None)  # checkpoints from before presets: the settings say it all
     if meta.get("algorithm") in algorithms and isinstance(meta.get("hyperparameters"), dict):
         try:
             cls = algorithms[meta["algorithm"]][0]
-            meta["hyperparameters"] = cls.from_dict(meta["hyperparameters"]).to_dict()
+            batched = isinstance(meta.get("env"), dict) and meta["env"].get("id") == ENV_ID
+            meta["hyperparameters"] = cls.from_saved(meta["hyperparameters"], batched).to_dict()
         except (ValueError, TypeError):
             pass  # compared as saved: the difference is then reported field by field
     env = meta.get("env")

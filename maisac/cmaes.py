@@ -14,7 +14,7 @@ linear time and memory in n. With maisac's 385 observations (the state (18) alon
 actions and [256, 256], n is about 2.1e5; a full C would hold 4.5e10 entries.
 ``diagonal=False`` runs full CMA-ES (small networks only).
 
-Deterministic acting (`maisac.train.agent_policy`, evaluation) uses the distribution mean m, the
+Deterministic acting (`maisac.evaluation.agent_policy`) uses the distribution mean m, the
 search's current estimate of the best weights (cma's ``xfavorite``); exploring uses the candidate
 whose episode is being played, with no action noise (the exploration is in weight space).
 

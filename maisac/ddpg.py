@@ -14,8 +14,8 @@ half-range of every action (the TD3 paper's and CleanRL's Gaussian noise; the DD
 Ornstein-Uhlenbeck process, which Fujimoto et al. 2018 found no better). The replay buffer stores
 the clipped action, the one the environment executed.
 
-On maisac's environment the task's settings (`maisac.train.TASK_HYPERPARAMETERS`) also give
-DDPG SAC's fix of the power split (beyond DDPG; model.md §10): with ``reward_grad_actor`` the
+On maisac's environment the ``maisac`` preset (`maisac.presets.PRESETS`) also gives DDPG
+SAC's fix of the power split (beyond DDPG; model.md §10): with ``reward_grad_actor`` the
 actor loss takes the slot's reward at the policy's own action from the environment's model of
 the slot on the power logits, in place of the critic's gradient there
 (`ddpg_model_slot_actor_loss`).
@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import copy
 import functools
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +38,7 @@ from torch import Tensor, nn
 from maisac.agent import (
     HyperparameterDict,
     OffPolicyAgent,
+    SlotRewardModel,
     check_common_fields,
     seed_streams,
     seeded_init,
@@ -87,11 +87,8 @@ class DDPGConfig(HyperparameterDict):
     """T_step, environment steps per epoch. None: ``episodes_per_epoch`` times the environment's
     episode length."""
     episodes_per_epoch: int = 1
-    """Episodes an epoch plays before its K updates, as `maisac.sac.SACConfig`'s (maisac sets 4
-    for every learner that has the field)."""
-    collect_batched: bool = False
-    """Play the epoch's episodes at once in a `maisac.env.MAISACVectorEnv`, as
-    `maisac.sac.SACConfig`'s."""
+    """Episodes an epoch plays before its K updates, as `maisac.sac.SACConfig`'s (the ``maisac``
+    preset sets 4)."""
     updates_per_epoch: int | None = None
     """K, gradient steps after each epoch. None: the steps of one episode, steps_per_epoch /
     episodes_per_epoch (one update per transition at one episode per epoch, as the DDPG paper
@@ -108,21 +105,11 @@ class DDPGConfig(HyperparameterDict):
     """sigma_e, standard deviation of the Gaussian action noise in units of the half-range of
     each action, i.e. on the agent's [-1, 1] scale (TD3 paper, CleanRL: 0.1)."""
     reward_grad_actor: bool = False
-    """The actor loss also takes the slot's reward at the policy's own action from the
-    environment's model of the slot, on the power logits (beyond DDPG; SAC's fix, model.md §10:
-    `ddpg_model_slot_actor_loss`, combined by ``reward_grad_mode``). False: DDPG's actor loss.
-    maisac/MAISAC-v0 sets True with 'replace', weight 1 and ``reward_grad_step_db`` 1
-    (`maisac.train.TASK_HYPERPARAMETERS`); it needs an environment that reports
-    ``info['slot_model']``."""
-    reward_grad_source: str = "model"
-    """Where the slot's reward comes from: 'model' only (the slot's stored model; SAC's 'stored'
-    gradient, which was worse there, is not offered here). The field exists so that the task's
-    settings read the same for both learners."""
-    reward_grad_mode: str = "add"
-    """With ``reward_grad_actor``: 'add' (the critic's gradient plus the slot reward's on the
-    power logits) or 'replace' (the slot reward's alone there), as SAC's."""
-    reward_grad_weight: float = 1.0
-    """With ``reward_grad_actor``: the slot's reward enters the actor loss times this."""
+    """The actor loss takes the slot's reward at the policy's own action from the environment's
+    model of the slot, on the power logits, in place of the critic's gradient there (beyond
+    DDPG; SAC's fix, model.md §10: `ddpg_model_slot_actor_loss`). False: DDPG's actor loss. It
+    needs the slot's reward model at construction (``DDPG(..., slot_reward=...)``, as
+    `maisac.sac.SAC`). The ``maisac`` preset sets True."""
     reward_grad_step_db: float = 0.0
     """With ``reward_grad_actor``: the scale (dB) of the logistic through which the actor's
     gradient sees the sensing term's step at Gamma_thr (the value is unchanged; as SAC's)."""
@@ -131,11 +118,6 @@ class DDPGConfig(HyperparameterDict):
         check_common_fields(self)
         need = functools.partial(check_rule, self)  # need(ok, name, rule)
         need(self.exploration_noise >= 0, "exploration_noise", "must be >= 0")
-        need(
-            self.reward_grad_source == "model",
-            "reward_grad_source",
-            "must be 'model' (DDPG has no stored-gradient variant)",
-        )
 
 
 # ----------------------------------------------------------------------------- networks
@@ -174,26 +156,19 @@ def ddpg_actor_loss(qf_pi: Tensor) -> Tensor:
 
 
 def ddpg_model_slot_actor_loss(
-    critic: nn.Module,
-    obs: Tensor,
-    pi: Tensor,
-    slot_reward: Tensor,
-    known: Tensor,
-    add: bool = False,
-    weight: float = 1.0,
+    critic: nn.Module, obs: Tensor, pi: Tensor, slot_reward: Tensor, known: Tensor
 ) -> Tensor:
-    """L(phi) = -E[Q_theta(s, a~) + weight r_slot(s, mu_phi(s))] (beyond DDPG; model.md §10):
-    the slot's reward at the policy's own action, from the slot's stored model, on the entries
-    ``known`` (the power logits), where dQ/da = dr/da because they do not move the next state.
-    ``add=False`` ('replace'): a~ is mu_phi(s) with the known entries detached, so there the
-    policy follows r_slot alone; ``add=True``: the critic's gradient as well. SAC's counterpart
-    is `maisac.sac.model_slot_actor_loss`.
+    """L(phi) = -E[Q_theta(s, a~) + r_slot(s, mu_phi(s))] (beyond DDPG; model.md §10): the
+    slot's reward at the policy's own action, from the slot's stored model, on the entries
+    ``known`` (the power logits), where dQ/da = dr/da because they do not move the next state;
+    a~ is mu_phi(s) with the known entries detached, so there the policy follows r_slot alone.
+    SAC's counterpart is `maisac.sac.model_slot_actor_loss`.
 
     Inputs: obs [B, O]; pi [B, A]; slot_reward [B] (a function of pi); known [A] bool.
     Returns a scalar.
     """
-    qf_pi = critic(obs, pi if add else torch.where(known, pi.detach(), pi))
-    return ddpg_actor_loss(qf_pi) - weight * slot_reward.float().mean()
+    qf_pi = critic(obs, torch.where(known, pi.detach(), pi))
+    return ddpg_actor_loss(qf_pi) - slot_reward.float().mean()
 
 
 # ----------------------------------------------------------------------------- the agent
@@ -216,9 +191,11 @@ class DDPG(OffPolicyAgent):
         *,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        slot_reward: SlotRewardModel | None = None,
     ) -> None:
-        super().__init__(obs_dim, act_dim, device)
-        self.cfg = cfg = cfg if cfg is not None else DDPGConfig()
+        cfg = cfg if cfg is not None else DDPGConfig()
+        super().__init__(obs_dim, act_dim, device, slot_reward, cfg.reward_grad_actor)
+        self.cfg = cfg
         init_seed, noise_seed = seed_streams(seed, 0xDD96)
         with seeded_init(init_seed):
             self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
@@ -230,17 +207,10 @@ class DDPG(OffPolicyAgent):
         self.generator = torch.Generator(self.device).manual_seed(noise_seed)
         self.actor_optimizer = fused_adam(self.actor.parameters(), cfg.lr, self.device)
         self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
-        self.slot_reward: Callable[[Tensor, Tensor], Tensor] | None = None
-        """With ``reward_grad_actor``: (slot models [B, S], actions [B, A]) -> the slot's reward
-        [B], with ``known`` [A] (`maisac.train.SlotReward`; the loop sets it)."""
 
-    @property
-    def uses_slot_model(self) -> bool:
-        return self.cfg.reward_grad_actor
-
-    @property
-    def reward_grad_step_db(self) -> float:
-        return self.cfg.reward_grad_step_db
+    @classmethod
+    def slot_reward_step_db(cls, cfg: DDPGConfig) -> float | None:
+        return cfg.reward_grad_step_db if cfg.reward_grad_actor else None
 
     def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
         """Actions in [-1, 1], [B, A]: mu_phi(s), plus clipped Gaussian noise sigma_e eps unless
@@ -260,6 +230,7 @@ class DDPG(OffPolicyAgent):
         Returns detached scalars: critic_loss, actor_loss, q.
         """
         cfg = self.cfg
+        models = self.slot_models(data)  # the slots' reward models: with reward_grad_actor only
         # --- critic: y from the target networks, mean squared Bellman error
         with torch.no_grad():
             next_actions = self.actor_target(data.next_obs)
@@ -274,23 +245,12 @@ class DDPG(OffPolicyAgent):
 
         # --- actor: through the just-updated critic (DDPG's order), whose weights are frozen
         # for this backward as in SAC (L(phi) trains phi only)
-        if self.uses_slot_model and (data.slot_models is None or self.slot_reward is None):
-            raise ValueError(
-                "reward_grad_actor needs batches with slot_models and the agent's slot_reward "
-                "(maisac.train sets it from the environment)"
-            )
         with frozen(self.critic):
             pi = self.actor(data.obs)
-            if self.uses_slot_model:  # beyond DDPG (model.md §10)
-                pi_loss = ddpg_model_slot_actor_loss(
-                    self.critic,
-                    data.obs,
-                    pi,
-                    self.slot_reward(data.slot_models, pi),
-                    self.slot_reward.known.to(pi.device),
-                    add=cfg.reward_grad_mode == "add",
-                    weight=cfg.reward_grad_weight,
-                )
+            if models is not None:  # beyond DDPG (model.md §10)
+                known = self.slot_reward.known.to(pi.device)
+                slot_reward = self.slot_reward(models, pi)
+                pi_loss = ddpg_model_slot_actor_loss(self.critic, data.obs, pi, slot_reward, known)
             else:
                 pi_loss = ddpg_actor_loss(self.critic(data.obs, pi))
         check_finite("actor_loss", pi_loss)

@@ -99,11 +99,18 @@ class MetricsWriter:
             self.columns = header or None
 
     @classmethod
-    def check_for_resume(cls, path: str | os.PathLike, epoch: int) -> list[list[str]]:
+    def check_for_resume(
+        cls, path: str | os.PathLike, epoch: int, last_row: list[str] | None = None
+    ) -> list[list[str]]:
         """The rows of epochs 1 .. ``epoch`` (the checkpoint's) of ``path``, header first, after
         checking them; rows after them (written after the checkpoint) are not returned.
         `RunFolderError` naming the file and the line if the file is missing, its header is not
-        a metrics header, or one of those rows is damaged or out of order."""
+        a metrics header, or one of those rows is damaged or out of order.
+
+        ``last_row``: epoch ``epoch``'s row as the checkpoint saved it (`format_row`). A file cut
+        inside that row (a kill or a crash in mid-write: the row lost its line ending, and maybe
+        its last characters) gets it back from the checkpoint; without the checkpoint's copy (a
+        checkpoint from before it kept one) such a row is refused, naming the line."""
         path = Path(path)
         fix = "restore it from a copy of the run, or start afresh with --force"
         if not path.is_file():
@@ -112,10 +119,17 @@ class MetricsWriter:
                 f"1-{epoch} are gone); {fix}"
             )
         try:
-            with open(path, newline="", encoding="utf-8") as fh:
-                lines = list(csv.reader(fh))
+            text = path.read_bytes().decode("utf-8")  # no newline translation: "\r" is a cut
+            lines = list(csv.reader(io.StringIO(text, newline="")))
         except (OSError, UnicodeDecodeError, csv.Error) as exc:
             raise RunFolderError(f"{path} cannot be read ({exc}); {fix}") from exc
+        if len(lines) == epoch + 1 and not text.endswith("\n"):  # the checkpoint's row was cut
+            if last_row is None:
+                raise RunFolderError(
+                    f"{path}, line {epoch + 1}: the row of epoch {epoch} was cut in mid-write "
+                    f"(no line ending) and the checkpoint keeps no copy of it; {fix}"
+                )
+            lines[-1] = list(last_row)
         header = lines[0] if lines else []
         missing = [c for c in cls.REQUIRED if c not in header]
         if missing or len(set(header)) != len(header) or "" in header:
@@ -151,32 +165,42 @@ class MetricsWriter:
                     f"{where}: epoch {row[header.index('epoch')]} where epoch {i} belongs (rows "
                     f"out of order or written twice); {fix}"
                 )
+        if last_row is not None and rows and rows[-1] != list(last_row):
+            raise RunFolderError(
+                f"{path}, line {epoch + 1}: the row of epoch {epoch} differs from the one the "
+                f"checkpoint saved with it; {fix}"
+            )
         return [header, *rows]
 
     def keep_rows(self, lines: list[list[str]]) -> None:
         """Rewrite the file (atomically) as ``lines`` (header first, from `check_for_resume`),
-        dropping rows written after the checkpoint; untouched when there are none."""
-        with open(self.path, newline="", encoding="utf-8") as fh:
-            if sum(1 for _ in csv.reader(fh)) == len(lines):
-                return
+        dropping rows written after the checkpoint and mending a cut last row; untouched when
+        it already holds exactly those lines."""
         text = io.StringIO()
         csv.writer(text).writerows(lines)
-        write_text_atomic(self.path, text.getvalue(), fsync=True)
+        if self.path.read_bytes() != text.getvalue().encode("utf-8"):
+            write_text_atomic(self.path, text.getvalue(), fsync=True)
         self.columns = lines[0]
 
     def truncate_after(self, epoch: int) -> None:
         """Keep only rows with epoch <= ``epoch`` (rows written after the checkpoint resumed)."""
         self.keep_rows(self.check_for_resume(self.path, epoch))
 
+    def format_row(self, row: dict[str, Any]) -> list[str]:
+        """``row`` as the file's fields, in its columns (what `write` appends; a checkpoint
+        keeps its epoch's, `check_for_resume`'s ``last_row``)."""
+        columns = self.columns if self.columns is not None else list(row)
+        return ["" if (v := _fmt(row.get(k))) is None else str(v) for k in columns]
+
     def write(self, row: dict[str, Any]) -> None:
         new = self.columns is None
         if new:
             self.columns = list(row)
         with open(self.path, "a", newline="", encoding="utf-8") as fh:
-            writer = csv.DictWriter(fh, fieldnames=self.columns, extrasaction="ignore")
+            writer = csv.writer(fh)
             if new:
-                writer.writeheader()
-            writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
+                writer.writerow(self.columns)
+            writer.writerow(self.format_row(row))
             fh.flush()
 
 

@@ -29,19 +29,18 @@ from maisac.experiments import (
     PROFILES,
     Profile,
     RunSpec,
-    _check_overrides,
-    _hyperparameters,
-    _is_done,
-    _run_root,
-    _variant_name,
+    check_overrides,
     figure_runs,
+    is_done,
+    run_hyperparameters,
+    run_root,
     serving_run,
+    variant_name,
 )
 
 __all__ = [
     "EPOCH_SECONDS",
     "EPISODE_SECONDS",
-    "BATCHED_EPISODE_SECONDS",
     "RUN_SECONDS",
     "PlannedRun",
     "plan",
@@ -67,23 +66,18 @@ lower bound there. SAC re-measured on the idle machine with the slot model of it
 with the critics' gradient alone); DDPG on the idle machine with the slot model that the task's
 settings now give it: 3.46 s (2.66 before, loaded, without it)."""
 
-EPISODE_SECONDS: dict[str, float] = {"smoke": 0.004, "quick30": 1.55, "quick": 1.55, "paper": 1.55}
-"""Seconds each further episode of an epoch adds (``episodes_per_epoch`` > 1, the maisac
-default of SAC and DDPG, whose EPOCH_SECONDS are of one episode): its collection, one torch
-thread; quick and paper from the ``collect_s`` column of two quick SAC runs of four episodes an
-epoch beside one other run (6.26 s for the four, 2026-12-18); smoke scaled by its 5 slots."""
-
-BATCHED_EPISODE_SECONDS: dict[str, float] = {
+EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,
     "quick30": 0.07,
     "quick": 0.07,
     "paper": 0.07,
 }
-"""What each further episode adds instead when the epoch's episodes are played at once
-(``collect_batched``): `benchmarks/epoch_cost.py --profile quick --algos sac` with and without
-``--collect-batched``, 2026-12-18, beside two other runs on the two cores: the four episodes'
-collection took 3.04 s at once against 10.71 s one by one (2.68 s an episode), so 0.12 s a
-further episode there, scaled to one core by that run's 2.68 s against `EPISODE_SECONDS`' 1.55."""
+"""Seconds each further episode of an epoch adds (``episodes_per_epoch`` > 1, the maisac
+preset of SAC and DDPG, whose EPOCH_SECONDS are of one episode), the epoch's episodes played at
+once (`maisac.collect.Collector`): `benchmarks/epoch_cost.py --profile quick --algos sac`,
+2026-12-18, beside two other runs on the two cores: the four episodes' collection took 3.04 s
+at once against 10.71 s one by one (2.68 s an episode), so 0.12 s a further episode there,
+scaled to one core by that run's 2.68 s an episode against 1.55 on one idle core."""
 
 RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 8.0, "quick": 8.0, "paper": 8.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the
@@ -159,28 +153,23 @@ def plan(
     if not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
         raise ValueError(f"seeds: need one or more ints >= 0, got {seeds!r}")
     prof = _profile(profile, scenario, hyperparameters)
-    runs_root = _run_root(Path(out), profile, _variant_name(scenario, hyperparameters))
+    runs_root = run_root(Path(out), profile, variant_name(scenario, hyperparameters))
     planned: dict[str, PlannedRun] = {}
     table: dict[str, float] = {}  # each run's table cost, its episodes per epoch counted
     for fig in figs:
         specs = figure_runs(fig, seeds)
         algos = sorted({s.algo for s in specs} - {"heuristic"})
-        _check_overrides(fig, scenario, hyperparameters, algos)
+        check_overrides(fig, scenario, hyperparameters, algos)
         for s in (serving_run(spec, prof) for spec in specs):  # scheme2 = scheme1 with FA
             if s.name in planned:
                 planned[s.name].figures.append(fig)
                 continue
             run_dir = runs_root / s.name
-            hp = None if s.algo == "heuristic" else _hyperparameters(s.algo, prof)
+            hp = None if s.algo == "heuristic" else run_hyperparameters(s.algo, prof)
             epochs = 0 if hp is None else hp.epochs
-            per_episode = (
-                BATCHED_EPISODE_SECONDS
-                if getattr(hp, "collect_batched", False)
-                else EPISODE_SECONDS
-            )
-            extra = (getattr(hp, "episodes_per_epoch", 1) - 1) * per_episode[profile]
+            extra = (getattr(hp, "episodes_per_epoch", 1) - 1) * EPISODE_SECONDS[profile]
             done_epochs, rate = _metrics(run_dir)
-            if _is_done(run_dir, prof.eval_episodes):
+            if is_done(run_dir, prof.eval_episodes):
                 status, done_epochs = "done", epochs
             else:
                 status = "started" if done_epochs else "pending"

@@ -25,7 +25,7 @@ Policy: a diagonal Gaussian u ~ N(mu_phi(s), diag(sigma^2)) with a state-indepen
 log sigma (PPO paper, SB3, CleanRL), **clipped** to the action box at the environment (not
 tanh-squashed): the rollout stores the raw u, so log pi(u|s) at update time is exact and needs no
 atanh of an action near +-1 (ill-conditioned in float32), and the clipped Gaussian is what SB3,
-CleanRL and OpenAI Baselines use for PPO. `maisac.train.to_env_action` does the clipping.
+CleanRL and OpenAI Baselines use for PPO. `maisac.tasks.to_env_action` does the clipping.
 
 Networks: the policy mean and the value function V_psi are separate `mlp` stacks (no shared
 trunk, as CleanRL and SB3's default for continuous actions), with orthogonal initialisation (gain
@@ -259,7 +259,7 @@ class PPO(OnPolicyAgent):
 
     def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
         """Actions [B, A]: a sample u ~ N(mu, sigma^2), not clipped (the rollout stores u;
-        `maisac.train.to_env_action` clips it to the box), or clip(mu, -1, 1) if
+        `maisac.tasks.to_env_action` clips it to the box), or clip(mu, -1, 1) if
         ``deterministic``."""
         mean, log_std = self.policy(obs)
         if deterministic:

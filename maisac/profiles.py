@@ -12,8 +12,11 @@ quick    100      the README's training runs: about 16 minutes a SAC run on one 
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 
-Explicit options win over a profile (``--epochs``, ``--hp``, ``--set``). ``maisac train``
-without ``--profile`` trains with the paper's settings; ``maisac reproduce`` asks for one.
+A profile sets a run's budget only: its epochs and evaluation episodes, and for ``smoke`` tiny
+networks and episodes (CMA-ES's population is sized to the epochs). What a task needs of the
+learners is its preset (`maisac.presets`). Explicit options win over a profile (``--epochs``,
+``--hp``, ``--set``). ``maisac train`` without ``--profile`` trains ``quick``; the paper's 1200
+epochs are ``--profile paper``. ``maisac reproduce`` asks for one.
 """
 
 from __future__ import annotations
@@ -57,7 +60,7 @@ PROFILES: dict[str, Profile] = {
         summary="2 epochs of 5-slot episodes, 16x16 networks: seconds (tests, CI)",
     ),
     # Minutes per run on a 2-core CPU: 30 epochs of the default scenario (SAC and DDPG play four
-    # episodes an epoch on maisac, `train.TASK_HYPERPARAMETERS`; PPO and CMA-ES one); the README's
+    # episodes an epoch on maisac, the `maisac` preset; PPO and CMA-ES one); the README's
     # `maisac reproduce` figures. CMA-ES gets 10 candidates per generation (3 generations)
     # instead of cma's default 40 (not one generation). 100 evaluation episodes (played at once,
     # seconds): one episode's return ranges over thousands with its random layout, so fewer
@@ -85,5 +88,6 @@ PROFILES: dict[str, Profile] = {
 }
 """The profiles, by name (module docstring)."""
 
-DEFAULT_TRAIN_PROFILE = "paper"
-"""``maisac train`` without ``--profile``: the paper's settings."""
+DEFAULT_TRAIN_PROFILE = "quick"
+"""``maisac train`` without ``--profile``: 100 epochs, minutes on a CPU (``--profile paper`` for
+the paper's 1200)."""

@@ -10,7 +10,7 @@ What every learner shares comes from `maisac.nets` (`mlp`, `EnsembleMLP`, the Na
 averaging), `maisac.buffers` (the replay buffer and `Batch`) and `maisac.agent` (the interface
 `OffPolicyAgent`, seeding, the config checks).
 
-Actions: the agent works in [-1, 1]^dim(A) (the tanh range); `maisac.train.to_env_action` maps
+Actions: the agent works in [-1, 1]^dim(A) (the tanh range); `maisac.tasks.to_env_action` maps
 that box onto an environment's own bounds. The replay buffer stores the agent's [-1, 1] actions.
 
 Shapes: ``B`` batch, ``E`` ensemble members (2 for the twin critics), ``O`` observation size,
@@ -22,7 +22,6 @@ from __future__ import annotations
 import copy
 import functools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +32,7 @@ from torch import Tensor, nn
 from maisac.agent import (
     HyperparameterDict,
     OffPolicyAgent,
+    SlotRewardModel,
     check_common_fields,
     seed_streams,
     seeded_init,
@@ -59,9 +59,8 @@ __all__ = [
     "critic_loss",
     "actor_loss",
     "alpha_loss",
-    "exact_slot_actor_loss",
+    "model_slot_actor_loss",
     "tanh_log_abs_det_jacobian",
-    "autocast",
 ]
 
 
@@ -92,22 +91,13 @@ class SACConfig(HyperparameterDict):
     the environment's episode length (T = `episode_slots` = 200 for maisac, 200 for
     Pendulum-v1)."""
     episodes_per_epoch: int = 1
-    """Episodes an epoch plays, one after the other, each from a fresh reset (its own random
-    layout), before its K updates (Algorithm 2 plays one; several are a departure, model.md
-    §10). K stays one episode's steps unless ``updates_per_epoch`` is set, so more episodes give
-    the same updates more layouts to learn from. maisac/MAISAC-v0 sets 4
-    (`maisac.train.TASK_HYPERPARAMETERS`): with one, the policy fitted the 100 layouts of its
-    buffer and its power split generalised poorly to fresh ones (the README's measurements)."""
-    collect_batched: bool = False
-    """Play the epoch's ``episodes_per_epoch`` episodes at once, as the copies of one
-    `maisac.env.MAISACVectorEnv`, instead of one after the other (maisac's own environment,
-    unwrapped, only; `maisac.train.collect_epoch_batched`). The same episodes (their reset
-    seeds), the same policy and the same K updates, stored episode by episode as the one-by-one
-    loop stores them: only the stream of action noise and the rounding of the batched products
-    differ, so a run's numbers change and, by design, not their distribution (at 30 epochs,
-    seeds 0-2: the return within the seeds' spread, the sum rate 2.9 Mbit/s lower, which three
-    seeds cannot tell from chance). The collection of four episodes costs about a third (the
-    README's measurements)."""
+    """Episodes an epoch plays, each from a fresh reset (its own random layout), before its K
+    updates (Algorithm 2 plays one; several are a departure, model.md §10). K stays one episode's
+    steps unless ``updates_per_epoch`` is set, so more episodes give the same updates more
+    layouts to learn from. On maisac's own environment the epoch's episodes are played at once,
+    as the copies of one `maisac.env.MAISACVectorEnv` (`maisac.collect.Collector`). The
+    ``maisac`` preset sets 4 (`maisac.presets.PRESETS`): with one, the policy fitted the layouts
+    of its buffer and its power split generalised poorly to fresh ones (docs/results.md)."""
     updates_per_epoch: int | None = None
     """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
     steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,
@@ -128,7 +118,7 @@ class SACConfig(HyperparameterDict):
     """Initial entropy coefficient lambda_e. None: 1 / dim(A), so that the entropy bonus of the
     first updates, alpha times an entropy that grows like dim(A), stays of the order of one
     reward unit whatever the action's size. That is SB3's and CleanRL's 1.0 for a 1-D action
-    (Pendulum), and 0.03 for maisac's 33 (paper silent; docs/model.md, where 1.0 kept the soft
+    (Pendulum), and about 0.05 for maisac's 21 (paper silent; docs/model.md, where 1.0 kept the soft
     Q-values mostly entropy bonus for hundreds of epochs and nothing was learned)."""
     autotune_alpha: bool = True
     """Learn alpha by (25). False keeps alpha at its initial value."""
@@ -139,55 +129,19 @@ class SACConfig(HyperparameterDict):
     log_std_max: float = 2.0
     """Upper clamp of the policy's log standard deviation (SAC reference code and SB3)."""
     reward_grad_actor: bool = False
-    """The policy loss (24) also follows the environment's gradient of the slot's reward on the
-    entries whose effect ends with the slot (beyond the paper; model.md §10): there dQ/da =
-    dr/da exactly, and the environment computes it through the differentiable physics, stored
-    with each transition (`exact_slot_actor_loss`, combined by ``reward_grad_mode``). False (the
-    paper's (24)): the critics' gradient alone. maisac/MAISAC-v0 sets True, with
-    ``reward_grad_source='model'``, 'replace', weight 1 and ``reward_grad_step_db`` 1
-    (`maisac.train.TASK_HYPERPARAMETERS`); it needs an environment that reports
-    ``info['reward_action_grad']`` or ``info['slot_model']``."""
-    reward_grad_mode: str = "add"
-    """How ``reward_grad_actor`` combines the two gradients on the entries with a known one: 'add'
-    (the default: the critics' gradient plus the environment's) or 'replace' (the environment's
-    alone). The reward's sensing term jumps by f_1 where a target crosses Gamma_thr, a step that
-    no gradient sees but the critics learn from the returns: 'replace' lost 3-6 points of
-    sensing that 'add' kept with the stored gradient; with the slot model and
-    ``reward_grad_step_db`` 1, 'replace' earned the most (maisac/MAISAC-v0 sets it; model.md
-    §10)."""
-    reward_grad_weight: float = 1.0
-    """With ``reward_grad_actor``: the environment's gradient enters the policy loss times this
-    (1: dr/da itself, the derivative of Q on those entries, what maisac/MAISAC-v0 uses). With the
-    stored gradient and 'add', 3 was needed: at 1 the critics' gradient, whose power part is noise,
-    still dominated and the sum rate stayed at the heuristic's (model.md §10)."""
+    """The policy loss (24) takes the slot's reward at the policy's own action, through the
+    environment's model of the slot, on the entries whose effect ends with the slot (the power
+    logits), in place of the critics' gradient there (beyond the paper; model.md §10,
+    `model_slot_actor_loss`): there dQ/da = dr/da exactly, because those entries do not move
+    the next state. False (the paper's (24)): the critics' gradient alone. It needs the slot's
+    reward model at construction (``SAC(..., slot_reward=maisac.tasks.SlotReward(env))``,
+    which only maisac's environment has). The ``maisac`` preset sets True."""
     reward_grad_step_db: float = 0.0
-    """With ``reward_grad_actor``: the environment's gradient also sees the sensing term's step of
-    f_1 at Gamma_thr through a logistic of this scale in dB (the reward itself is unchanged;
-    `maisac.env.ScenarioCore.sensing_step_surrogate`, model.md §10). 0: the exact gradient, to
+    """With ``reward_grad_actor``: the slot reward's gradient also sees the sensing term's step
+    of f_1 at Gamma_thr through a logistic of this scale in dB (the reward itself is unchanged;
+    `maisac.scenario.SlotPhysics.sensing_step_surrogate`, model.md §10). 0: the exact gradient, to
     which the step is invisible (on a target just above the threshold it asks only for less
-    power). With the stored gradient, 'add' and weight 3, 1 dB changed nothing beyond the seeds'
-    spread; maisac/MAISAC-v0 sets 1 dB with the slot model and 'replace' (model.md §10)."""
-    reward_grad_source: str = "stored"
-    """With ``reward_grad_actor``, where the slot's reward gradient comes from. 'stored': the
-    environment's gradient at the stored action, kept with each transition
-    (`exact_slot_actor_loss`; the first order of the reward around an action of an older policy).
-    'model': the slot's reward evaluated at the policy's own action through the slot's stored
-    reward model, the association and beam gains from which the environment computes the SINRs
-    (`maisac.env.ScenarioCore.slot_model_reward`, `model_slot_actor_loss`), on the power logits;
-    beams in the action then follow the critics alone (model.md §10)."""
-    reward_grad_recent: int | None = None
-    """With ``reward_grad_actor``: the policy step draws its own batch from the newest this many
-    transitions (the critics' batch stays uniform over the buffer), so that the stored
-    gradients were taken near the current policy's actions. None: the critics' batch."""
-    fused_critics: bool = True
-    """Evaluate Q_theta1 and Q_theta2 as one batched matmul per layer (`EnsembleMLP`) instead of
-    two separate networks. Same maths and same initial weights; faster on CPU (bench_sac.py)."""
-    amp_bf16: bool = False
-    """Run the networks' forward passes under bfloat16 autocast (weights, optimiser states, targets
-    and losses stay float32). Up to 1.6x faster per update on CPUs with AMX/AVX512-BF16, and its
-    Pendulum-v1 curve matches float32 (benchmarks/pendulum.py --algo sac --hp amp_bf16=true).
-    Off by default:
-    slow on CPUs without bf16 units, and not yet compared with float32 on the maisac task."""
+    power). The ``maisac`` preset sets 1 dB."""
 
     def __post_init__(self) -> None:
         check_common_fields(self)
@@ -195,16 +149,6 @@ class SACConfig(HyperparameterDict):
         need(self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
         need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
-        need(
-            self.reward_grad_recent is None or self.reward_grad_recent >= 1,
-            "reward_grad_recent",
-            "must be >= 1 or None",
-        )
-        need(
-            self.reward_grad_source in ("stored", "model"),
-            "reward_grad_source",
-            "must be 'stored' or 'model'",
-        )
 
 
 # ----------------------------------------------------------------------------- networks
@@ -229,10 +173,8 @@ class Actor(nn.Module):
         self.log_std_max = log_std_max
 
     def forward(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        """mu, log sigma : [B, A] each, float32 (also under bf16 autocast)."""
+        """mu, log sigma : [B, A] each."""
         out = self.head(self.trunk(obs))
-        if out.dtype in (torch.bfloat16, torch.float16):  # autocast: distribution maths in fp32
-            out = out.float()
         mean, log_std = out.chunk(2, dim=-1)
         # Bounded log-std (SAC reference code, SB3): sigma in [e^-20, e^2] keeps exp() and the
         # log-density finite whatever the trunk outputs.
@@ -274,29 +216,20 @@ def tanh_log_abs_det_jacobian(u: Tensor) -> Tensor:
 
 
 class TwinQ(nn.Module):
-    """Q_theta1(s, a) and Q_theta2(s, a), each an `mlp` on the concatenation [s, a].
-
-    ``fused=True`` evaluates both as one `EnsembleMLP` (same initial weights as the two separate
+    """Q_theta1(s, a) and Q_theta2(s, a), each an `mlp` on the concatenation [s, a], evaluated as
+    one `EnsembleMLP` (one batched matmul a layer; the same initial weights as the two separate
     networks built from the same seed).
 
     Returns
         [2, B]: row 0 is Q_theta1, row 1 is Q_theta2
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], fused: bool) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        members = [mlp(obs_dim + act_dim, hidden, 1) for _ in range(2)]
-        self.fused = fused
-        if fused:
-            self.q = EnsembleMLP(members)
-        else:
-            self.q1, self.q2 = members
+        self.q = EnsembleMLP([mlp(obs_dim + act_dim, hidden, 1) for _ in range(2)])
 
     def forward(self, obs: Tensor, action: Tensor) -> Tensor:
-        sa = torch.cat([obs, action], dim=-1)
-        if self.fused:
-            return self.q(sa).squeeze(-1)
-        return torch.stack([self.q1(sa).squeeze(-1), self.q2(sa).squeeze(-1)])
+        return self.q(torch.cat([obs, action], dim=-1)).squeeze(-1)
 
 
 # ----------------------------------------------------------------------------- losses (22)-(25)
@@ -342,38 +275,6 @@ def actor_loss(log_pi: Tensor, qf1_pi: Tensor, qf2_pi: Tensor, alpha: Tensor | f
     return (alpha * log_pi - min_qf_pi).mean()
 
 
-def exact_slot_actor_loss(
-    critic: nn.Module,
-    obs: Tensor,
-    pi: Tensor,
-    log_pi: Tensor,
-    grads: Tensor,
-    alpha: Tensor | float,
-    add: bool = False,
-    weight: float = 1.0,
-) -> Tensor:
-    """Policy loss (24) with the environment's gradient on the slot-only entries (beyond the
-    paper; model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - g . a_g], a ~ pi.
-
-    g is the stored gradient of the slot's reward in the action, a_g is a with the entries where
-    g is unknown (NaN) zeroed. On the known entries Q(s, a) = r(s, a) + gamma E[V(s')] with s'
-    independent of a_j, so dQ/da_j = dr/da_j = g_j. ``add=False`` ('replace'): a~ is a with the
-    known entries detached, so there the policy follows g alone, the true value of the
-    derivative the critics estimate. ``add=True`` ('add', the default of
-    `SACConfig.reward_grad_mode`): a~ = a, so it follows the critics' gradient plus g; the
-    critics keep what no gradient shows (the step of reward (20) where a target crosses
-    Gamma_thr). Either way a first-order step along the reward, like a pathwise gradient, with g
-    taken at the stored action.
-
-    Inputs: obs [B, O]; pi, log_pi [B, A], [B] (`Actor.sample`); grads [B, A], NaN where unknown.
-    Returns a scalar.
-    """
-    known = torch.isfinite(grads)
-    q = critic(obs, pi if add else torch.where(known, pi.detach(), pi)).float()
-    slot = weight * (torch.where(known, grads, torch.zeros_like(grads)) * pi).sum(-1)
-    return (alpha * log_pi - torch.min(q[0], q[1]) - slot).mean()
-
-
 def model_slot_actor_loss(
     critic: nn.Module,
     obs: Tensor,
@@ -382,24 +283,20 @@ def model_slot_actor_loss(
     slot_reward: Tensor,
     known: Tensor,
     alpha: Tensor | float,
-    add: bool = False,
-    weight: float = 1.0,
 ) -> Tensor:
     """Policy loss (24) with the slot's reward at the policy's own action (beyond the paper;
-    model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - weight r_slot(s, a)], a ~ pi.
+    model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - r_slot(s, a)], a ~ pi.
 
-    r_slot(s, a) is the slot's reward from its stored model (`SACConfig.reward_grad_source`
-    'model'), differentiable in a's entries ``known`` (the power logits), where dQ/da = dr/da
-    because they do not move the next state. Unlike `exact_slot_actor_loss`, whose gradient was
-    taken at the stored action, this one is taken where the policy acts now. ``add=False``
-    ('replace'): a~ detaches the known entries, so there the policy follows r_slot alone;
-    ``add=True``: the critics' gradient as well.
+    r_slot(s, a) is the slot's reward from its stored model (`SACConfig.reward_grad_actor`),
+    differentiable in a's entries ``known`` (the power logits), where dQ/da = dr/da because they
+    do not move the next state; a~ is a with the known entries detached, so there the policy
+    follows r_slot alone and the critics' gradient drives the other entries.
 
     Inputs: obs [B, O]; pi, log_pi [B, A], [B]; slot_reward [B] (a function of pi); known [A]
     bool. Returns a scalar.
     """
-    q = critic(obs, pi if add else torch.where(known, pi.detach(), pi)).float()
-    return (alpha * log_pi - torch.min(q[0], q[1]) - weight * slot_reward.float()).mean()
+    q = critic(obs, torch.where(known, pi.detach(), pi))
+    return (alpha * log_pi - torch.min(q[0], q[1]) - slot_reward.float()).mean()
 
 
 def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tensor:
@@ -414,19 +311,15 @@ def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tens
     return (-log_alpha.exp() * (log_pi + target_entropy)).mean()
 
 
-# ----------------------------------------------------------------------------- utilities
-def autocast(device: torch.device, enabled: bool):
-    """bfloat16 autocast on ``device`` when ``enabled``; a no-op context otherwise."""
-    return torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=enabled)
-
-
 # ----------------------------------------------------------------------------- the agent
 class SAC(OffPolicyAgent):
     """Soft actor-critic agent: networks, optimisers, alpha and the update of Algorithm 2.
 
     ``seed`` fixes the initial weights and the agent's own ``torch.Generator``, which draws every
     policy sample (acting and training), so a run is reproducible without touching the global
-    torch RNG. `maisac.train.train` runs it through the `OffPolicyAgent` interface.
+    torch RNG. ``slot_reward`` (`maisac.agent.SlotRewardModel`, e.g. `maisac.tasks.SlotReward`):
+    the slot's reward model that ``cfg.reward_grad_actor`` needs, and only it. `maisac.train.train`
+    runs the agent through the `OffPolicyAgent` interface.
     """
 
     algorithm = "sac"
@@ -441,13 +334,15 @@ class SAC(OffPolicyAgent):
         *,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        slot_reward: SlotRewardModel | None = None,
     ) -> None:
-        super().__init__(obs_dim, act_dim, device)
-        self.cfg = cfg = cfg if cfg is not None else SACConfig()
+        cfg = cfg if cfg is not None else SACConfig()
+        super().__init__(obs_dim, act_dim, device, slot_reward, cfg.reward_grad_actor)
+        self.cfg = cfg
         init_seed, sample_seed = seed_streams(seed, 0x5AC)
         with seeded_init(init_seed):
             self.actor = Actor(obs_dim, act_dim, cfg.hidden, cfg.log_std_min, cfg.log_std_max)
-            self.critic = TwinQ(obs_dim, act_dim, cfg.hidden, cfg.fused_critics)
+            self.critic = TwinQ(obs_dim, act_dim, cfg.hidden)
         self.actor.to(self.device)
         self.critic.to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -465,22 +360,10 @@ class SAC(OffPolicyAgent):
         self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
         alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
         self.alpha_optimizer = fused_adam([self.log_alpha], alpha_lr, self.device)
-        self.slot_reward: Callable[[Tensor, Tensor], Tensor] | None = None
-        """With ``reward_grad_source='model'``: (slot models [B, S], actions [B, A]) -> the
-        slots' rewards [B], differentiable in the actions, with a ``known`` [A] bool attribute
-        (the entries it depends on): `maisac.train.SlotReward`, which the loop sets."""
 
-    @property
-    def uses_reward_grads(self) -> bool:
-        return self.cfg.reward_grad_actor and self.cfg.reward_grad_source == "stored"
-
-    @property
-    def uses_slot_model(self) -> bool:
-        return self.cfg.reward_grad_actor and self.cfg.reward_grad_source == "model"
-
-    @property
-    def reward_grad_step_db(self) -> float:
-        return self.cfg.reward_grad_step_db
+    @classmethod
+    def slot_reward_step_db(cls, cfg: SACConfig) -> float | None:
+        return cfg.reward_grad_step_db if cfg.reward_grad_actor else None
 
     @property
     def alpha(self) -> float:
@@ -492,31 +375,26 @@ class SAC(OffPolicyAgent):
         return {"alpha": self.alpha}
 
     def act_batch(self, obs: Tensor, deterministic: bool) -> Tensor:
-        """Actions in [-1, 1], [B, A]: a sample, or tanh(mu) if ``deterministic``. Always float32
-        (acting is cheap; autocast is for training)."""
+        """Actions in [-1, 1], [B, A]: a sample, or tanh(mu) if ``deterministic``."""
         if deterministic:
             return self.actor.deterministic(obs)
         action, _ = self.actor.sample(obs, self.generator)
         return action
 
-    @property
-    def actor_batch_recent(self) -> int | None:
-        return self.cfg.reward_grad_recent if self.cfg.reward_grad_actor else None
-
-    def update(self, data: Batch, actor_data: Batch | None = None) -> dict[str, Tensor]:
+    def update(self, data: Batch) -> dict[str, Tensor]:
         """One training iteration of Algorithm 2: critics (22)-(23), policy (24), alpha (25),
         targets (Polyak). Raises `NonFiniteError` before applying a non-finite loss.
 
         Returns detached scalars: critic_loss, actor_loss, alpha_loss, alpha, entropy, q.
         """
         cfg = self.cfg
-        amp = cfg.amp_bf16
+        models = self.slot_models(data)  # the slots' reward models: with reward_grad_actor only
         alpha = self.log_alpha.detach().exp()  # lambda_e for this iteration
 
         # --- Q-networks: target y of (22), loss (23)
-        with torch.no_grad(), autocast(self.device, amp):
+        with torch.no_grad():
             next_actions, next_log_pi = self.actor.sample(data.next_obs, self.generator)
-            qf_next_target = self.critic_target(data.next_obs, next_actions).float()
+            qf_next_target = self.critic_target(data.next_obs, next_actions)
         y = soft_q_target(
             data.rewards,
             data.terminated,
@@ -526,15 +404,7 @@ class SAC(OffPolicyAgent):
             alpha,
             cfg.gamma,
         )
-        if self.uses_reward_grads and data.reward_grads is None:
-            raise ValueError("reward_grad_actor needs batches with reward_grads")
-        if self.uses_slot_model and (data.slot_models is None or self.slot_reward is None):
-            raise ValueError(
-                "reward_grad_source='model' needs batches with slot_models and the agent's "
-                "slot_reward (maisac.train sets it from the environment)"
-            )
-        with autocast(self.device, amp):
-            qf = self.critic(data.obs, data.actions).float()
+        qf = self.critic(data.obs, data.actions)
         qf_loss = critic_loss(qf[0], qf[1], y)
         check_finite("critic_loss", qf_loss)
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -544,35 +414,16 @@ class SAC(OffPolicyAgent):
         # --- policy: loss (24), through the just-updated Q-networks (paper's order, as SB3),
         # frozen for this backward: (24) trains vartheta only
         with frozen(self.critic):
-            with autocast(self.device, amp):
-                pdata = data if actor_data is None else actor_data
-                pi, log_pi = self.actor.sample(pdata.obs, self.generator)
-                if self.uses_slot_model:  # beyond the paper (model.md §10)
-                    pi_loss = model_slot_actor_loss(
-                        self.critic,
-                        pdata.obs,
-                        pi,
-                        log_pi,
-                        self.slot_reward(pdata.slot_models, pi),
-                        self.slot_reward.known.to(pi.device),
-                        alpha,
-                        add=cfg.reward_grad_mode == "add",
-                        weight=cfg.reward_grad_weight,
-                    )
-                elif cfg.reward_grad_actor:  # beyond the paper (model.md §10)
-                    pi_loss = exact_slot_actor_loss(
-                        self.critic,
-                        pdata.obs,
-                        pi,
-                        log_pi,
-                        pdata.reward_grads,
-                        alpha,
-                        add=cfg.reward_grad_mode == "add",
-                        weight=cfg.reward_grad_weight,
-                    )
-                else:
-                    qf_pi = self.critic(pdata.obs, pi).float()
-                    pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
+            pi, log_pi = self.actor.sample(data.obs, self.generator)
+            if models is not None:  # beyond the paper (model.md §10)
+                slot_reward = self.slot_reward(models, pi)
+                known = self.slot_reward.known.to(pi.device)
+                pi_loss = model_slot_actor_loss(
+                    self.critic, data.obs, pi, log_pi, slot_reward, known, alpha
+                )
+            else:
+                qf_pi = self.critic(data.obs, pi)
+                pi_loss = actor_loss(log_pi, qf_pi[0], qf_pi[1], alpha)
         check_finite("actor_loss", pi_loss)
         self.actor_optimizer.zero_grad(set_to_none=True)
         pi_loss.backward()

@@ -382,6 +382,6 @@ def sensing_ok_fraction(met: float, pairs: int) -> float:
 
     No targets (``pairs == 0``): 1.0. No requirement is missed, just as the reward's sensing
     penalty (20) is then 0 and "every target met" is true; the one definition of training metrics
-    (`maisac.train.EpochStats`), evaluation, the recorder and the optimiser's reports.
+    (`maisac.metrics.EpochStats`), evaluation, the recorder and the optimiser's reports.
     """
     return float(met) / pairs if pairs else 1.0

@@ -18,16 +18,15 @@ from hypothesis import strategies as st
 
 import maisac.checkpoint as ckpt
 from maisac.buffers import ReplayBuffer, RolloutBuffer
-from maisac.sac import SACConfig
-from maisac.train import (
+from maisac.checkpoint import (
     BufferFiles,
     CheckpointError,
-    RunConfig,
     buffer_dir,
     load_checkpoint,
     save_checkpoint,
-    train,
 )
+from maisac.sac import SACConfig
+from maisac.train import RunConfig, train
 
 SMALL = {**SMALL, "epochs": 4}
 O, A = 3, 2  # a buffer row is 2 O + A + 2 = 10 floats, 40 bytes

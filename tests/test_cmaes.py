@@ -14,10 +14,11 @@ import pytest
 import torch
 from helpers import CrashAt
 
+from maisac.checkpoint import load_checkpoint
 from maisac.cmaes import CMAES, CMAESConfig
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
-from maisac.train import RunConfig, load_checkpoint, train
+from maisac.train import RunConfig, train
 
 TINY = CMAESConfig(hidden=(4,), popsize=3)
 

@@ -15,6 +15,7 @@ import torch
 from helpers import SMALL, CrashAt
 
 from maisac.buffers import Batch
+from maisac.checkpoint import load_checkpoint
 from maisac.config import ScenarioConfig
 from maisac.ddpg import (
     DDPG,
@@ -26,7 +27,7 @@ from maisac.ddpg import (
 )
 from maisac.env import MAISACEnv
 from maisac.nets import NonFiniteError
-from maisac.train import RunConfig, load_checkpoint, train
+from maisac.train import RunConfig, train
 
 TINY = DDPGConfig(hidden=(8, 8), batch_size=4, buffer_size=64, learning_starts=0)
 
@@ -183,9 +184,8 @@ class LinearCritic(torch.nn.Module):
 
 def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
     """A linear critic Q = w . a and a slot reward r(a) = -(a_2 - 0.5)^2 - (a_3 + 0.2)^2 of the
-    policy's own action: the loss is -E[Q] - weight E[r]; its gradient on the known entries is
-    -weight dr/da alone ('replace') or plus -w ('add'), -w elsewhere; the reward's value enters
-    either way."""
+    policy's own action: the loss is -E[Q] - E[r]; its gradient on the known entries is -dr/da
+    alone, -w elsewhere."""
     w = torch.tensor([1.0, 2.0, 3.0])
     critic, obs = LinearCritic(w), torch.zeros(2, 1)
     pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
@@ -195,46 +195,39 @@ def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
         return -((a[:, 1] - 0.5) ** 2) - (a[:, 2] + 0.2) ** 2
 
     dr = torch.stack([torch.zeros(2), -2 * (pi[:, 1] - 0.5), -2 * (pi[:, 2] + 0.2)], -1).detach()
-    for add in (False, True):
-        loss = ddpg_model_slot_actor_loss(critic, obs, pi, r(pi), known, add, weight=2.0)
-        want = -(pi.detach() @ w).mean() - 2.0 * r(pi).detach().mean()
-        assert loss.item() == pytest.approx(want.item())
-        (dpi,) = torch.autograd.grad(loss, pi)
-        crit = w.expand(2, 3) if add else torch.where(known, torch.zeros(3), w).expand(2, 3)
-        torch.testing.assert_close(dpi, (-crit - 2.0 * dr) / 2)
+    loss = ddpg_model_slot_actor_loss(critic, obs, pi, r(pi), known)
+    want = -(pi.detach() @ w).mean() - r(pi).detach().mean()
+    assert loss.item() == pytest.approx(want.item())
+    (dpi,) = torch.autograd.grad(loss, pi)
+    crit = torch.where(known, torch.zeros(3), w).expand(2, 3)
+    torch.testing.assert_close(dpi, (-crit - dr) / 2)
 
 
-def test_reward_grad_actor_needs_the_slot_reward_and_refuses_other_sources():
+def test_reward_grad_actor_needs_the_slot_reward_at_construction():
     cfg = DDPGConfig(hidden=(8,), batch_size=4, reward_grad_actor=True)
-    agent = DDPG(3, 2, cfg, seed=0)
-    assert agent.uses_slot_model and not agent.uses_reward_grads
-    with pytest.raises(ValueError, match="reward_grad_actor"):
-        agent.update(tiny_batch(act_dim=2))
-    assert not DDPG(3, 2, TINY).uses_slot_model
-    with pytest.raises(ValueError, match="reward_grad_source"):
-        DDPGConfig(reward_grad_source="stored")
-    with pytest.raises(ValueError, match="reward_grad_mode"):
-        DDPGConfig(reward_grad_mode="both")
+    with pytest.raises(ValueError, match="reward_grad_actor.*slot_reward"):
+        DDPG(3, 2, cfg, seed=0)
+    assert DDPG.slot_reward_step_db(cfg) == 0.0 and DDPG.slot_reward_step_db(TINY) is None
     with pytest.raises(ValueError, match="reward_grad_step_db"):
         DDPGConfig(reward_grad_step_db=-1.0)
 
 
 def test_reward_grad_actor_trains_on_the_stored_slot_models(tmp_path):
-    """On maisac's environment the loop switches the slot model on, keeps it in the buffer and
-    gives DDPG the model's reward; the stored rows give the stored rewards back, training runs,
-    and Pendulum (no slot model) is refused by name."""
-    from maisac.train import SlotReward
+    """On maisac's environment the loop builds the slot's reward model, keeps each slot's in the
+    buffer and gives DDPG the model's reward; the stored rows give the stored rewards back,
+    training runs, and Pendulum (no slot model) is refused by name."""
+    from maisac.tasks import SlotReward
 
     env = MAISACEnv(ScenarioConfig(episode_slots=5))
     cfg = DDPGConfig(
         hidden=(16, 16), batch_size=8, learning_starts=6, buffer_size=100, epochs=3,
-        reward_grad_actor=True, reward_grad_mode="replace", reward_grad_step_db=1.0,
+        reward_grad_actor=True, reward_grad_step_db=1.0,
     )  # fmt: skip
     res = train(env, cfg, RunConfig(seed=0, out_dir=str(tmp_path)), algorithm="ddpg")
-    assert env.report_slot_model and isinstance(res.agent.slot_reward, SlotReward)
+    assert isinstance(res.agent.slot_reward, SlotReward)
     assert np.isfinite(res.metrics[-1]["actor_loss"])
     buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
-    assert buf["slot_model"] == env.core.slot_model_size
+    assert buf["slot_model"] == env.slot_model_size
     O, A = buf["obs_dim"], buf["act_dim"]
     rows = buf["rows"]
     models, actions = rows[:, 2 * O + A + 2 :], rows[:, O : O + A]
@@ -242,17 +235,16 @@ def test_reward_grad_actor_trains_on_the_stored_slot_models(tmp_path):
     torch.testing.assert_close(
         SlotReward(env)(models, actions), rows[:, O + A], rtol=1e-4, atol=1e-3
     )
-    with pytest.raises(ValueError, match="reward_grad_source"):
+    with pytest.raises(ValueError, match="reward_grad_actor"):
         train(gym.make("Pendulum-v1"), cfg, RunConfig(seed=0), algorithm="ddpg")
 
 
-def test_the_task_settings_give_ddpg_the_slot_model():
-    from maisac.env import ENV_ID
-    from maisac.train import task_hyperparameters
+def test_the_maisac_preset_gives_ddpg_the_slot_model():
+    from maisac.presets import learner_config
 
-    hp = task_hyperparameters("ddpg", ENV_ID)
-    assert hp["reward_grad_actor"] and hp["reward_grad_mode"] == "replace"
-    assert DDPGConfig(**hp).reward_grad_step_db == 1.0
+    cfg = learner_config("ddpg", "maisac")
+    assert cfg.reward_grad_actor and cfg.reward_grad_step_db == 1.0 and cfg.gamma == 0.9
+    assert not learner_config("ddpg").reward_grad_actor
 
 
 # ----------------------------------------------------------------------------- through train()

@@ -65,7 +65,7 @@ def test_seeded_init_is_reproducible_and_leaves_the_global_rng_alone():
 
 # ----------------------------------------------------------------------------- the interface
 def test_the_agent_interface_is_explicit():
-    from maisac.train import ALGORITHMS
+    from maisac.presets import ALGORITHMS
 
     kinds = {name: cls for name, (_, cls) in ALGORITHMS.items()}
     assert issubclass(kinds["sac"], OffPolicyAgent) and issubclass(kinds["ddpg"], OffPolicyAgent)
@@ -102,7 +102,7 @@ def test_replay_buffer_ring_sample_and_round_trip():
     assert batch.obs.shape == (7, 2) and batch.actions.shape == (7, 1)
     assert batch.rewards.shape == (7,) and batch.terminated.shape == (7,)
     again = buf.sample(7, torch.Generator().manual_seed(0))
-    assert batch.reward_grads is None  # a buffer without the column
+    assert batch.slot_models is None  # a buffer without the column
     assert all(torch.equal(x, y) for x, y in zip(batch[:5], again[:5], strict=True))
 
     clone = ReplayBuffer(2, 1, capacity=5)
@@ -135,61 +135,29 @@ def test_rollout_buffer_hands_out_the_epoch_in_time_order():
     assert len(buf) == 0 and buf.contents().rewards.shape == (0,)
 
 
-def test_replay_buffer_keeps_reward_gradients_when_asked():
-    buf = ReplayBuffer(2, 3, 8, reward_grads=True)
-    g = np.array([np.nan, 1.0, -2.0], dtype=np.float32)
-    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
-    batch = buf.sample(4, torch.Generator().manual_seed(0))
-    np.testing.assert_array_equal(batch.reward_grads.numpy(), np.tile(g, (4, 1)))
-    assert batch.rewards.shape == (4,) and batch.next_obs.shape == (4, 2)
-    with pytest.raises(ValueError, match="reward_grad"):
-        buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
-    plain = ReplayBuffer(2, 3, 8)
-    assert plain.reward_grads is False
-    with pytest.raises(ValueError, match="reward_grad"):
-        plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
-    plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
-    assert plain.sample(2).reward_grads is None
-    # a checkpoint of one kind does not load into the other; one without the key is plain
-    with pytest.raises(ValueError, match="reward_grads"):
-        plain.load_state_dict(buf.state_dict())
-    old = plain.state_dict()
-    del old["reward_grads"]
-    ReplayBuffer(2, 3, 8).load_state_dict(old)
-    again = ReplayBuffer(2, 3, 8, reward_grads=True)
-    again.load_state_dict(buf.state_dict())
-    torch.testing.assert_close(again.rows[:1], buf.rows[:1], equal_nan=True)
-
-
-def test_replay_buffer_samples_the_newest_transitions_when_asked():
-    buf = ReplayBuffer(1, 1, 6)
-    for i in range(9):  # the ring wraps: it holds 3..8, the newest at row 2
-        buf.add([i], [0.0], float(i), [i], 0.0)
-    g = torch.Generator().manual_seed(0)
-    assert set(buf.sample(200, g, recent=2).rewards.tolist()) == {7.0, 8.0}
-    assert set(buf.sample(400, g, recent=100).rewards.tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0, 8.0}
-    assert set(buf.sample(400, g).rewards.tolist()) == {3.0, 4.0, 5.0, 6.0, 7.0, 8.0}
-    with pytest.raises(ValueError, match="recent"):
-        buf.sample(4, g, recent=0)
-    small = ReplayBuffer(1, 1, 10)
-    for i in range(4):
-        small.add([i], [0.0], float(i), [i], 0.0)
-    assert set(small.sample(200, g, recent=3).rewards.tolist()) == {1.0, 2.0, 3.0}
+def test_replay_buffer_refuses_a_checkpoint_with_the_removed_reward_gradients():
+    """Checkpoints of the removed stored-gradient variant kept a column of gradients: refused by
+    name; one from before either column loads."""
+    buf = ReplayBuffer(2, 3, 8)
+    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
+    old = {**buf.state_dict(), "reward_grads": True}
+    with pytest.raises(ValueError, match="reward_grads.*removed"):
+        ReplayBuffer(2, 3, 8).load_state_dict(old)
+    ReplayBuffer(2, 3, 8).load_state_dict({**buf.state_dict(), "reward_grads": False})
 
 
 def test_replay_buffer_keeps_slot_models_when_asked():
-    buf = ReplayBuffer(2, 3, 8, reward_grads=True, slot_model=4)
-    g = np.array([np.nan, 1.0, -2.0], dtype=np.float32)
+    buf = ReplayBuffer(2, 3, 8, slot_model=4)
     m = np.array([1.0, 2.0, 3.0, 4.0], dtype=np.float32)
-    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g, m)
+    buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, m)
     batch = buf.sample(3, torch.Generator().manual_seed(0))
     np.testing.assert_array_equal(batch.slot_models.numpy(), np.tile(m, (3, 1)))
-    np.testing.assert_array_equal(batch.reward_grads.numpy(), np.tile(g, (3, 1)))
+    assert batch.rewards.shape == (3,) and batch.next_obs.shape == (3, 2)
     with pytest.raises(ValueError, match="slot_model"):
-        buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g)
-    plain = ReplayBuffer(2, 3, 8, reward_grads=True)
+        buf.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0)
+    plain = ReplayBuffer(2, 3, 8)
     with pytest.raises(ValueError, match="slot_model"):
-        plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, g, m)
+        plain.add(np.ones(2), np.zeros(3), 1.0, np.ones(2), 0.0, m)
     with pytest.raises(ValueError, match="slot_model"):
         plain.load_state_dict(buf.state_dict())
     with pytest.raises(ValueError, match="slot_model"):
@@ -197,6 +165,48 @@ def test_replay_buffer_keeps_slot_models_when_asked():
     old = ReplayBuffer(2, 3, 8).state_dict()  # a checkpoint from before the column
     del old["slot_model"]
     ReplayBuffer(2, 3, 8).load_state_dict(old)
-    again = ReplayBuffer(2, 3, 8, reward_grads=True, slot_model=4)
+    again = ReplayBuffer(2, 3, 8, slot_model=4)
     again.load_state_dict(buf.state_dict())
-    torch.testing.assert_close(again.rows[:1], buf.rows[:1], equal_nan=True)
+    torch.testing.assert_close(again.rows[:1], buf.rows[:1])
+
+
+def test_saved_settings_drop_removed_fields_that_match_the_code_and_refuse_the_others():
+    """A run.json written before the research switches were removed still loads where its
+    values are what the code does now, and is refused, naming the field, where they are not."""
+    from maisac.ddpg import DDPGConfig
+    from maisac.sac import SACConfig
+
+    plain = {
+        "reward_grad_source": "stored",
+        "reward_grad_mode": "add",
+        "amp_bf16": False,
+        "fused_critics": True,
+        "reward_grad_recent": None,
+        "collect_batched": False,
+    }
+    assert SACConfig.from_saved(plain) == SACConfig()
+    task = {
+        "reward_grad_actor": True,
+        "reward_grad_source": "model",
+        "reward_grad_mode": "replace",
+        "reward_grad_weight": 1.0,
+        "episodes_per_epoch": 4,
+        "collect_batched": True,
+    }
+    assert SACConfig.from_saved(task) == SACConfig(reward_grad_actor=True, episodes_per_epoch=4)
+    assert DDPGConfig.from_saved({**task}).reward_grad_actor
+    for field, value in [
+        ("reward_grad_source", "stored"),
+        ("reward_grad_mode", "add"),
+        ("reward_grad_weight", 3.0),
+        ("reward_grad_recent", 50),
+        ("collect_batched", False),
+    ]:
+        with pytest.raises(ValueError, match=f"{field}: .* was removed"):
+            SACConfig.from_saved({**task, field: value})
+    with pytest.raises(ValueError, match="amp_bf16"):
+        SACConfig.from_saved({"amp_bf16": True})
+    # a task that plays one episode at a time anyway (not maisac's environment)
+    assert SACConfig.from_saved({**task, "collect_batched": False}, batched=False).gamma == 0.99
+    with pytest.raises(ValueError, match="unknown"):
+        SACConfig.from_saved({"learning_rate": 1.0})

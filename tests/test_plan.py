@@ -10,7 +10,6 @@ import pytest
 from maisac.cli import main
 from maisac.experiments import figure_runs, reproduce
 from maisac.plan import (
-    BATCHED_EPISODE_SECONDS,
     EPISODE_SECONDS,
     EPOCH_SECONDS,
     RUN_SECONDS,
@@ -41,21 +40,11 @@ def test_one_episode_an_epoch_plans_at_the_table_cost_alone(tmp_path):
     assert sac.seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["sac"] + 8.0)
 
 
-def test_batched_collection_plans_its_further_episodes_at_their_own_cost(tmp_path):
-    """``--hp collect_batched=true``: the three further episodes at BATCHED_EPISODE_SECONDS."""
-    runs = plan(["fig5"], "paper", [0], tmp_path, hyperparameters={"collect_batched": True})
-    sac = next(p for p in runs if p.spec.algo == "sac")
-    per_epoch = EPOCH_SECONDS["paper"]["sac"] + 3 * BATCHED_EPISODE_SECONDS["paper"]
-    assert sac.seconds_left == pytest.approx(1200 * per_epoch + 8.0)
-    assert BATCHED_EPISODE_SECONDS["paper"] < EPISODE_SECONDS["paper"]
-
-
 @pytest.mark.parametrize("profile", sorted(PROFILES))
 def test_every_profile_can_be_planned(profile, tmp_path):
     """Each profile of maisac.profiles has a cost in both tables (quick30 once had none, and
     ``--dry-run --profile quick30`` failed with a KeyError)."""
     assert set(EPOCH_SECONDS) == set(EPISODE_SECONDS) == set(RUN_SECONDS) == set(PROFILES)
-    assert set(BATCHED_EPISODE_SECONDS) == set(PROFILES)
     runs = plan(["fig5"], profile, [0], tmp_path)
     epochs = PROFILES[profile].epochs
     sac = next(p for p in runs if p.spec.algo == "sac")

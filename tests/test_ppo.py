@@ -18,6 +18,8 @@ from helpers import CrashAt
 
 import maisac.ppo
 from maisac.buffers import Batch
+from maisac.checkpoint import load_checkpoint
+from maisac.collect import TrainingDiverged
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
 from maisac.ppo import (
@@ -29,7 +31,8 @@ from maisac.ppo import (
     gaussian_log_prob,
     value_loss,
 )
-from maisac.train import RunConfig, TrainingDiverged, load_checkpoint, to_env_action, train
+from maisac.tasks import to_env_action
+from maisac.train import RunConfig, train
 
 SMALL = dict(hidden=(16, 16), rollout_steps=16, minibatch_size=8, update_epochs=2, epochs=4)
 

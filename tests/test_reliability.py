@@ -21,9 +21,10 @@ import pytest
 from helpers import CrashAt
 
 import maisac.cli as cli
+from maisac.checkpoint import CHECKPOINT_NAME, load_checkpoint
 from maisac.cli import main
+from maisac.collect import TrainingDiverged
 from maisac.runfolder import LOCK_NAME, RunFolderBusy, run_folder_lock, to_json
-from maisac.train import CHECKPOINT_NAME, TrainingDiverged, load_checkpoint
 
 PENDULUM = ["--env", "Pendulum-v1", "--profile", "smoke", "--hp", "steps_per_epoch=10"]
 PENDULUM += ["--eval-every", "0", "--checkpoint-every", "1", "--quiet"]
@@ -552,3 +553,43 @@ def test_reproduce_refuses_a_run_folder_of_another_profile_meaning(tmp_path):
         reproduce("fig4", "smoke", [0], tmp_path, jobs=1)
     assert "sac-proposed-seed0" in str(exc.value) and "epochs: run 3, profile 2" in str(exc.value)
     assert snapshot(run_dir) == before
+
+
+def _metric_rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "metrics.csv", newline="") as fh:
+        return [{k: v for k, v in r.items() if not k.endswith("_s")} for r in csv.DictReader(fh)]
+
+
+@pytest.mark.parametrize("cut", [1, 2, 7, 20])
+def test_a_metrics_row_cut_in_mid_write_is_mended_from_the_checkpoint(tmp_path, cut):
+    """The last row of metrics.csv loses its line ending and some characters (a kill in
+    mid-write; ``truncate -s -N``): the resume takes the row back from the checkpoint, so the
+    epochs read 1 .. 4 once each and every row equals an uninterrupted run's (the row of epoch 3
+    was never glued to epoch 4's)."""
+    straight = tmp_path / "straight"
+    assert run_cli(["train", *PENDULUM, "--epochs", "4", "--out", straight])[0] == 0
+    cut_run = tmp_path / "cut"
+    assert run_cli(["train", *PENDULUM, "--epochs", "3", "--out", cut_run])[0] == 0
+    path = cut_run / "metrics.csv"
+    data = path.read_bytes()
+    path.write_bytes(data[:-cut])
+    rc, _, err = run_cli(["train", "--out", cut_run, "--resume", "--epochs", "4", "--quiet"])
+    assert rc == 0, err
+    assert epochs_of(cut_run) == [1, 2, 3, 4]
+    assert _metric_rows(cut_run) == _metric_rows(straight)
+    assert path.read_bytes().startswith(data)
+
+
+def test_a_cut_row_without_the_checkpoints_copy_is_refused_naming_the_line(tmp_path):
+    """A checkpoint from before it kept its row's copy cannot mend a cut row: refused."""
+    out = tmp_path / "run"
+    assert run_cli(["train", *PENDULUM, "--epochs", "3", "--out", out])[0] == 0
+    state = load_checkpoint(out / CHECKPOINT_NAME)
+    del state["metrics_row"]
+    from maisac.checkpoint import save_checkpoint
+
+    save_checkpoint(out / CHECKPOINT_NAME, state)
+    path = out / "metrics.csv"
+    path.write_bytes(path.read_bytes()[:-7])
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", "4", "--quiet"])
+    assert rc != 0 and "metrics.csv, line 4" in err and "cut in mid-write" in err

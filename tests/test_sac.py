@@ -4,7 +4,6 @@ buffer and Polyak averaging, shared by the learners: test_learner_common.py.)"""
 
 from __future__ import annotations
 
-import copy
 import io
 import math
 
@@ -22,7 +21,6 @@ from maisac.sac import (
     actor_loss,
     alpha_loss,
     critic_loss,
-    exact_slot_actor_loss,
     model_slot_actor_loss,
     soft_q_target,
     tanh_log_abs_det_jacobian,
@@ -122,83 +120,21 @@ def test_log_std_is_clamped_and_log_pi_finite():
 
 
 # ----------------------------------------------------------------------------- critics
-def test_fused_critics_equal_separate_networks():
+def test_twin_critics_are_two_networks_from_the_seed_evaluated_at_once():
+    """The fused twin critics equal the two `mlp` members built from the same seed, each
+    evaluated on its own."""
+    from maisac.nets import mlp
+
     torch.manual_seed(3)
-    separate = TwinQ(3, 2, (8, 8), fused=False)
+    members = [mlp(5, (8, 8), 1) for _ in range(2)]
     torch.manual_seed(3)
-    fused = TwinQ(3, 2, (8, 8), fused=True)
+    fused = TwinQ(3, 2, (8, 8))
     obs, act = torch.randn(6, 3), torch.randn(6, 2)
-    q = separate(obs, act)
+    q = fused(obs, act)
     assert q.shape == (2, 6)
-    torch.testing.assert_close(fused(obs, act), q, rtol=1e-6, atol=1e-6)
-    torch.testing.assert_close(q[0], separate.q1(torch.cat([obs, act], -1)).squeeze(-1))
-
-
-def test_fused_and_separate_agents_train_alike():
-    agents = [SAC(3, 2, SACConfig(fused_critics=f, **_no("fused_critics"))) for f in (False, True)]
-    for k in range(5):
-        batch = tiny_batch(seed=k)
-        for a in agents:
-            a.update(batch)
-    obs = torch.randn(4, 3)
-    a0, a1 = (a.act(obs, deterministic=True) for a in agents)
-    torch.testing.assert_close(a0, a1, rtol=1e-4, atol=1e-5)
-
-
-# ----------------------------------------------------------------------------- the update
-def test_update_matches_an_independent_rederivation():
-    """One `SAC.update`, redone by hand from the networks: losses and new weights agree."""
-    agent = SAC(3, 2, TINY, seed=7)
-    ref = copy.deepcopy(agent)  # same weights, optimiser states and generator
-    batch = tiny_batch()
-    out = agent.update(batch)
-
-    gamma, tau = TINY.gamma, TINY.tau
-    alpha = ref.log_alpha.detach().exp()
-
-    def sample(obs):
-        mean, log_std = ref.actor(obs)
-        eps = torch.randn(mean.shape, generator=ref.generator)
-        u = mean + log_std.exp() * eps
-        normal = torch.distributions.Normal(mean, log_std.exp())
-        return torch.tanh(u), (normal.log_prob(u) - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
-
-    def q(net, obs, act):
-        return net(obs, act)
-
-    with torch.no_grad():
-        a_next, logp_next = sample(batch.next_obs)
-        qt = q(ref.critic_target, batch.next_obs, a_next)
-        y = batch.rewards + gamma * (1 - batch.terminated) * (
-            torch.minimum(qt[0], qt[1]) - alpha * logp_next
-        )
-    qf = q(ref.critic, batch.obs, batch.actions)
-    loss_q = ((qf[0] - y) ** 2).mean() / 2 + ((qf[1] - y) ** 2).mean() / 2
-    ref.critic_optimizer.zero_grad()
-    loss_q.backward()
-    ref.critic_optimizer.step()
-
-    a_pi, logp = sample(batch.obs)
-    q_pi = q(ref.critic, batch.obs, a_pi)
-    loss_pi = (alpha * logp - torch.minimum(q_pi[0], q_pi[1])).mean()
-    ref.actor_optimizer.zero_grad()
-    loss_pi.backward()
-    ref.actor_optimizer.step()
-
-    loss_alpha = -(ref.log_alpha.exp() * (logp.detach() - 2.0)).mean()  # H_target = -dim(A) = -2
-    ref.alpha_optimizer.zero_grad()
-    loss_alpha.backward()
-    ref.alpha_optimizer.step()
-    with torch.no_grad():
-        for p, pt in zip(ref.critic.parameters(), ref.critic_target.parameters(), strict=True):
-            pt.copy_(tau * p + (1 - tau) * pt)
-
-    assert out["critic_loss"].item() == pytest.approx(loss_q.item(), rel=1e-5)
-    assert out["actor_loss"].item() == pytest.approx(loss_pi.item(), rel=1e-5, abs=1e-6)
-    assert out["alpha_loss"].item() == pytest.approx(loss_alpha.item(), rel=1e-5)
-    assert out["alpha"].item() == pytest.approx(1.0 / 2)  # alpha_init None: 1 / dim(A)
-    assert out["entropy"].item() == pytest.approx(-logp.mean().item(), rel=1e-5)
-    torch.testing.assert_close(agent.parameters_vector(), ref.parameters_vector())
+    sa = torch.cat([obs, act], -1)
+    want = torch.stack([m(sa).squeeze(-1) for m in members])
+    torch.testing.assert_close(q, want, rtol=1e-6, atol=1e-6)
 
 
 def test_alpha_init_defaults_to_one_over_action_dim():
@@ -239,17 +175,6 @@ def test_alpha_lr_sets_the_step_of_log_alpha():
         steps[alpha_lr] = abs(agent.log_alpha.item() - before)
     assert steps[None] == pytest.approx(1e-4, rel=1e-3)  # None: the networks' lr
     assert steps[1e-3] == pytest.approx(1e-3, rel=1e-3)
-
-
-def test_bf16_autocast_update_keeps_fp32_master_weights():
-    agent = SAC(3, 2, SACConfig(amp_bf16=True, **_no("amp_bf16")))
-    before = agent.parameters_vector()
-    for k in range(3):
-        out = agent.update(tiny_batch(seed=k))
-    assert all(torch.isfinite(v) for v in out.values())
-    assert all(p.dtype == torch.float32 for p in agent.actor.parameters())
-    assert all(p.dtype == torch.float32 for p in agent.critic.parameters())
-    assert not torch.equal(before, agent.parameters_vector())
 
 
 def test_non_finite_loss_raises_before_any_step():
@@ -319,13 +244,11 @@ def test_config_defaults_are_the_papers():
         ("gamma", 1.5),
         ("tau", 0.0),
         ("learning_starts", -1),
-        ("amp_bf16", 1),
+        ("reward_grad_actor", 1),
         ("log_std_min", 3.0),
         ("alpha_lr", 0.0),
-        ("reward_grad_mode", "both"),
         ("reward_grad_step_db", -1.0),
         ("reward_grad_step_db", float("inf")),
-        ("reward_grad_source", "critic"),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):
@@ -352,52 +275,15 @@ class LinearCritics(torch.nn.Module):
         return torch.stack([a @ self.w[0], a @ self.w[1]])
 
 
-def test_exact_slot_actor_loss_uses_the_given_gradient_on_known_entries():
-    """Linear critics Q_i = w_i . a: the loss's gradient in a is -w_min (the smaller critic's)
-    on the entries without a known gradient and -g on the others, plus alpha d log pi; its value
-    is (24)'s minus g . a on the known entries."""
-
-    w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
-    critic = LinearCritics(w)
-    obs = torch.zeros(2, 1)
-    pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
-    log_pi = torch.tensor([0.5, -0.5], requires_grad=True)
-    g = torch.tensor([[float("nan"), 4.0, -2.0]]).expand(2, 3)
-    loss = exact_slot_actor_loss(critic, obs, pi, log_pi, g, 0.1)
-    q = torch.stack([pi @ w[0], pi @ w[1]]).detach()
-    slot = (pi[:, 1:] * g[:, 1:]).sum(-1).detach()
-    want = (0.1 * log_pi.detach() - torch.min(q[0], q[1]) - slot).mean()
-    assert loss.item() == pytest.approx(want.item())
-    dpi, dlog = torch.autograd.grad(loss, (pi, log_pi))
-    which = torch.where(pi.detach() @ w[0] <= pi.detach() @ w[1], 0, 1)  # the smaller critic
-    want_dpi = (
-        torch.stack([torch.cat([-w[which[b], :1], -g[b, 1:]]) for b in range(2)]) / 2
-    )  # the mean over the batch
-    torch.testing.assert_close(dpi, want_dpi)
-    torch.testing.assert_close(dlog, torch.tensor([0.05, 0.05]))
-    # 'add': the critics' gradient stays on the known entries and the given one is added
-    added = exact_slot_actor_loss(critic, obs, pi, log_pi, g, 0.1, add=True)
-    assert added.item() == pytest.approx(want.item())
-    (dpi_add,) = torch.autograd.grad(added, pi)
-    want_add = torch.stack([-w[which[b]] - torch.nan_to_num(g[b]) for b in range(2)]) / 2
-    torch.testing.assert_close(dpi_add, want_add)
-    # with no entry known it is (24)
-    none = torch.full((2, 3), float("nan"))
-    plain = actor_loss(log_pi, q[0], q[1], 0.1)
-    assert exact_slot_actor_loss(critic, obs, pi, log_pi, none, 0.1).item() == pytest.approx(
-        plain.item()
-    )
-
-
 def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
     """Linear critics Q_i = w_i . a and a slot reward r(a) = -(a_2 - 0.5)^2 - (a_3 + 0.2)^2 of
-    the policy's own action: the loss is (24) minus weight r(pi); its gradient on the known
-    entries is -weight dr/da alone ('replace') or plus -w_min ('add'), -w_min elsewhere."""
+    the policy's own action: the loss is (24) minus r(pi); its gradient on the known entries is
+    -dr/da alone, -w_min (the smaller critic's) elsewhere, plus alpha d log pi."""
 
     w = torch.tensor([[1.0, 2.0, 3.0], [1.5, 2.5, -1.0]])
     critic, obs = LinearCritics(w), torch.zeros(2, 1)
     pi = torch.tensor([[0.1, 0.2, 0.3], [0.4, -0.5, 0.6]], requires_grad=True)
-    log_pi = torch.tensor([0.5, -0.5])
+    log_pi = torch.tensor([0.5, -0.5], requires_grad=True)
     known = torch.tensor([False, True, True])
 
     def r(a):
@@ -406,40 +292,54 @@ def test_model_slot_actor_loss_follows_the_slot_reward_at_the_policys_action():
     q = torch.stack([pi @ w[0], pi @ w[1]]).detach()
     which = torch.where(pi.detach() @ w[0] <= pi.detach() @ w[1], 0, 1)
     dr = torch.stack([torch.zeros(2), -2 * (pi[:, 1] - 0.5), -2 * (pi[:, 2] + 0.2)], -1).detach()
-    for add in (False, True):
-        loss = model_slot_actor_loss(critic, obs, pi, log_pi, r(pi), known, 0.1, add, weight=2.0)
-        want = (0.1 * log_pi - torch.min(q[0], q[1]) - 2.0 * r(pi).detach()).mean()
-        assert loss.item() == pytest.approx(want.item())
-        (dpi,) = torch.autograd.grad(loss, pi)
-        wq = torch.stack([w[which[b]] for b in range(2)])
-        crit = wq if add else torch.where(known, torch.zeros_like(wq), wq)
-        torch.testing.assert_close(dpi, (-crit - 2.0 * dr) / 2)
+    loss = model_slot_actor_loss(critic, obs, pi, log_pi, r(pi), known, 0.1)
+    want = (0.1 * log_pi - torch.min(q[0], q[1]) - r(pi)).detach().mean()
+    assert loss.item() == pytest.approx(want.item())
+    dpi, dlog = torch.autograd.grad(loss, (pi, log_pi))
+    wq = torch.stack([w[which[b]] for b in range(2)])
+    crit = torch.where(known, torch.zeros_like(wq), wq)
+    torch.testing.assert_close(dpi, (-crit - dr) / 2)
+    torch.testing.assert_close(dlog, torch.tensor([0.05, 0.05]))
 
 
-def test_reward_grad_source_model_needs_the_slot_reward_and_its_batches():
-    cfg = SACConfig(hidden=(8,), batch_size=4, reward_grad_actor=True, reward_grad_source="model")
-    agent = SAC(3, 2, cfg, seed=0)
-    assert agent.uses_slot_model and not agent.uses_reward_grads
-    with pytest.raises(ValueError, match="reward_grad_source"):
+class QuadraticSlotReward:
+    """A stand-in slot reward model: r(a) = -sum_known (a - m)^2, m the model's first entries."""
+
+    size = 2
+
+    def __init__(self, act_dim: int = 2) -> None:
+        self.known = torch.tensor([False, True])
+
+    def __call__(self, models, actions):
+        return -((actions[:, 1] - models[:, 0]) ** 2)
+
+
+def test_reward_grad_actor_takes_the_slot_reward_at_construction_and_its_batches():
+    """reward_grad_actor without a slot reward, or a slot reward without it, is refused at
+    construction, naming the setting; a batch without slot models is refused by the update."""
+    cfg = SACConfig(hidden=(8,), batch_size=4, reward_grad_actor=True)
+    with pytest.raises(ValueError, match="reward_grad_actor.*slot_reward"):
+        SAC(3, 2, cfg, seed=0)
+    with pytest.raises(ValueError, match="slot_reward.*reward_grad_actor is false"):
+        SAC(3, 2, SACConfig(hidden=(8,)), slot_reward=QuadraticSlotReward())
+    agent = SAC(3, 2, cfg, seed=0, slot_reward=QuadraticSlotReward())
+    assert SAC.slot_reward_step_db(cfg) == 0.0 and SAC.slot_reward_step_db(TINY) is None
+    with pytest.raises(ValueError, match="slot_models"):
         agent.update(tiny_batch(act_dim=2))
-    assert not SAC(3, 2, SACConfig(hidden=(8,), reward_grad_source="model")).uses_slot_model
 
 
-def test_reward_grad_recent_gives_the_policy_step_its_own_batch():
-    """The loop hands the policy step a second batch when reward_grad_recent is set; the policy
-    loss is then computed on that batch, not the critics'."""
-    cfg = SACConfig(hidden=(8,), batch_size=4, reward_grad_actor=True, reward_grad_recent=50)
-    agent = SAC(3, 2, cfg, seed=0)
-    assert agent.actor_batch_recent == 50
-    assert SAC(3, 2, SACConfig(hidden=(8,), reward_grad_recent=50)).actor_batch_recent is None
-    grads = torch.full((4, 2), float("nan"))
-    grads[:, 1] = 1.0
-    data = tiny_batch()._replace(reward_grads=grads)
-    other = tiny_batch(seed=7)._replace(reward_grads=grads * 5)
-    a, b = copy.deepcopy(agent), copy.deepcopy(agent)
-    out_same = a.update(data, data)
-    out_other = b.update(data, other)
-    assert out_same["critic_loss"] == out_other["critic_loss"]  # the critics' batch is data
-    assert out_same["actor_loss"] != out_other["actor_loss"]
-    c = copy.deepcopy(agent)
-    assert c.update(data)["actor_loss"] == out_same["actor_loss"]  # None: the critics' batch
+def test_the_slot_reward_moves_the_known_entries_toward_its_optimum():
+    """Updates with the quadratic slot reward whose optimum is a_2 = 0.6 move the policy's mean
+    of a_2 there, whatever the critics (the rewards are noise); a_1 follows the critics."""
+    cfg = SACConfig(hidden=(16,), batch_size=32, reward_grad_actor=True, lr=3e-3)
+    agent = SAC(3, 2, cfg, seed=1, slot_reward=QuadraticSlotReward())
+    g = torch.Generator().manual_seed(0)
+    for _ in range(300):
+        batch = tiny_batch(n=4, seed=int(torch.randint(0, 10**6, (1,), generator=g)))
+        batch = Batch(
+            *[torch.cat([x] * 8) for x in batch[:5]],
+            slot_models=torch.tensor([[0.6, 0.0]]).expand(32, 2),
+        )
+        agent.update(batch)
+    a = agent.act(torch.randn(64, 3, generator=g), deterministic=True)
+    assert abs(float(a[:, 1].mean()) - 0.6) < 0.1

@@ -613,9 +613,10 @@ def test_every_report_uses_the_one_sensing_definition_without_targets(tmp_path):
     """Training metrics, evaluation, the recorder and the optimiser all report 1.0 for a scenario
     without targets (they used to say 1.0, NaN and 1.0)."""
     from maisac.env import MAISACEnv
+    from maisac.evaluation import evaluate
+    from maisac.metrics import EpochStats
     from maisac.optimise import _ok_fraction
     from maisac.record import record_episode
-    from maisac.train import EpochStats, evaluate
 
     stats = EpochStats()
     stats.add_info({"sensing_ok": np.zeros(0, dtype=bool)})

@@ -20,20 +20,12 @@ from helpers import SMALL, CrashAt
 
 import maisac.sac
 from maisac.agent import OnPolicyAgent
+from maisac.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from maisac.collect import Collector, TrainingDiverged
+from maisac.evaluation import agent_policy, evaluate
 from maisac.sac import SACConfig
-from maisac.train import (
-    CheckpointError,
-    RunConfig,
-    TrainingDiverged,
-    agent_policy,
-    collect_epoch,
-    episode_seed,
-    evaluate,
-    load_checkpoint,
-    save_checkpoint,
-    to_env_action,
-    train,
-)
+from maisac.tasks import episode_seed, to_env_action
+from maisac.train import RunConfig, train
 
 
 def pendulum():
@@ -90,7 +82,7 @@ def test_smoke_run_on_pendulum_writes_metrics_and_run_files(tmp_path):
 def test_epoch_metrics_of_rate_and_sensing():
     env = InfoEnv()
     actions = iter([np.array([0.0, 1.0]), np.array([1.0, -1.0])] * 6)
-    stats = collect_epoch(env, lambda obs: next(actions), None, steps=12, seed=0, epoch=1)
+    stats = Collector(env, 1, 12).collect(lambda obs: next(actions), None, seed=0, epoch=1)
     s = stats.summary()
     assert stats.steps == 12 and stats.episodes == 2
     # env actions: [-2,2] box: agent 0 -> 0, 1 -> 2: rates 10 and 30, sensing (ok, ok), (no, ok)
@@ -155,38 +147,38 @@ def test_episodes_per_epoch_with_steps_per_epoch_is_refused_naming_both():
         SACConfig(episodes_per_epoch=0)
 
 
-def test_maisac_sets_four_episodes_an_epoch_for_the_learners_that_have_the_field():
-    from maisac.train import ENV_ID, task_hyperparameters
+def test_the_maisac_preset_sets_four_episodes_an_epoch_where_the_learner_has_the_field():
+    from maisac.presets import learner_config, task_preset
 
-    assert task_hyperparameters("sac", ENV_ID)["episodes_per_epoch"] == 4
-    assert task_hyperparameters("ddpg", ENV_ID)["episodes_per_epoch"] == 4
-    assert "episodes_per_epoch" not in task_hyperparameters("ppo", ENV_ID)
-    assert "episodes_per_epoch" not in task_hyperparameters("sac", "Pendulum-v1")
+    assert task_preset("maisac/MAISAC-v0") == "maisac" and task_preset("Pendulum-v1") is None
+    assert learner_config("sac", "maisac").episodes_per_epoch == 4
+    assert learner_config("ddpg", "maisac").episodes_per_epoch == 4
+    assert not hasattr(learner_config("ppo", "maisac"), "episodes_per_epoch")
+    assert learner_config("ppo", "maisac").gamma == 0.9
+    assert learner_config("sac").episodes_per_epoch == 1  # plain SAC: the paper's one
 
 
 def _batched_sac(**over):
-    """SAC at maisac's task settings (the reward's gradient and the slot's model reported),
-    small networks, three episodes an epoch played at once."""
-    from maisac.train import ENV_ID, task_hyperparameters
+    """SAC at the maisac preset (the slot's model in the policy loss), small networks, three
+    episodes an epoch (played at once on a bare maisac environment)."""
+    from maisac.presets import learner_config
 
     small = {k: v for k, v in SMALL.items() if k not in ("steps_per_epoch", "updates_per_epoch")}
-    hp = {**task_hyperparameters("sac", ENV_ID), **small, "episodes_per_epoch": 3}
-    return SACConfig(**{**hp, "collect_batched": True, "learning_starts": 0, **over})
+    return learner_config(
+        "sac", "maisac", small, {"episodes_per_epoch": 3, "learning_starts": 0, **over}
+    )
 
 
-@pytest.mark.parametrize("source", ["model", "stored"])
-def test_collect_batched_stores_each_episode_as_its_own_environment_replays_it(source):
+def test_an_epoch_of_maisac_episodes_is_stored_as_each_episodes_own_environment_replays_it():
     """Three 5-slot episodes an epoch played at once: the buffer holds them episode by episode,
     and replaying each one's stored actions in a fresh MAISACEnv reset with its `episode_seed`
-    gives back its stored observations, rewards, next observations, and slot models (the task's
-    ``reward_grad_source='model'``) or reward gradients ('stored'): real (s, a, r, s')
-    transitions, from the one-by-one loop's episodes."""
+    gives back its stored observations, rewards, next observations and slot models: real
+    (s, a, r, s') transitions."""
     from maisac.config import ScenarioConfig
     from maisac.env import MAISACEnv
-    from maisac.train import SlotReward, enable_reward_gradient
 
     scenario = ScenarioConfig(episode_slots=5)
-    cfg = _batched_sac(epochs=2, reward_grad_source=source)
+    cfg = _batched_sac(epochs=2)
     res = train(MAISACEnv(scenario), cfg, RunConfig(seed=3))
     assert [r["episodes"] for r in res.metrics] == [3, 3]
     assert [r["env_steps"] for r in res.metrics] == [15, 30]
@@ -197,8 +189,6 @@ def test_collect_batched_stores_each_episode_as_its_own_environment_replays_it(s
     for epoch in (1, 2):
         for episode in range(3):
             env = MAISACEnv(scenario)
-            enable_reward_gradient(env, 1.0)
-            SlotReward(env, 1.0)  # switches the slot's model on
             first = 15 * (epoch - 1) + 5 * episode
             obs, _ = env.reset(seed=episode_seed(3, epoch, episode))
             np.testing.assert_allclose(rows.obs[first].numpy(), obs, rtol=1e-5, atol=1e-6)
@@ -211,29 +201,26 @@ def test_collect_batched_stores_each_episode_as_its_own_environment_replays_it(s
                 if t < 4:
                     assert torch.equal(rows.obs[i + 1], rows.next_obs[i])
                 assert rows.rewards[i].item() == pytest.approx(reward, rel=1e-5, abs=1e-5)
-                if source == "stored":
-                    assert rows.slot_models is None
-                    grad = info["reward_action_grad"]
-                    stored = rows.reward_grads[i].numpy()
-                    np.testing.assert_allclose(stored, grad, rtol=1e-4, atol=1e-5)
-                else:
-                    assert rows.reward_grads is None
-                    model = info["slot_model"]
-                    stored = rows.slot_models[i].numpy()
-                    np.testing.assert_allclose(stored, model, rtol=1e-5, atol=1e-6)
+                stored = rows.slot_models[i].numpy()
+                np.testing.assert_allclose(stored, info["slot_model"], rtol=1e-5, atol=1e-6)
 
 
-def test_collect_batched_plays_the_one_by_one_loops_episodes_and_resumes_exactly(tmp_path):
-    """The same epochs' layouts as the one-by-one loop (the first observations of its episodes
-    agree) and other actions (another noise stream); a batched run resumed after epoch 2 equals
-    the run trained straight through."""
+def test_batched_epochs_play_the_one_by_one_episodes_and_resume_exactly(tmp_path):
+    """A wrapped maisac environment plays its epochs one copy at a time: the same layouts as the
+    bare one's batched epochs (the first observations of its episodes agree) and other actions
+    (another noise stream); a batched run resumed after epoch 2 equals the run trained
+    straight through."""
+    from maisac.collect import Collector, _Copies, _OneCopy
     from maisac.config import ScenarioConfig
     from maisac.env import MAISACEnv
 
     scenario = ScenarioConfig(episode_slots=5)
-    one_by_one = train(
-        MAISACEnv(scenario), _batched_sac(epochs=3, collect_batched=False), RunConfig()
-    )
+    wrapped = gym.wrappers.TransformReward(MAISACEnv(scenario), lambda r: r)
+    assert isinstance(Collector(wrapped, 3, 15).copies, _OneCopy)
+    assert isinstance(Collector(MAISACEnv(scenario), 3, 15).copies, _Copies)
+    assert isinstance(Collector(MAISACEnv(scenario), 3, 10).copies, _OneCopy)  # a cut epoch
+    assert isinstance(Collector(pendulum(), 3, 600).copies, _OneCopy)
+    one_by_one = train(wrapped, _batched_sac(epochs=3), RunConfig())
     batched = train(MAISACEnv(scenario), _batched_sac(epochs=3), RunConfig())
     starts = torch.arange(0, 45, 5)
     assert torch.allclose(one_by_one.buffer.obs[starts], batched.buffer.obs[starts], atol=1e-6)
@@ -248,22 +235,6 @@ def test_collect_batched_plays_the_one_by_one_loops_episodes_and_resumes_exactly
     assert [r["cumulative_reward"] for r in straight.metrics[2:]] == [
         r["cumulative_reward"] for r in resumed.metrics
     ]
-
-
-def test_collect_batched_is_refused_where_it_cannot_play_whole_episodes_of_maisac():
-    from maisac.config import ScenarioConfig
-    from maisac.env import MAISACEnv
-
-    with pytest.raises(ValueError, match="collect_batched: TimeLimit has no batched copies \\("):
-        train(pendulum(), _batched_sac(reward_grad_actor=False), RunConfig())
-    wrapped = gym.wrappers.TransformReward(MAISACEnv(episode_slots=5), lambda r: r)
-    with pytest.raises(ValueError, match="collect_batched: TransformReward .*bare"):
-        train(wrapped, _batched_sac(), RunConfig())
-    with pytest.raises(ValueError, match="collect_batched.*steps_per_epoch: 10"):
-        env = MAISACEnv(ScenarioConfig(episode_slots=5))
-        train(env, _batched_sac(episodes_per_epoch=1, steps_per_epoch=10), RunConfig())
-    with pytest.raises(ValueError, match="collect_batched: must be a bool"):
-        SACConfig(collect_batched=1)
 
 
 # ----------------------------------------------------------------------------- determinism
@@ -428,10 +399,25 @@ def test_a_checkpoint_older_than_a_new_field_still_resumes(tmp_path):
     longer = SACConfig(**{**SMALL, "epochs": 2})
     res = train(MAISACEnv(scenario), longer, run, env_spec=spec, resume=True)
     assert res.epochs_done == 2
-    other = scenario.replace(beam_action="mr_residual")
+    other = scenario.replace(beam_action="absolute")
     spec2 = {"id": "maisac/MAISAC-v0", "scenario": other.to_dict()}
     with pytest.raises(CheckpointError, match="env.scenario.beam_action"):
         train(MAISACEnv(other), longer, run, env_spec=spec2, resume=True)
+    # a removed learner setting whose value the code still runs is dropped: the run resumes
+    state = load_checkpoint(path)
+    state["meta"]["hyperparameters"].update(amp_bf16=False, reward_grad_mode="add")
+    save_checkpoint(path, state)
+    assert train(MAISACEnv(scenario), longer, run, env_spec=spec, resume=True).epochs_done == 2
+    state["meta"]["hyperparameters"]["amp_bf16"] = True
+    save_checkpoint(path, state)
+    with pytest.raises(CheckpointError, match="amp_bf16"):
+        train(
+            MAISACEnv(scenario),
+            SACConfig(**{**SMALL, "epochs": 3}),
+            run,
+            env_spec=spec,
+            resume=True,
+        )
 
 
 def test_a_crash_while_writing_keeps_the_previous_checkpoint(finished_run, monkeypatch):
@@ -532,9 +518,9 @@ class CountingAgent(OnPolicyAgent):
 
 
 def test_the_loop_runs_any_registered_learner(tmp_path, monkeypatch):
-    from maisac import train as train_module
+    from maisac import presets
 
-    monkeypatch.setitem(train_module.ALGORITHMS, "counting", (SACConfig, CountingAgent))
+    monkeypatch.setitem(presets.ALGORITHMS, "counting", (SACConfig, CountingAgent))
     cfg = SACConfig(**{**SMALL, "learning_starts": 0, "epochs": 3})
     run = RunConfig(seed=0, out_dir=str(tmp_path), checkpoint_every=1)
     res = train(pendulum(), cfg, run, algorithm="counting")
@@ -600,53 +586,23 @@ def test_batched_evaluation_plays_the_same_episodes_as_one_by_one():
     np.testing.assert_allclose(b["returns"], a["returns"], rtol=1e-4)
 
 
-def test_reward_grad_actor_stores_the_environments_gradients_and_trains(tmp_path):
-    """With reward_grad_actor the loop switches the maisac environment's gradient on and keeps
-    it in the buffer (finite on the power logits, NaN on the velocity); an environment that has
-    none is refused naming the setting; the task default turns it on for SAC only."""
+def test_reward_grad_actor_stores_the_slot_models_and_trains(tmp_path):
+    """With reward_grad_actor the loop gives the agent the environment's slot reward model at
+    construction, keeps each slot's model in the buffer, and trains; a resume reloads the
+    buffer; an environment without a slot model is refused by name."""
     from maisac.env import MAISACEnv
-    from maisac.train import TASK_HYPERPARAMETERS, task_hyperparameters
+    from maisac.tasks import SlotReward
 
     env = MAISACEnv(episode_slots=8)
-    cfg = SACConfig(**{**SMALL, "epochs": 3, "reward_grad_actor": True, "reward_grad_step_db": 2})
-    res = train(env, cfg, RunConfig(seed=0, out_dir=str(tmp_path)))
-    assert env.reward_gradient and res.metrics[-1]["updates"] > 0
-    assert env.reward_grad_step_db == 2.0  # the learner's setting reaches the environment
-    assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss"))
-    buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
-    assert buf["reward_grads"]
-    O, A = buf["obs_dim"], buf["act_dim"]
-    grads = buf["rows"][:, 2 * O + A + 2 :]
-    slot_only = env.core.layout.slot_only()
-    assert torch.isfinite(grads[:, slot_only]).all() and torch.isnan(grads[:, ~slot_only]).all()
-    with pytest.raises(ValueError, match="reward_grad_actor"):
-        train(pendulum(), SACConfig(**{**SMALL, "reward_grad_actor": True}), RunConfig(seed=0))
-    assert TASK_HYPERPARAMETERS["maisac/MAISAC-v0"]["reward_grad_actor"] is True
-    task = task_hyperparameters("sac", "maisac/MAISAC-v0")
-    assert task["reward_grad_actor"] is True and task["reward_grad_source"] == "model"
-    assert task["reward_grad_mode"] == "replace" and task["reward_grad_step_db"] == 1.0
-    assert task_hyperparameters("ddpg", "maisac/MAISAC-v0")["reward_grad_actor"] is True
-    assert "reward_grad_actor" not in task_hyperparameters("ppo", "maisac/MAISAC-v0")
-
-
-def test_reward_grad_source_model_stores_the_slot_models_and_trains(tmp_path):
-    """With reward_grad_source='model' the loop switches the environment's slot model on, keeps
-    it in the buffer (no gradient column), gives the agent the model's reward, and trains; a
-    resume reloads the buffer; an environment without a slot model is refused by name."""
-    from maisac.env import MAISACEnv
-    from maisac.train import SlotReward
-
-    env = MAISACEnv(episode_slots=8)
-    hp = {**SMALL, "epochs": 3, "reward_grad_actor": True, "reward_grad_source": "model"}
+    hp = {**SMALL, "epochs": 3, "reward_grad_actor": True}
     res = train(env, SACConfig(**hp), RunConfig(seed=0, out_dir=str(tmp_path)))
-    assert env.report_slot_model and not env.reward_gradient
     assert isinstance(res.agent.slot_reward, SlotReward)
     assert all(np.isfinite(res.metrics[-1][k]) for k in ("critic_loss", "actor_loss"))
     buf = load_checkpoint(tmp_path / "checkpoint.pt")["buffer"]
-    assert buf["slot_model"] == env.core.slot_model_size and not buf["reward_grads"]
+    assert buf["slot_model"] == env.slot_model_size
     O, A = buf["obs_dim"], buf["act_dim"]
     rows = buf["rows"]
-    assert rows.shape[1] == 2 * O + A + 2 + env.core.slot_model_size
+    assert rows.shape[1] == 2 * O + A + 2 + env.slot_model_size
     # the stored model gives the stored reward back (the flight's penalties are zero here)
     models, actions = rows[:, 2 * O + A + 2 :], rows[:, O : O + A]
     torch.testing.assert_close(
@@ -659,16 +615,12 @@ def test_reward_grad_source_model_stores_the_slot_models_and_trains(tmp_path):
         resume=True,
     )
     assert more.metrics[-1]["epoch"] == 4
-    with pytest.raises(ValueError, match="reward_grad_source"):
-        train(
-            pendulum(),
-            SACConfig(**{**SMALL, "reward_grad_actor": True, "reward_grad_source": "model"}),
-            RunConfig(seed=0),
-        )
+    with pytest.raises(ValueError, match="reward_grad_actor: PendulumEnv has no model"):
+        train(pendulum(), SACConfig(**{**SMALL, "reward_grad_actor": True}), RunConfig(seed=0))
 
 
 def test_return_per_episode_by_hand():
-    from maisac.train import return_per_episode
+    from maisac.metrics import return_per_episode
 
     assert return_per_episode({"cumulative_reward": "12.0", "episodes": "4"}) == 3.0
     assert return_per_episode({"cumulative_reward": 5.0}) == 5.0  # an older row: one episode

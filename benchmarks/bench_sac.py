@@ -3,11 +3,12 @@
 Both learners get the same networks ([256, 256] policy and twin Q-networks), batch 256, Adam at
 1e-4, automatic entropy, a replay buffer pre-filled with random transitions; we time the
 gradient steps only (SB3: ``model.train(gradient_steps=n)``; ours: ``agent.update`` on a sampled
-batch, sampling included). Variants of ours: float32 with two separate critics (the plain path),
-fused critics (one batched matmul per layer), bfloat16 autocast (float32 master weights and
-losses), both; each at every requested thread count. Measurements are interleaved in rounds (each
+batch, sampling included), at every requested thread count. Ours is its one path: float32, the
+twin critics fused (one batched matmul per layer). Measurements are interleaved in rounds (each
 learner timed once per round) and medians are reported; the ratio to SB3 is the median of the
 per-round ratios, because this machine's 2 cores are shared and their speed drifts.
+(`benchmarks/results/bench_sac*.json` from before 2026-12-22 also hold the removed variants:
+two separate critics, ``fp32``, and bfloat16 autocast, ``bf16`` and ``bf16-fused``.)
 
 Sizes: ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the default scenario's
 385 / 183), ``pendulum`` (3 / 1, on Pendulum-v1 for SB3).
@@ -35,13 +36,10 @@ from maisac.buffers import ReplayBuffer
 from maisac.sac import SAC, SACConfig
 
 SIZES = {"default": (300, 80), "maisac": (385, 183), "pendulum": (3, 1)}
-VARIANTS = {
-    "fp32": dict(fused_critics=False, amp_bf16=False),
-    "fp32-fused": dict(fused_critics=True, amp_bf16=False),
-    "bf16": dict(fused_critics=False, amp_bf16=True),
-    "bf16-fused": dict(fused_critics=True, amp_bf16=True),
-}
 BATCH, FILL = 256, 5000
+OURS = dict(hidden=(256, 256), lr=1e-4, batch_size=BATCH, autotune_alpha=True)
+"""Our SAC's settings here, SB3's below: given, not taken from the defaults, so that the two
+learners keep the same networks, optimiser and entropy tuning whatever the defaults become."""
 
 
 class BoxEnv(gym.Env):
@@ -63,8 +61,8 @@ def random_transitions(obs_dim, act_dim, n, seed=0):
 
 
 class Ours:
-    def __init__(self, obs_dim, act_dim, variant):
-        self.agent = SAC(obs_dim, act_dim, SACConfig(**VARIANTS[variant]), seed=0)
+    def __init__(self, obs_dim, act_dim):
+        self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS), seed=0)
         self.buffer = ReplayBuffer(obs_dim, act_dim, FILL)
         o, a, r, o2 = random_transitions(obs_dim, act_dim, FILL)
         self.buffer.add(o, a, r, o2, np.zeros(FILL))
@@ -105,11 +103,11 @@ class SB3:
         self.model.train(gradient_steps=n, batch_size=BATCH)
 
 
-def bench(sizes, threads, variants, n_updates, rounds, with_sb3):
+def bench(sizes, threads, n_updates, rounds, with_sb3):
     results = []
     for size in sizes:
         obs_dim, act_dim = SIZES[size]
-        learners = {v: Ours(obs_dim, act_dim, v) for v in variants}
+        learners = {"ours": Ours(obs_dim, act_dim)}
         if with_sb3:
             learners["sb3"] = SB3(obs_dim, act_dim, size)
         for t in threads:
@@ -167,16 +165,13 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES))
     p.add_argument("--threads", nargs="+", type=int, default=[1, 2])
-    p.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     p.add_argument("--updates", type=int, default=30, help="updates per timed round")
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
     p.add_argument("--out", default="benchmarks/results/bench_sac.json")
     args = p.parse_args(argv)
 
-    results = bench(
-        args.sizes, args.threads, args.variants, args.updates, args.rounds, not args.no_sb3
-    )
+    results = bench(args.sizes, args.threads, args.updates, args.rounds, not args.no_sb3)
     rel = ratios(results)
     for r in rel:
         print(

@@ -9,7 +9,6 @@ generation (``popsize`` episodes, its ``tell`` included). The evaluation is `eva
 profile's ``eval_episodes`` (plus the fig4 trajectory episode for trained runs: one more).
 
     python benchmarks/epoch_cost.py --profile paper [--algos sac ddpg ppo cmaes] [--epochs 3]
-        [--collect-batched]
 """
 
 from __future__ import annotations
@@ -22,21 +21,18 @@ import time
 import torch
 
 from maisac.env import MAISACEnv
-from maisac.experiments import EVAL_SEED, PROFILES, RunSpec, _hyperparameters
-from maisac.train import RunConfig, evaluate, train
+from maisac.evaluation import evaluate
+from maisac.experiments import EVAL_SEED, PROFILES, RunSpec, run_hyperparameters
+from maisac.train import RunConfig, train
 
 
-def epoch_cost(
-    algo: str, profile_name: str, measured: int, batched: bool = False
-) -> tuple[float, int, float, float]:
+def epoch_cost(algo: str, profile_name: str, measured: int) -> tuple[float, int, float, float]:
     """Seconds per epoch after the warm-up, the epochs measured, and their mean collect_s and
-    update_s (metrics.csv's columns); ``batched``: SAC's and DDPG's ``collect_batched``."""
+    update_s (metrics.csv's columns)."""
     profile = PROFILES[profile_name]
     scenario = RunSpec(algo, "proposed").scenario(profile)
     env = MAISACEnv(scenario)
-    hp = _hyperparameters(algo, profile)
-    if batched and hasattr(hp, "collect_batched"):
-        hp = dataclasses.replace(hp, collect_batched=True)
+    hp = run_hyperparameters(algo, profile)
     slots = scenario.episode_slots
     warm = -(-getattr(hp, "learning_starts", 0) // slots)  # epochs without updates
     if algo == "cmaes":
@@ -65,16 +61,11 @@ def main() -> None:
     ap.add_argument("--profile", default="paper", choices=sorted(PROFILES))
     ap.add_argument("--algos", nargs="+", default=["sac", "ddpg", "ppo", "cmaes"])
     ap.add_argument("--epochs", type=int, default=3, help="measured epochs after the warm-up")
-    ap.add_argument(
-        "--collect-batched",
-        action="store_true",
-        help="SAC and DDPG play an epoch's episodes at once (collect_batched=true)",
-    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     out: dict[str, object] = {"profile": args.profile}
     for algo in args.algos:
-        sec, n, collect, update = epoch_cost(algo, args.profile, args.epochs, args.collect_batched)
+        sec, n, collect, update = epoch_cost(algo, args.profile, args.epochs)
         out[algo] = round(sec, 4)
         print(
             f"{algo:6s} {sec:8.4f} s/epoch (mean of {n} epochs; collection {collect:.3f} s, "

@@ -11,8 +11,6 @@ Hyperparameters are the configs' defaults (the paper's common settings: [256, 25
 batch / minibatch 256) unless ``--hp`` overrides them.
 
     python benchmarks/pendulum.py --algo sac --seeds 0 1 2
-    python benchmarks/pendulum.py --algo sac --seeds 0 1 2 --hp amp_bf16=true \\
-        --out benchmarks/results/pendulum_sac-bf16
     python benchmarks/pendulum.py --algo ddpg --seeds 0 1 2
     python benchmarks/pendulum.py --algo ppo --seeds 0 --steps 200000 --eval-every 25
 
@@ -34,7 +32,9 @@ import numpy as np
 import torch
 
 from maisac.cli import parse_overrides
-from maisac.train import ALGORITHMS, RunConfig, agent_policy, epoch_steps, evaluate, train
+from maisac.evaluation import agent_policy, evaluate
+from maisac.presets import ALGORITHMS
+from maisac.train import RunConfig, epoch_steps, train
 
 THRESHOLD = -200.0
 BUDGETS = {"sac": 20_000, "ddpg": 20_000, "ppo": 200_000}

@@ -30,7 +30,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from maisac.train import evaluate, make_env  # noqa: E402
+from maisac.evaluation import evaluate  # noqa: E402
+from maisac.tasks import make_env  # noqa: E402
 
 METRICS = (
     # (metrics.csv column, evaluate() key, axis label, scale)

@@ -2,9 +2,9 @@
 
 Examples::
 
-    maisac demo --out runs/demo                                 # the main job, about a minute
+    maisac demo --out runs/demo                # the main job: about 2.5 minutes on a CPU
     maisac reproduce fig2 --profile quick30 --seeds 0 1 2 --out results
-    maisac reproduce fig5 --profile quick30 --set beam_action=mr_residual --out results-mr
+    maisac reproduce fig5 --profile quick30 --set gamma_thr_db=15 --out results-15db
 
     maisac train --profile quick --seed 0 --out runs/quick-proposed-s0
     maisac train --scheme scheme2 --set gamma_thr_db=15 --epochs 300
@@ -13,7 +13,8 @@ Examples::
     maisac evaluate runs/quick-proposed-s0 --episodes 10 --heuristic
 
 Profiles (``--profile``, one table for train and reproduce, `maisac.profiles`): smoke (2
-epochs, seconds), quick30 (30 epochs), quick (100 epochs), paper (1200 epochs).
+epochs, seconds), quick30 (30 epochs), quick (100 epochs), paper (1200 epochs). ``maisac train``
+without ``--profile`` trains `maisac.profiles.DEFAULT_TRAIN_PROFILE`.
 """
 
 from __future__ import annotations
@@ -23,11 +24,16 @@ import contextlib
 import csv
 import json
 import sys
-from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
+from maisac.checkpoint import CHECKPOINT_NAME, CheckpointError
+from maisac.collect import TrainingDiverged
+from maisac.env import ENV_ID as MAISAC_ENV_ID
+from maisac.evaluation import agent_policy, evaluate, load_agent
+from maisac.presets import ALGORITHMS
 from maisac.profiles import DEFAULT_TRAIN_PROFILE, PROFILES
+from maisac.results import NOT_MEASURED
 from maisac.runfolder import (
     RunFolderError,
     make_folder,
@@ -36,26 +42,8 @@ from maisac.runfolder import (
     to_json,
     write_text_atomic,
 )
-from maisac.train import (
-    ALGORITHMS,
-    CHECKPOINT_NAME,
-    MAISAC_ENV_ID,
-    CheckpointError,
-    RunConfig,
-    TrainingDiverged,
-    agent_policy,
-    check_device,
-    check_spaces,
-    evaluate,
-    load_agent,
-    make_env,
-    task_hyperparameters,
-    train,
-)
-
-NOT_MEASURED = ("mean_sum_rate_mbps", "sensing_ok_frac", "sensing_all_ok_frac")
-"""Evaluation metrics that are NaN where the environment does not report them (written as
-null in JSON); any other non-finite number is refused (`maisac.runfolder.to_json`)."""
+from maisac.tasks import check_device, check_spaces, make_env
+from maisac.train import RunConfig, train
 
 
 def _int_at_least(low: int):
@@ -140,23 +128,47 @@ def build_scenario(
         raise ValueError(f"--set: {exc}") from exc
 
 
-def _hyperparameters(args: argparse.Namespace, profile_hp: dict[str, Any], task: bool = True):
-    """The learner's config: its defaults < the task's (`TASK_HYPERPARAMETERS`, unless ``task``
-    is False: a resumed run's saved settings already hold them) < the profile < --hp, --epochs."""
-    config_cls, _ = ALGORITHMS[args.algo]
-    names = {f.name for f in fields(config_cls)}
-    hp = task_hyperparameters(args.algo, args.env, profile_hp, task=task)
-    hp.update(parse_overrides(args.hp, "--hp"))
-    if args.epochs is not None:
-        hp["epochs"] = args.epochs
-    unknown = sorted(set(hp) - names)
-    if unknown:
+def _preset(args: argparse.Namespace, saved: dict[str, Any] | None) -> str | None:
+    """The preset of the run (`maisac.presets`): ``--preset`` (``none``: none), else a resumed
+    run's own (a run from before presets: its task's, which its settings hold), else the task's
+    (``maisac`` on maisac/MAISAC-v0)."""
+    from maisac.presets import PRESETS, task_preset
+
+    given = None if args.preset in (None, "none") else args.preset
+    if given is not None and given not in PRESETS:
+        raise ValueError(f"--preset: must be one of {sorted(PRESETS)} or none, got {given!r}")
+    if saved is None:
+        return given if args.preset is not None else task_preset(args.env)
+    own = saved.get("preset", task_preset(args.env))
+    if args.preset is not None and given != own:
         raise ValueError(
-            f"--hp: unknown {args.algo} hyperparameter(s) {unknown}; known: "
-            f"{', '.join(sorted(names))}"
+            f"--preset: the run in {args.out} was trained with preset {own!r}; resume it with "
+            "that one (or leave --preset out)"
         )
+    return own
+
+
+def _preset_help() -> str:
+    from maisac.presets import PRESETS
+
+    return "; ".join(f"{name}: {p.summary}" for name, p in PRESETS.items())
+
+
+def _hyperparameters(
+    args: argparse.Namespace, profile_hp: dict[str, Any], preset: str | None, saved: bool
+):
+    """The learner's config (`maisac.presets.learner_config`): its defaults < the ``preset`` <
+    the profile's budget (a resumed run's own settings when ``saved``) < --hp, --epochs."""
+    from maisac.presets import learner_config
+
+    overrides = parse_overrides(args.hp, "--hp")
+    if args.epochs is not None:
+        overrides["epochs"] = args.epochs
+    config_cls, _ = ALGORITHMS[args.algo]
     try:
-        return config_cls(**hp)
+        if saved:  # a resumed run's settings, written by an older maisac too
+            profile_hp = config_cls.from_saved(profile_hp, args.env == MAISAC_ENV_ID).to_dict()
+        return learner_config(args.algo, preset, profile_hp, overrides)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"--hp: {exc}") from exc
 
@@ -205,10 +217,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         return _train_command(args)
 
 
-def _train_command(args: argparse.Namespace) -> int:
-    # Defaults: the saved run's settings when resuming (so `--out DIR --resume` is enough, and
-    # an option given now that contradicts the checkpoint is reported by train()), else these.
-    saved = _saved_settings(args)
+def _train_defaults(args: argparse.Namespace, saved: dict[str, Any] | None):
+    """Fill ``args.algo``, ``args.env`` and ``args.seed`` (the resumed run's, else the defaults)
+    and return the profile's name, the profile, and its hyperparameters and scenario (a resumed
+    run without --profile: its saved hyperparameters, and no scenario overrides)."""
     if saved is not None:
         args.algo = args.algo or saved["algorithm"]
         args.seed = saved["seed"] if args.seed is None else args.seed
@@ -221,50 +233,64 @@ def _train_command(args: argparse.Namespace) -> int:
     profile_scenario = dict(profile.scenario)
     if saved is not None and args.profile is None:
         profile_hp, profile_scenario = dict(saved["hyperparameters"]), {}
-    is_maisac = args.env == MAISAC_ENV_ID
-    if not is_maisac and (args.scheme or args.scenario or args.set):
-        raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
-    try:
-        check_device(args.device)
-    except ValueError as exc:
-        raise ValueError(f"--{exc}") from exc
-    cfg = _hyperparameters(args, profile_hp, task=saved is None or bool(args.profile))
-    if is_maisac:
-        saved_scenario = None if saved is None else saved["env"].get("scenario")
-        if saved_scenario is not None:
-            from maisac.config import ScenarioConfig
+    return profile_name, profile, profile_hp, profile_scenario
 
-            try:
-                ScenarioConfig.from_saved(saved_scenario)
-            except ValueError as exc:
-                where = Path(args.out) / "run.json"
-                raise RunFolderError(f"{where} is damaged: env.scenario: {exc}") from exc
-        scenario = build_scenario(args, profile_scenario, saved_scenario)
-        env_spec = {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}
-        label = scenario.scheme
-    else:
-        env_spec = {"id": args.env}
-        label = args.env.replace("/", "-")
-    name = f"{label}-{args.algo}-{profile_name}-seed{args.seed}"
-    out = args.out or str(Path("runs") / name)
-    # Run settings: given now, else the resumed run's own, else the defaults.
+
+def _train_env_spec(args, saved, profile_scenario) -> tuple[dict[str, Any], str]:
+    """The environment's spec (maisac: with the scenario built from the options) and the label
+    that names the default output folder."""
+    if args.env != MAISAC_ENV_ID:
+        return {"id": args.env}, args.env.replace("/", "-")
+    saved_scenario = None if saved is None else saved["env"].get("scenario")
+    if saved_scenario is not None:
+        from maisac.config import ScenarioConfig
+
+        try:
+            ScenarioConfig.from_saved(saved_scenario)
+        except ValueError as exc:
+            where = Path(args.out) / "run.json"
+            raise RunFolderError(f"{where} is damaged: env.scenario: {exc}") from exc
+    scenario = build_scenario(args, profile_scenario, saved_scenario)
+    return {"id": MAISAC_ENV_ID, "scenario": scenario.to_dict()}, scenario.scheme
+
+
+def _train_run_config(args, saved, profile, out: str) -> RunConfig:
+    """The run's settings: given now, else the resumed run's own, else the defaults."""
     saved_run = {} if saved is None else saved.get("run", {})
     defaults = {
         "checkpoint_every": 10,
         "threads": 1,
         "eval_every": 10,
-        "eval_episodes": profile.eval_episodes if is_maisac else 10,
+        "eval_episodes": profile.eval_episodes if args.env == MAISAC_ENV_ID else 10,
     }
     chosen = {
         k: getattr(args, k) if getattr(args, k) is not None else saved_run.get(k, v)
         for k, v in defaults.items()
     }
     try:
-        run = RunConfig(
+        return RunConfig(
             seed=args.seed, out_dir=out, device=args.device, progress=not args.quiet, **chosen
         )
     except (TypeError, ValueError) as exc:  # the options are checked: a saved setting is bad
         raise RunFolderError(f"{Path(out) / 'run.json'} is damaged: run: {exc}") from exc
+
+
+def _train_command(args: argparse.Namespace) -> int:
+    # Defaults: the saved run's settings when resuming (so `--out DIR --resume` is enough, and
+    # an option given now that contradicts the checkpoint is reported by train()), else these.
+    saved = _saved_settings(args)
+    profile_name, profile, profile_hp, profile_scenario = _train_defaults(args, saved)
+    if args.env != MAISAC_ENV_ID and (args.scheme or args.scenario or args.set):
+        raise ValueError("--scheme, --scenario and --set apply only to the maisac environment")
+    try:
+        check_device(args.device)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from exc
+    preset = _preset(args, saved)
+    cfg = _hyperparameters(args, profile_hp, preset, saved is not None and args.profile is None)
+    env_spec, label = _train_env_spec(args, saved, profile_scenario)
+    out = args.out or str(Path("runs") / f"{label}-{args.algo}-{profile_name}-seed{args.seed}")
+    run = _train_run_config(args, saved, profile, out)
     try:
         env = make_env(env_spec)
         check_spaces(env)
@@ -277,6 +303,7 @@ def _train_command(args: argparse.Namespace) -> int:
         cfg,
         run,
         algorithm=args.algo,
+        preset=preset,
         env_spec=env_spec,
         resume=args.resume,
         overwrite=args.force,
@@ -300,12 +327,9 @@ def _train_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_evaluate(args: argparse.Namespace) -> int:
-    import torch
-
-    torch.set_num_threads(args.threads)
-    agent, state, ckpt_path = load_agent(args.run)
-    meta = state["meta"]
+def _evaluation_env(args: argparse.Namespace, meta: dict[str, Any], ckpt_path):
+    """The environment to evaluate on: the checkpoint's, with ``--set``'s changes; its spec. A
+    scenario of other observation or action sizes than the policy's is refused."""
     env_spec = dict(meta["env"])
     overrides = parse_overrides(args.set, "--set")
     if overrides:
@@ -324,8 +348,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             f"trained on {meta['obs_dim']} and {meta['act_dim']}; evaluate it on a scenario of "
             "the same sizes"
         )
+    return env, env_spec
 
-    policies = {meta["algorithm"]: agent_policy(agent, env.action_space)}
+
+def _evaluation_policies(args, agent, env, algorithm: str, env_id: str) -> dict[str, Any]:
+    """The policies to evaluate, by name: the checkpoint's, and those the options ask for."""
+    policies = {algorithm: agent_policy(agent, env.action_space)}
     if args.heuristic:
         if not hasattr(env.unwrapped, "heuristic_action"):
             raise ValueError("--heuristic needs an environment with heuristic_action()")
@@ -333,27 +361,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.random:
         policies["random"] = lambda obs, e: e.action_space.sample()
         env.action_space.seed(args.seed)
-    if args.mr_heuristic and env_spec["id"] != MAISAC_ENV_ID:
+    if args.mr_heuristic and env_id != MAISAC_ENV_ID:
         raise ValueError("--mr-heuristic applies only to the maisac environment")
-    if args.record and env_spec["id"] != MAISAC_ENV_ID:
+    if args.record and env_id != MAISAC_ENV_ID:
         raise ValueError("--record applies only to the maisac environment")
+    return policies
 
-    results: dict[str, Any] = {"checkpoint": str(ckpt_path), "epoch": state["epoch"]}
-    for name, policy in policies.items():
-        results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
-    if args.mr_heuristic:
-        mr_env = make_env(
-            {**env_spec, "scenario": {**env_spec["scenario"], "beam_action": "absolute"}}
-        )
-        results["heuristic_mr"] = evaluate(
-            mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
-        )
-    # Writing files comes last: a path that cannot be written is reported after the results.
+
+def _write_evaluation(args, results: dict[str, Any], env, agent_act) -> list[str]:
+    """The recording and the JSON file the options ask for, after the results are printed; the
+    errors of the paths that could not be written."""
     errors = []
     if args.record:
         from maisac.record import record_episode
 
-        agent_act = policies[meta["algorithm"]]
         try:
             results["recording"] = record_episode(
                 env, lambda obs: agent_act(obs, env), args.record, seed=args.seed
@@ -368,13 +389,36 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             write_text_atomic(args.json, text + "\n")
         except OSError as exc:
             errors.append(f"--json: cannot write {args.json}: {exc.strerror or exc}")
+    return errors
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(args.threads)
+    agent, state, ckpt_path = load_agent(args.run)
+    meta = state["meta"]
+    env, env_spec = _evaluation_env(args, meta, ckpt_path)
+    policies = _evaluation_policies(args, agent, env, meta["algorithm"], env_spec["id"])
+    results: dict[str, Any] = {"checkpoint": str(ckpt_path), "epoch": state["epoch"]}
+    for name, policy in policies.items():
+        results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
+    if args.mr_heuristic:
+        mr_env = make_env(
+            {**env_spec, "scenario": {**env_spec["scenario"], "beam_action": "absolute"}}
+        )
+        results["heuristic_mr"] = evaluate(
+            mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
+        )
+    # Writing files comes last: a path that cannot be written is reported after the results.
+    errors = _write_evaluation(args, results, env, policies[meta["algorithm"]])
     for err in errors:
         print(f"maisac evaluate: error: {err} (the results are printed above)", file=sys.stderr)
     return 2 if errors else 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from maisac.demo import run_demo
+    from maisac.demo import run_demo, verdict
 
     summary = run_demo(
         args.out,
@@ -387,18 +431,80 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         scenario_overrides=parse_overrides(args.set, "--set"),
     )
     print(to_json(summary, missing=NOT_MEASURED, indent=2))
+    print(verdict(summary), file=sys.stderr)
     print(f"view the episode with: rerun {summary['files']['recording']}", file=sys.stderr)
     return 0
 
 
+def _reproduce_dry_run(args, figs: list[str], trained: list[str], overrides) -> int:
+    """--dry-run: the runs the figures need, which are done, and the CPU hours left."""
+    from maisac.experiments import OPTIMUM_FIGURE
+    from maisac.plan import format_plan, plan
+
+    if trained:
+        runs = plan(trained, args.profile, args.seeds, args.out, **overrides)
+        print(format_plan(runs, args.profile, args.seeds))
+    if OPTIMUM_FIGURE in figs:
+        print(
+            f"{OPTIMUM_FIGURE}: no training runs; the per-slot optimiser on its profile's "
+            "slots, in local processes (README, MA at the optimum, for its wall time)"
+        )
+    return 0
+
+
+def _reproduce_all_on_ray(args, trained: list[str], overrides) -> list[str]:
+    """Every trained figure's runs at once on Ray (each figure is collected after); the
+    figures that lost a run and are not drawn."""
+    from maisac.experiments import RunsFailed, figure_runs
+    from maisac.ray_backend import DEFAULT_MAX_RETRIES, run_figures
+
+    failed_runs = set()
+    try:
+        run_figures(
+            trained,
+            args.profile,
+            args.seeds,
+            args.out,
+            **overrides,
+            address=args.address,
+            num_cpus=args.jobs,
+            max_retries=DEFAULT_MAX_RETRIES if args.max_retries is None else args.max_retries,
+        )
+    except RunsFailed as exc:
+        print(f"maisac reproduce: error: {exc}", file=sys.stderr)
+        failed_runs = set(exc.failures)
+    failed = [f for f in trained if {s.name for s in figure_runs(f, args.seeds)} & failed_runs]
+    if failed:
+        print(f"maisac reproduce: not drawn: {', '.join(failed)}", file=sys.stderr)
+    return failed
+
+
+def _reproduce_figure(args, fig: str, overrides) -> dict[str, Any]:
+    """One figure's runs (local processes or Ray) and files; the paths written."""
+    from maisac.experiments import OPTIMUM_FIGURE, reproduce, reproduce_optimum
+
+    if fig == OPTIMUM_FIGURE:
+        if args.backend == "ray":
+            print(f"{OPTIMUM_FIGURE}: runs in local processes, not on Ray", file=sys.stderr)
+        return reproduce_optimum(
+            args.profile, args.out, jobs=args.jobs, scenario=overrides["scenario"]
+        )
+    try:
+        if args.backend == "ray":
+            from maisac.ray_backend import reproduce as reproduce_on_ray
+
+            return reproduce_on_ray(
+                fig, args.profile, args.seeds, args.out, jobs=args.jobs, **overrides,
+                address=args.address, max_retries=args.max_retries,
+            )  # fmt: skip
+        return reproduce(fig, args.profile, args.seeds, args.out, jobs=args.jobs, **overrides)
+    except ValueError as exc:  # name the option: reproduce()'s argument is `out`
+        text = str(exc)
+        raise ValueError("--" + text if text.startswith("out: ") else text) from exc
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from maisac.experiments import (
-        FIGURES,
-        OPTIMUM_FIGURE,
-        RunsFailed,
-        reproduce,
-        reproduce_optimum,
-    )
+    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, RunsFailed, check_output_folder
 
     figs = [*sorted(FIGURES), OPTIMUM_FIGURE] if args.figure == "all" else [args.figure]
     trained = [f for f in figs if f != OPTIMUM_FIGURE]  # the optimum figure trains nothing
@@ -406,81 +512,28 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         raise ValueError("--address and --max-retries apply to --backend ray only")
     if OPTIMUM_FIGURE in figs and args.hp:
         raise ValueError(f"--hp: {OPTIMUM_FIGURE} trains no learner")
+    overrides = {
+        "scenario": parse_overrides(args.set, "--set"),
+        "hyperparameters": parse_overrides(args.hp, "--hp"),
+    }
     if args.dry_run:
-        from maisac.plan import format_plan, plan
-
-        if trained:
-            runs = plan(
-                trained,
-                args.profile,
-                args.seeds,
-                args.out,
-                scenario=parse_overrides(args.set, "--set"),
-                hyperparameters=parse_overrides(args.hp, "--hp"),
-            )
-            print(format_plan(runs, args.profile, args.seeds))
-        if OPTIMUM_FIGURE in figs:
-            print(
-                f"{OPTIMUM_FIGURE}: no training runs; the per-slot optimiser on its profile's "
-                "slots, in local processes (README, MA at the optimum, for its wall time)"
-            )
-        return 0
-    failed, failed_runs = [], set()
+        return _reproduce_dry_run(args, figs, trained, overrides)
+    try:
+        check_output_folder(args.out)  # before any figure's work, on any backend
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from exc
+    failed = []
     if args.backend == "ray" and len(trained) > 1:  # every figure's runs at once, then each
-        from maisac.experiments import figure_runs
-        from maisac.ray_backend import DEFAULT_MAX_RETRIES, run_figures
-
-        try:
-            run_figures(
-                trained,
-                args.profile,
-                args.seeds,
-                args.out,
-                scenario=parse_overrides(args.set, "--set"),
-                hyperparameters=parse_overrides(args.hp, "--hp"),
-                address=args.address,
-                num_cpus=args.jobs,
-                max_retries=DEFAULT_MAX_RETRIES if args.max_retries is None else args.max_retries,
-            )
-        except RunsFailed as exc:
-            print(f"maisac reproduce: error: {exc}", file=sys.stderr)
-            failed_runs = set(exc.failures)
-        failed = [f for f in trained if {s.name for s in figure_runs(f, args.seeds)} & failed_runs]
-        if failed:
-            print(f"maisac reproduce: not drawn: {', '.join(failed)}", file=sys.stderr)
+        failed = _reproduce_all_on_ray(args, trained, overrides)
     for fig in figs:
-        if fig == OPTIMUM_FIGURE:
-            if args.backend == "ray":
-                print(f"{OPTIMUM_FIGURE}: runs in local processes, not on Ray", file=sys.stderr)
-            paths = reproduce_optimum(
-                args.profile, args.out, jobs=args.jobs, scenario=parse_overrides(args.set, "--set")
-            )
-            print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
-            continue
         if fig in failed:
             continue
-        common = dict(
-            jobs=args.jobs,
-            scenario=parse_overrides(args.set, "--set"),
-            hyperparameters=parse_overrides(args.hp, "--hp"),
-        )
         try:
-            if args.backend == "ray":
-                from maisac.ray_backend import reproduce as reproduce_on_ray
-
-                paths = reproduce_on_ray(
-                    fig, args.profile, args.seeds, args.out, **common,
-                    address=args.address, max_retries=args.max_retries,
-                )  # fmt: skip
-            else:
-                paths = reproduce(fig, args.profile, args.seeds, args.out, **common)
+            paths = _reproduce_figure(args, fig, overrides)
         except RunsFailed as exc:  # the other figures still run (on a cluster: hours of work)
             print(f"maisac reproduce: error: {exc}", file=sys.stderr)
             failed.append(fig)
             continue
-        except ValueError as exc:  # name the option: reproduce()'s argument is `out`
-            text = str(exc)
-            raise ValueError("--" + text if text.startswith("out: ") else text) from exc
         print(json.dumps({fig: {k: str(v) for k, v in paths.items()}}))
     return 2 if failed else 0
 
@@ -489,28 +542,48 @@ def _profile_help() -> str:
     return "; ".join(f"{name}: {p.summary}" for name, p in PROFILES.items())
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="maisac",
-        description="Movable-antenna ISAC with multiple UAVs: train and evaluate the SAC agent "
-        "(Algorithm 2 of the paper) and the baselines, and reproduce the paper's figures.",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__.split("Examples::", 1)[1],
-    )
-    import maisac
+# ----------------------------------------------------------------------------- the parser
+def _add_set(p: argparse.ArgumentParser, what: str) -> None:
+    """``--set KEY=VALUE`` (repeatable), one ScenarioConfig field; ``what`` says what it does in
+    this command."""
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help=what)
 
-    parser.add_argument("--version", action="version", version=f"maisac {maisac.__version__}")
-    sub = parser.add_subparsers(
-        dest="command", required=True, metavar="{demo,train,evaluate,reproduce}"
-    )
 
+def _add_hp(p: argparse.ArgumentParser, what: str) -> None:
+    """``--hp KEY=VALUE`` (repeatable), one hyperparameter of the learner(s)."""
+    p.add_argument("--hp", action="append", metavar="KEY=VALUE", help=what)
+
+
+def _add_scenario_options(p: argparse.ArgumentParser) -> None:
+    """The scenario of a new run: --scheme, --scenario FILE and --set (`build_scenario`)."""
+    from maisac.config import SCHEMES
+
+    p.add_argument(
+        "--scheme",
+        choices=SCHEMES,
+        help="scheme of model.md §8 (default: the scenario's, 'proposed')",
+    )
+    p.add_argument(
+        "--scenario",
+        metavar="FILE",
+        help="scenario JSON (ScenarioConfig.from_json; a run's scenario.json works)",
+    )
+    _add_set(p, "override one ScenarioConfig field, e.g. --set gamma_thr_db=15 (repeatable)")
+
+
+def _add_quiet(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+
+
+def _add_demo_parser(sub) -> None:
     d = sub.add_parser(
         "demo",
         help="short SAC run on the default scenario: metrics, curve.png, episode.rrd",
         description="The main job on small defaults: train SAC on the default scenario for a "
         "few epochs (progress on stderr), evaluate it and the heuristic on the same episodes, "
         "draw the learning curve (curve.png) and write a Rerun recording of one evaluated "
-        "episode (episode.rrd; view with `rerun FILE`). Prints a JSON summary.",
+        "episode (episode.rrd; view with `rerun FILE`). Prints a JSON summary, and on stderr "
+        "whether the trained policy beat the heuristic.",
     )
     d.add_argument("--out", default="runs/demo", metavar="DIR", help="output folder")
     d.add_argument("--epochs", type=_positive, default=10, help="training epochs (default: 10)")
@@ -518,15 +591,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument(
         "--episodes",
         type=_positive,
-        default=2,
-        help="evaluation episodes per policy (default: 2)",
+        default=100,
+        help="evaluation episodes per policy, the same for both, played at once (default: 100: "
+        "one episode's return ranges over hundreds with its random layout, so a few cannot "
+        "rank two policies)",
     )
-    d.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override one ScenarioConfig field, e.g. --set episode_slots=50 (repeatable)",
-    )
+    _add_set(d, "override one ScenarioConfig field, e.g. --set episode_slots=50 (repeatable)")
     d.add_argument(
         "--resume",
         action="store_true",
@@ -534,61 +604,14 @@ def build_parser() -> argparse.ArgumentParser:
         "demo is shown again, an unfinished one continued, one of other settings refused)",
     )
     d.add_argument("--force", action="store_true", help="start afresh in a used folder")
-    d.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    _add_quiet(d)
     d.set_defaults(func=_cmd_demo)
 
-    r = sub.add_parser(
-        "reproduce",
-        help="run what one of the paper's figures needs and draw it (fig2 ... fig7)",
-        description="Run the training and evaluation runs that figure FIG needs (model.md §9), in "
-        "parallel processes, skipping runs already finished in OUT and resuming interrupted "
-        "ones; write FIG.csv (one row per run), FIG.json (configs, seeds, versions), curves or "
-        "trajectories where the figure has them, and FIG.png drawn from those files only.",
-    )
-    from maisac.experiments import BACKENDS, FIGURES, OPTIMUM_FIGURE, OPTIMUM_TITLE
 
-    r.add_argument(
-        "figure",
-        choices=[*sorted(FIGURES), OPTIMUM_FIGURE, "all"],
-        help="; ".join(f"{k}: {v}" for k, v in {**FIGURES, OPTIMUM_FIGURE: OPTIMUM_TITLE}.items())
-        + " (no learner: the per-slot optimiser, MA against FA on the same slots)",
-    )
-    r.add_argument(
-        "--profile",
-        required=True,
-        choices=list(PROFILES),
-        help=f"how long each run trains (required; the same table as maisac train's): "
-        f"{_profile_help()}. The README's figures are quick30",
-    )
-    r.add_argument(
-        "--seeds",
-        type=_non_negative,
-        nargs="+",
-        default=[0],
-        help="run seeds (default: 0; a seed given twice runs once)",
-    )
-    r.add_argument("--out", default="results", metavar="DIR", help="output folder")
-    r.add_argument(
-        "--jobs",
-        type=_positive,
-        help="worker processes (default: the number of CPUs; 1: in-process)",
-    )
-    r.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="a variant of the figure: override one ScenarioConfig field in every run, e.g. "
-        "--set beam_action=mr_residual (repeatable; not scheme or the swept field). A variant's "
-        "runs go to OUT/runs/PROFILE+OVERRIDES; its figure files replace OUT's, so give each "
-        "variant its own --out",
-    )
-    r.add_argument(
-        "--hp",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override one hyperparameter in every run whose learner has the field, e.g. --hp "
-        "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
-    )
+def _add_backend_options(r: argparse.ArgumentParser) -> None:
+    """Where reproduce runs its runs: --backend, and Ray's --address and --max-retries."""
+    from maisac.experiments import BACKENDS
+
     r.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -611,6 +634,64 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --backend ray: retries of a run whose worker or node died (default: 3); a "
         "run that fails by itself (bad configuration, divergence) is reported, never retried",
     )
+
+
+def _add_reproduce_parser(sub) -> None:
+    from maisac.experiments import FIGURES, OPTIMUM_FIGURE, OPTIMUM_TITLE
+
+    r = sub.add_parser(
+        "reproduce",
+        help="run what one of the paper's figures needs and draw it (fig2 ... fig7)",
+        description="Run the training and evaluation runs that figure FIG needs (model.md §9), in "
+        "parallel processes, skipping runs already finished in OUT and resuming interrupted "
+        "ones; write FIG.csv (one row per run), FIG.json (configs, seeds, versions), curves or "
+        "trajectories where the figure has them, and FIG.png drawn from those files only.",
+    )
+    r.add_argument(
+        "figure",
+        choices=[*sorted(FIGURES), OPTIMUM_FIGURE, "all"],
+        help="; ".join(f"{k}: {v}" for k, v in {**FIGURES, OPTIMUM_FIGURE: OPTIMUM_TITLE}.items())
+        + " (no learner: the per-slot optimiser, MA against FA on the same slots)",
+    )
+    r.add_argument(
+        "--profile",
+        required=True,
+        choices=list(PROFILES),
+        help=f"how long each run trains (required; the same table as maisac train's): "
+        f"{_profile_help()}. The README's figures are quick30",
+    )
+    r.add_argument(
+        "--seeds",
+        type=_non_negative,
+        nargs="+",
+        default=[0],
+        help="run seeds (default: 0; a seed given twice runs once)",
+    )
+    r.add_argument(
+        "--out",
+        default="results",
+        metavar="DIR",
+        help="output folder: new, empty, or holding only a previous reproduce (a folder of "
+        "other files is refused)",
+    )
+    r.add_argument(
+        "--jobs",
+        type=_positive,
+        help="worker processes (default: the number of CPUs; 1: in-process)",
+    )
+    _add_set(
+        r,
+        "a variant of the figure: override one ScenarioConfig field in every run, e.g. "
+        "--set gamma_thr_db=15 (repeatable; not scheme or the swept field). A variant's "
+        "runs go to OUT/runs/PROFILE+OVERRIDES; its figure files replace OUT's, so give each "
+        "variant its own --out",
+    )
+    _add_hp(
+        r,
+        "override one hyperparameter in every run whose learner has the field, e.g. --hp "
+        "alpha_lr=1e-3 (repeatable; a field no learner of the figure has is an error)",
+    )
+    _add_backend_options(r)
     r.add_argument(
         "--dry-run",
         action="store_true",
@@ -619,82 +700,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=_cmd_reproduce)
 
-    p = sub.add_parser(
-        "train",
-        help="train a learner (Algorithm 2), writing metrics and checkpoints",
-        description="Train a learner by Algorithm 2: each epoch plays T slots from a fresh "
-        "reset, then runs K gradient updates. Writes run.json (every setting, versions), "
-        "scenario.json, metrics.csv (one row per epoch as it ends), checkpoint.pt "
-        "(atomic) and checkpoint.buffer/ (the replay buffer's rows, written where they "
-        "changed) to the output folder.",
-    )
-    p.add_argument(
-        "--env",
-        help=f"environment id: {MAISAC_ENV_ID} (default) or any gymnasium id with a bounded Box "
-        "action space, e.g. Pendulum-v1 (with --resume, the run's)",
-    )
-    from maisac.config import SCHEMES
 
-    p.add_argument(
-        "--scheme",
-        choices=SCHEMES,
-        help="scheme of model.md §8 (default: the scenario's, 'proposed')",
-    )
-    p.add_argument(
-        "--scenario",
-        metavar="FILE",
-        help="scenario JSON (ScenarioConfig.from_json; a run's scenario.json works)",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override one ScenarioConfig field, e.g. --set gamma_thr_db=15 (repeatable)",
-    )
-    p.add_argument(
-        "--algo",
-        choices=sorted(ALGORITHMS),
-        help="learner (default: sac; with --resume, the run's)",
-    )
-    p.add_argument(
-        "--hp",
-        action="append",
-        metavar="KEY=VALUE",
-        help="override one hyperparameter, e.g. --hp lr=3e-4 --hp hidden=64,64 (repeatable; "
-        "see maisac.sac.SACConfig, maisac.ddpg.DDPGConfig, maisac.ppo.PPOConfig, "
-        "maisac.cmaes.CMAESConfig)",
-    )
-    p.add_argument(
-        "--profile",
-        choices=list(PROFILES),
-        help=f"preset (the same table as maisac reproduce's): {_profile_help()}. Default: "
-        f"{DEFAULT_TRAIN_PROFILE}; with --resume, the run's saved settings",
-    )
-    p.add_argument(
-        "--epochs",
-        type=_positive,
-        help="number of epochs (overrides the profile; with --resume, the epochs to continue "
-        "to, default: the epochs last asked for)",
-    )
-    p.add_argument(
-        "--seed", type=_non_negative, help="run seed (default: 0; with --resume, the run's)"
-    )
-    p.add_argument(
-        "--out",
-        metavar="DIR",
-        help="output folder (default: runs/<scheme or env>-<algo>-<profile>-seed<seed>)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the run in --out from its checkpoint with the settings saved in its "
-        "run.json (options given now change them: --epochs may grow, any other change is an "
-        "error); the result is identical to an uninterrupted run. A missing, damaged or "
-        "mismatched checkpoint is an error",
-    )
-    p.add_argument(
-        "--force", action="store_true", help="start afresh in a folder that already holds a run"
-    )
+def _add_train_run_options(p: argparse.ArgumentParser) -> None:
+    """How a training run writes, evaluates and computes (`maisac.train.RunConfig`)."""
     p.add_argument(
         "--checkpoint-every",
         type=_non_negative,
@@ -730,9 +738,82 @@ def build_parser() -> argparse.ArgumentParser:
         "own, so that the eval_* columns keep one meaning)",
     )
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
-    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    _add_quiet(p)
+
+
+def _add_train_parser(sub) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a learner (Algorithm 2), writing metrics and checkpoints",
+        description="Train a learner by Algorithm 2: each epoch plays T slots from a fresh "
+        "reset, then runs K gradient updates. Writes run.json (every setting, versions), "
+        "scenario.json, metrics.csv (one row per epoch as it ends), checkpoint.pt "
+        "(atomic) and checkpoint.buffer/ (the replay buffer's rows, written where they "
+        "changed) to the output folder.",
+    )
+    p.add_argument(
+        "--env",
+        help=f"environment id: {MAISAC_ENV_ID} (default) or any gymnasium id with a bounded Box "
+        "action space, e.g. Pendulum-v1 (with --resume, the run's)",
+    )
+    _add_scenario_options(p)
+    p.add_argument(
+        "--algo",
+        choices=sorted(ALGORITHMS),
+        help="learner (default: sac; with --resume, the run's)",
+    )
+    p.add_argument(
+        "--preset",
+        metavar="NAME",
+        help=f"the learner settings a task needs, over the learner's own defaults (plain SAC, "
+        f"DDPG, PPO, CMA-ES): {_preset_help()}, or none (default: the task's, maisac on "
+        "maisac/MAISAC-v0, none elsewhere; with --resume, the run's); saved in run.json",
+    )
+    _add_hp(
+        p,
+        "override one hyperparameter, e.g. --hp lr=3e-4 --hp hidden=64,64 (repeatable; "
+        "see maisac.sac.SACConfig, maisac.ddpg.DDPGConfig, maisac.ppo.PPOConfig, "
+        "maisac.cmaes.CMAESConfig)",
+    )
+    default = PROFILES[DEFAULT_TRAIN_PROFILE]
+    p.add_argument(
+        "--profile",
+        choices=list(PROFILES),
+        help=f"how long the run trains (the same table as maisac reproduce's): {_profile_help()}. "
+        f"Default: {DEFAULT_TRAIN_PROFILE} ({default.epochs} epochs; the paper's "
+        f"{PROFILES['paper'].epochs} only by name, --profile paper); with --resume, the run's "
+        "saved settings",
+    )
+    p.add_argument(
+        "--epochs",
+        type=_positive,
+        help="number of epochs (overrides the profile; with --resume, the epochs to continue "
+        "to, default: the epochs last asked for)",
+    )
+    p.add_argument(
+        "--seed", type=_non_negative, help="run seed (default: 0; with --resume, the run's)"
+    )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default: runs/<scheme or env>-<algo>-<profile>-seed<seed>)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its checkpoint with the settings saved in its "
+        "run.json (options given now change them: --epochs may grow, any other change is an "
+        "error); the result is identical to an uninterrupted run. A missing, damaged or "
+        "mismatched checkpoint is an error",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="start afresh in a folder that already holds a run"
+    )
+    _add_train_run_options(p)
     p.set_defaults(func=_cmd_train)
 
+
+def _add_evaluate_parser(sub) -> None:
     e = sub.add_parser(
         "evaluate",
         help="evaluate a checkpoint's deterministic policy on N episodes",
@@ -771,14 +852,28 @@ def build_parser() -> argparse.ArgumentParser:
         help="also write a Rerun recording of the agent's first episode (seed SEED; maisac only)",
     )
     e.add_argument("--json", metavar="FILE", help="also write the results to FILE")
-    e.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="evaluate under a changed scenario field (same observation/action sizes)",
-    )
+    _add_set(e, "evaluate under a changed scenario field (same observation/action sizes)")
     e.add_argument("--threads", type=_positive, default=1, help="torch CPU threads (default: 1)")
     e.set_defaults(func=_cmd_evaluate)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``maisac`` parser: one subparser per command (`_add_demo_parser`, ...)."""
+    import maisac
+
+    parser = argparse.ArgumentParser(
+        prog="maisac",
+        description="Movable-antenna ISAC with multiple UAVs: train and evaluate the SAC agent "
+        "(Algorithm 2 of the paper) and the baselines, and reproduce the paper's figures.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("Examples::", 1)[1],
+    )
+    parser.add_argument("--version", action="version", version=f"maisac {maisac.__version__}")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="{demo,train,evaluate,reproduce}"
+    )
+    for add in (_add_demo_parser, _add_reproduce_parser, _add_train_parser, _add_evaluate_parser):
+        add(sub)
     return parser
 
 

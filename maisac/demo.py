@@ -4,7 +4,9 @@ Trains SAC (Algorithm 2) on the default scenario for a few epochs, evaluates the
 and the heuristic on the same episodes, draws the learning curve (``curve.png``, from the run's
 ``metrics.csv``) and records one evaluated episode of the trained policy for the Rerun viewer
 (``episode.rrd``). Everything lands in one output folder; running it again on that folder
-continues a stopped demo, or shows a finished one again (``--force`` starts afresh).
+continues a stopped demo, or says that a finished one is done and shows its summary again
+(``--force`` starts afresh). The summary says whether the trained policy beat the heuristic on
+the same episodes (`verdict`).
 """
 
 from __future__ import annotations
@@ -15,17 +17,27 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from maisac.results import NOT_MEASURED
 from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
-__all__ = ["run_demo", "plot_curve"]
+__all__ = ["run_demo", "plot_curve", "draw_curve", "verdict", "COMPARED"]
+
+COMPARED = (
+    ("mean_return", "return", "{:.1f}"),
+    ("mean_sum_rate_mbps", "sum rate", "{:.1f} Mbit/s"),
+    ("sensing_ok_frac", "sensing", "{:.1%} of target-slots"),
+)
+"""The evaluation metrics the summary compares, SAC against the heuristic: key, name, format."""
 
 
-def plot_curve(metrics_csv: str | Path, out_png: str | Path, heuristic: dict | None = None) -> Path:
-    """Training curve from a run's metrics.csv: mean sum rate and sensing satisfaction per epoch."""
+def draw_curve(metrics_csv: str | Path, heuristic: dict | None = None):
+    """The matplotlib figure of the training curve from a run's metrics.csv: mean sum rate and
+    sensing satisfaction per epoch (whole-number epoch ticks), the heuristic's as lines."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     with open(metrics_csv, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
@@ -38,19 +50,55 @@ def plot_curve(metrics_csv: str | Path, out_png: str | Path, heuristic: dict | N
         a2.axhline(heuristic["sensing_ok_frac"], color="grey", ls="--", label="heuristic")
     a1.set(xlabel="epoch", ylabel="mean sum rate (Mbit/s)")
     a2.set(xlabel="epoch", ylabel="target-slots meeting Gamma_thr", ylim=(-0.02, 1.02))
+    for ax in (a1, a2):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     a1.legend()
     fig.suptitle("maisac demo: SAC on the default scenario (training episodes)", fontsize=10)
     fig.tight_layout()
+    return fig
+
+
+def plot_curve(metrics_csv: str | Path, out_png: str | Path, heuristic: dict | None = None) -> Path:
+    """Training curve from a run's metrics.csv (`draw_curve`), saved to ``out_png``."""
+    fig = draw_curve(metrics_csv, heuristic)
+    import matplotlib.pyplot as plt
+
     fig.savefig(out_png, dpi=120)
     plt.close(fig)
     return Path(out_png)
+
+
+def verdict(summary: dict[str, Any]) -> str:
+    """In words, whether the trained policy beat the heuristic on the summary's episodes: return
+    and sum rate (and sensing), the two numbers side by side, e.g. ``"... return 1156.0, below
+    the heuristic's 1243.0; sum rate 261.0 Mbit/s, below the heuristic's 281.0 Mbit/s; ..."``."""
+    sac, heur = summary["sac"], summary["heuristic"]
+    parts, beat = [], {}
+    for key, name, fmt in COMPARED:
+        a, b = sac[key], heur[key]
+        beat[key] = a > b
+        word = "above" if a > b else "equal to" if a == b else "below"
+        parts.append(f"{name} {fmt.format(a)}, {word} the heuristic's {fmt.format(b)}")
+    n = summary["eval_episodes"]
+    won = [name for key, name, _ in COMPARED[:2] if beat[key]]
+    lost = [name for key, name, _ in COMPARED[:2] if not beat[key]]
+    if not lost:
+        head = "the trained SAC policy beat the heuristic on return and sum rate"
+    elif not won:
+        head = "the trained SAC policy did not beat the heuristic on return or sum rate"
+    else:
+        head = f"the trained SAC policy beat the heuristic on {won[0]} but not on {lost[0]}"
+    episodes = f"{n} evaluation episode{'s' * (n != 1)}"
+    return f"maisac demo: {head} ({episodes}, after {summary['epochs']} epochs): " + "; ".join(
+        parts
+    )
 
 
 def run_demo(
     out: str | Path = "runs/demo",
     epochs: int = 10,
     seed: int = 0,
-    eval_episodes: int = 2,
+    eval_episodes: int = 100,
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
@@ -64,10 +112,9 @@ def run_demo(
     an unfinished one trains on from its checkpoint, one of other settings is refused, naming
     the difference.
     """
+    from maisac.checkpoint import CHECKPOINT_NAME
     from maisac.config import ScenarioConfig
-    from maisac.env import ENV_ID, MAISACEnv
-    from maisac.sac import SACConfig
-    from maisac.train import CHECKPOINT_NAME, task_hyperparameters
+    from maisac.env import MAISACEnv
 
     if epochs < 1:
         raise ValueError(f"epochs: must be >= 1, got {epochs}")
@@ -79,36 +126,68 @@ def run_demo(
     except ValueError as exc:
         raise ValueError(f"--set: {exc}") from exc
     env = MAISACEnv(scenario)
-    # the task's learner settings, as `maisac train` uses them (gamma 0.9, the exact gradient)
-    cfg = SACConfig(**{**task_hyperparameters("sac", ENV_ID), "epochs": epochs})
+    cfg = _learner_config(epochs)
+    request = {
+        "epochs": cfg.epochs,
+        "seed": seed,
+        "scenario_overrides": scenario_overrides or {},
+        "eval_episodes": eval_episodes,
+    }
     make_folder(out, "--out")
     with run_folder_lock(out):
         implied = not force and not resume and (out / CHECKPOINT_NAME).exists()
-        if implied and progress:
+        finished = None if force else _finished_summary(out, request)
+        if implied and finished is None and progress:
             print(
-                f"maisac demo: continuing the demo in {out} (--force starts afresh)",
+                f"maisac demo: continuing the stopped demo in {out} from its checkpoint, to "
+                f"epoch {epochs} (--force starts afresh)",
                 file=sys.stderr,
             )
         return _demo(
-            out, env, scenario, cfg, seed, eval_episodes,
-            resume or implied, implied, force, progress, scenario_overrides or {},
-        )  # fmt: skip
+            out, env, scenario, cfg, request, resume or implied, implied, force, progress, finished
+        )
 
 
-def _demo(
-    out, env, scenario, cfg, seed, eval_episodes, resume, implied, force, progress, overrides
-):
+def _learner_config(epochs: int):
+    """The demo's learner: SAC with the maisac preset, as `maisac train` uses it (gamma 0.9,
+    the slot's reward in the policy loss, four episodes an epoch), for ``epochs`` epochs."""
+    from maisac.presets import learner_config
+
+    return learner_config("sac", "maisac", {"epochs": epochs})
+
+
+def _finished_summary(out: Path, request: dict[str, Any]) -> dict[str, Any] | None:
+    """The summary.json of a finished demo of these settings in ``out`` whose files are all
+    there, or None (none, another demo's, damaged or partial: made again)."""
+    try:
+        old = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        same = {k: old.get(k) for k in request} == request
+        if same and all(Path(f).is_file() for f in old["files"].values()):
+            return old
+    except (OSError, ValueError, KeyError, AttributeError):
+        pass
+    return None
+
+
+def _demo(out, env, scenario, cfg, request, resume, implied, force, progress, finished):
+    from maisac.checkpoint import CheckpointError
     from maisac.env import ENV_ID
+    from maisac.evaluation import agent_policy, evaluate
     from maisac.record import record_episode
-    from maisac.train import CheckpointError, RunConfig, agent_policy, evaluate, train
+    from maisac.train import RunConfig, train
 
     try:
         result = train(
             env,
             cfg,
             RunConfig(
-                seed=seed, out_dir=str(out), checkpoint_every=1, threads=1, progress=progress
+                seed=request["seed"],
+                out_dir=str(out),
+                checkpoint_every=1,
+                threads=1,
+                progress=progress,
             ),
+            preset="maisac",
             env_spec={"id": ENV_ID, "scenario": scenario.to_dict()},
             resume=resume,
             overwrite=force,
@@ -120,31 +199,25 @@ def _demo(
         raise ValueError(
             f"{out} holds another demo ({exc}); start afresh with --force or give another --out"
         ) from exc
-    summary_path = out / "summary.json"
-    request = {
-        "epochs": cfg.epochs,
-        "seed": seed,
-        "scenario_overrides": overrides,
-        "eval_episodes": eval_episodes,
-    }
-    if not result.metrics and summary_path.is_file():  # finished before: show it again
-        try:
-            old = json.loads(summary_path.read_text(encoding="utf-8"))
-            same = {k: old.get(k) for k in request} == request
-            if same and all(Path(f).is_file() for f in old["files"].values()):
-                return old
-        except (OSError, ValueError, KeyError, AttributeError):
-            pass  # damaged or partial: made again below
+    if not result.metrics and finished is not None:  # finished before: show it again
+        print(
+            f"maisac demo: the demo in {out} is already done ({cfg.epochs} epochs): its summary "
+            "again, nothing rewritten (--force starts afresh)",
+            file=sys.stderr,
+        )
+        return finished
+    eval_episodes = request["eval_episodes"]
     policy = agent_policy(result.agent, env.action_space)
     sac_eval = evaluate(env, policy, episodes=eval_episodes)
     heur_eval = evaluate(env, lambda obs, e: e.unwrapped.heuristic_action(), episodes=eval_episodes)
     curve = plot_curve(out / "metrics.csv", out / "curve.png", heur_eval)
     rec = record_episode(env, lambda obs: policy(obs, env), out / "episode.rrd", seed=10_000)
-    keys = ("mean_sum_rate_mbps", "sensing_ok_frac", "mean_return")
+    keys = [key for key, _, _ in COMPARED]
     summary = {
         **request,
         "sac": {k: sac_eval[k] for k in keys},
         "heuristic": {k: heur_eval[k] for k in keys},
+        "sac_beat_heuristic": {k: bool(sac_eval[k] > heur_eval[k]) for k in keys},
         "files": {
             "metrics": str(out / "metrics.csv"),
             "curve": str(curve),
@@ -152,6 +225,5 @@ def _demo(
             "checkpoint": str(out / "checkpoint.pt"),
         },
     }
-    missing = ("mean_sum_rate_mbps", "sensing_ok_frac")
-    write_text_atomic(summary_path, to_json(summary, missing=missing, indent=2) + "\n")
+    write_text_atomic(out / "summary.json", to_json(summary, missing=NOT_MEASURED, indent=2) + "\n")
     return summary

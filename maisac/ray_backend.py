@@ -38,15 +38,10 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from maisac.experiments import (
-    RunsFailed,
-    RunSpec,
-    _log,
-    _run_root,
-    _variant_name,
-    run_one,
-)
+from maisac.experiments import RunsFailed, RunSpec, run_one
 from maisac.experiments import reproduce as _reproduce
+from maisac.figures import run_root, variant_name
+from maisac.pool import log
 
 __all__ = ["reproduce", "run_on_ray", "run_figures", "check_out", "RunError", "KILL_ENV"]
 
@@ -162,7 +157,7 @@ def _run_task(
         except Exception:  # noqa: BLE001 - progress only; never fail a run for it
             pass
     callback = None
-    run_dir = _run_root(Path(root), profile, _variant_name(scenario, hyperparameters)) / spec.name
+    run_dir = run_root(Path(root), profile, variant_name(scenario, hyperparameters)) / spec.name
     if kill_at is not None and not (run_dir / "checkpoint.pt").exists():
 
         def callback(epoch, row, agent):  # the test's worker death, the first attempt only
@@ -236,7 +231,7 @@ def run_on_ray(
     try:
         nodes = _check_storage(ray, root)
         cpus = int(ray.cluster_resources().get("CPU", 1))
-        _log(f"{fig}: Ray, {nodes} node(s), {cpus} CPU(s); runs under {root}")
+        log(f"{fig}: Ray, {nodes} node(s), {cpus} CPU(s); runs under {root}")
         tracker = _start_tracker(ray)
         task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=False)(_run_task)
         kills = _kill_points()
@@ -272,7 +267,7 @@ def run_figures(
     runs = plan(figs, profile, seeds, out, scenario, hyperparameters)  # checks every argument
     todo = [p.spec for p in runs if p.status != "done"]
     label = ",".join(figs)
-    _log(f"{label}: {len(runs)} distinct runs, {len(runs) - len(todo)} already done, on Ray")
+    log(f"{label}: {len(runs)} distinct runs, {len(runs) - len(todo)} already done, on Ray")
     if todo:
         Path(out).mkdir(parents=True, exist_ok=True)
         run_on_ray(label, todo, profile, out, scenario, hyperparameters, figs=figs, **options)
@@ -320,7 +315,7 @@ def _wait(ray, fig, refs, tracker, estimates, cpus, every, hms, seconds_left) ->
         left = [seconds_left(estimates[s.name]) for s in pending.values() if s.name in estimates]
         # the work left spread over the CPUs, but no sooner than the longest run left ends
         eta = max(sum(left) / max(min(cpus, len(left)), 1), max(left, default=0.0))
-        _log(
+        log(
             f"{fig}: {len(done)} done, {running} running, {len(pending) - running} pending, "
             f"{len(failed)} failed (of {n}); {hms(time.perf_counter() - t0)} elapsed, "
             f"ETA {hms(eta)}"
@@ -347,7 +342,7 @@ def _wait(ray, fig, refs, tracker, estimates, cpus, every, hms, seconds_left) ->
                     msg = f"{rec['mean_sum_rate_mbps']:.1f} Mbit/s"
                 k = attempts(spec.name)
                 tries = f", {k} attempts" if k > 1 else ""
-                _log(f"  [{len(done) + len(failed)}/{n}] {spec.name}: {msg}"
+                log(f"  [{len(done) + len(failed)}/{n}] {spec.name}: {msg}"
                      f" ({time.perf_counter() - t0:.0f} s{tries})")  # fmt: skip
             now = time.perf_counter()
             if not pending or now - last >= every:

@@ -1,5 +1,6 @@
-"""benchmarks/learning_curves.py: block means of a run folder (per episode) and the redraw from
-its saved JSON."""
+"""benchmarks/: every script and probe starts (its imports resolve, its --help prints), and
+benchmarks/learning_curves.py: block means of a run folder (per episode) and the redraw from its
+saved JSON."""
 
 from __future__ import annotations
 
@@ -11,7 +12,29 @@ from pathlib import Path
 
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "learning_curves.py"
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SCRIPT = BENCHMARKS / "learning_curves.py"
+SCRIPTS = sorted(p.relative_to(BENCHMARKS).as_posix() for p in BENCHMARKS.glob("**/*.py"))
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
+def test_every_script_starts(script):
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "usage:" in done.stdout
+
+
+def test_the_probes_are_apart_and_the_removed_ones_gone():
+    """One-off probes live in benchmarks/probes/ (their README keeps the deleted ones' numbers)."""
+    assert {"probes/policy_parts.py", "probes/layout_generalisation.py"} <= set(SCRIPTS)
+    for gone in ("critic_gradient", "power_shift", "power_split_ceiling"):
+        assert not any(Path(s).stem == gone for s in SCRIPTS)
+        assert f"{gone}.py" in (BENCHMARKS / "probes" / "README.md").read_text(encoding="utf-8")
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:

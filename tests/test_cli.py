@@ -12,6 +12,7 @@ import subprocess
 import pytest
 
 from maisac.cli import build_parser, main, parse_overrides
+from maisac.profiles import DEFAULT_TRAIN_PROFILE, PROFILES
 
 PENDULUM_SMOKE = ["--env", "Pendulum-v1", "--profile", "smoke", "--hp", "steps_per_epoch=10"]
 
@@ -109,19 +110,19 @@ def test_resume_takes_the_runs_own_settings(tmp_path, capsys):
     algorithm, seed, hyperparameters); an option that contradicts the checkpoint is named."""
     out = str(tmp_path / "run")
     first = ["train", "--profile", "smoke", "--algo", "ddpg", "--seed", "3", "--out", out]
-    first += ["--set", "beam_action=mr_residual", "--hp", "lr=3e-4", "--quiet"]
+    first += ["--set", "beam_action=absolute", "--hp", "lr=3e-4", "--quiet"]
     assert main(first) == 0
     capsys.readouterr()
     assert main(["train", "--out", out, "--resume", "--epochs", "3", "--quiet"]) == 0
     assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["algorithm"] == "ddpg" and run["seed"] == 3
-    assert run["env"]["scenario"]["beam_action"] == "mr_residual"
+    assert run["env"]["scenario"]["beam_action"] == "absolute"
     capsys.readouterr()
-    bad = ["train", "--out", out, "--resume", "--epochs", "4", "--set", "beam_action=absolute"]
+    bad = ["train", "--out", out, "--resume", "--epochs", "4", "--set", "beam_action=slnr"]
     assert main(bad) == 2
     err = capsys.readouterr().err
-    assert "env.scenario.beam_action: checkpoint 'mr_residual', now 'absolute'" in err
+    assert "env.scenario.beam_action: checkpoint 'absolute', now 'slnr'" in err
     assert "area_m" not in err  # only the differing field is listed
     assert main(["train", "--resume"]) == 2
     assert "--resume needs --out" in capsys.readouterr().err
@@ -181,7 +182,7 @@ def test_smoke_train_and_evaluate_on_the_maisac_environment(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     from maisac.config import ScenarioConfig
     from maisac.env import MAISACEnv
-    from maisac.train import evaluate
+    from maisac.evaluation import evaluate
 
     for name, beams in (("heuristic", "slnr"), ("heuristic_mr", "absolute")):
         env = MAISACEnv(ScenarioConfig.from_dict({**scenario, "beam_action": beams}))
@@ -208,11 +209,11 @@ def test_scheme_and_set_reach_the_scenario(tmp_path, capsys):
 def test_reproduce_a_variant_from_the_command_line(tmp_path, capsys):
     out = tmp_path / "res"
     args = ["reproduce", "fig4", "--profile", "smoke", "--out", str(out), "--jobs", "1"]
-    assert main([*args, "--set", "beam_action=mr_residual", "--hp", "alpha_lr=0.001"]) == 0
+    assert main([*args, "--set", "beam_action=absolute", "--hp", "alpha_lr=0.001"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert set(printed["fig4"]) >= {"csv", "json", "png", "trajectory"}
-    run = out / "runs" / "smoke+alpha_lr=0.001,beam_action=mr_residual" / "sac-proposed-seed0"
-    assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "mr_residual"
+    run = out / "runs" / "smoke+alpha_lr=0.001,beam_action=absolute" / "sac-proposed-seed0"
+    assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "absolute"
     assert main([*args, "--hp", "alpha_lrr=0.001"]) == 2
     assert "alpha_lrr" in capsys.readouterr().err
 
@@ -226,7 +227,6 @@ def test_one_table_of_profiles_for_train_and_reproduce(monkeypatch, tmp_path):
     hyperparameters (task defaults, overrides, epochs), scenario and evaluation episodes."""
     import maisac.cli as cli
     import maisac.experiments as ex
-    from maisac.profiles import PROFILES
 
     assert ex.PROFILES is PROFILES
     assert {k: p.epochs for k, p in PROFILES.items()} == {
@@ -246,10 +246,47 @@ def test_one_table_of_profiles_for_train_and_reproduce(monkeypatch, tmp_path):
         for algo in ("sac", "ppo", "cmaes"):
             with pytest.raises(_Stop):
                 main(["train", "--profile", name, "--algo", algo, "--out", str(tmp_path / name)])
-            assert seen["cfg"] == ex._hyperparameters(algo, profile), (name, algo)
+            assert seen["cfg"] == ex.run_hyperparameters(algo, profile), (name, algo)
             assert seen["run"].eval_episodes == profile.eval_episodes
             spec = ex.RunSpec(algo, "proposed")
             assert seen["scenario"] == spec.scenario(profile).to_dict()
-    with pytest.raises(_Stop):  # no --profile: the paper's settings
+    with pytest.raises(_Stop):  # no --profile: DEFAULT_TRAIN_PROFILE's settings
         main(["train", "--out", str(tmp_path / "default")])
-    assert seen["cfg"].epochs == 1200
+    assert seen["cfg"].epochs == PROFILES[DEFAULT_TRAIN_PROFILE].epochs
+    assert seen["cfg"] == ex.run_hyperparameters("sac", PROFILES[DEFAULT_TRAIN_PROFILE])
+
+
+def test_the_help_names_the_default_profile_from_its_one_place(capsys):
+    """train --help reads the default profile from `maisac.profiles.DEFAULT_TRAIN_PROFILE`."""
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    default = PROFILES[DEFAULT_TRAIN_PROFILE]
+    assert f"Default: {DEFAULT_TRAIN_PROFILE} ({default.epochs} epochs;" in out
+    assert "--profile paper" in out
+
+
+def test_each_command_takes_set_with_its_own_meaning():
+    """--set is one option (KEY=VALUE, repeatable) in every command, explained for each."""
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    helps = {}
+    for name, p in sub.choices.items():
+        (opt,) = [a for a in p._actions if "--set" in a.option_strings]
+        assert (opt.metavar, opt.default, type(opt).__name__) == (
+            "KEY=VALUE",
+            None,
+            "_AppendAction",
+        )
+        helps[name] = opt.help
+    assert len(set(helps.values())) == 4  # one text per command's meaning
+
+
+def test_reproduce_refuses_an_out_folder_of_other_files(tmp_path, capsys):
+    """reproduce --out into a folder of other things is refused, naming the folder and a file,
+    before any work; nothing in it is touched."""
+    (tmp_path / "paper.pdf").write_text("not a figure")
+    args = ["reproduce", "fig4", "--profile", "smoke", "--out", str(tmp_path), "--jobs", "1"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"--out: {tmp_path} holds files that are not a reproduce's (paper.pdf)" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["paper.pdf"]

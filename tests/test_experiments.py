@@ -1,4 +1,5 @@
-"""Tests of the experiment runner (maisac/experiments.py): every figure at the smoke profile."""
+"""Tests of the experiment runner (maisac/experiments.py and the modules beside it: figures,
+pool, results, plots, optimum_figure): every figure at the smoke profile."""
 
 from __future__ import annotations
 
@@ -187,21 +188,21 @@ def test_a_variant_runs_in_its_own_folder_with_its_overrides(smoke, tmp_path):
         [0],
         tmp_path,
         jobs=1,
-        scenario={"beam_action": "mr_residual"},
+        scenario={"beam_action": "absolute"},
         hyperparameters={"alpha_lr": 0.001},
     )
-    run = tmp_path / "runs" / "smoke+alpha_lr=0.001,beam_action=mr_residual" / "sac-proposed-seed0"
+    run = tmp_path / "runs" / "smoke+alpha_lr=0.001,beam_action=absolute" / "sac-proposed-seed0"
     rec = json.loads((run / "eval.json").read_text())
-    assert rec["scenario"]["beam_action"] == "mr_residual"
+    assert rec["scenario"]["beam_action"] == "absolute"
     assert rec["hyperparameters"]["alpha_lr"] == 0.001
     assert rec["overrides"] == {
-        "scenario": {"beam_action": "mr_residual"},
+        "scenario": {"beam_action": "absolute"},
         "hyperparameters": {"alpha_lr": 0.001},
     }
     rows = read(paths["csv"])
-    assert [r["variant"] for r in rows] == ["alpha_lr=0.001,beam_action=mr_residual"]
+    assert [r["variant"] for r in rows] == ["alpha_lr=0.001,beam_action=absolute"]
     assert json.loads(paths["json"].read_text())["overrides"]["scenario"] == {
-        "beam_action": "mr_residual"
+        "beam_action": "absolute"
     }
     assert not (tmp_path / "runs" / "smoke").exists()
     # the same policy seed on another action meaning: a different evaluation
@@ -216,7 +217,7 @@ def test_bad_overrides_are_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="scheme"):
         reproduce("fig2", "smoke", [0], tmp_path, scenario={"scheme": "scheme1"})
     with pytest.raises(ValueError, match="beem_action"):
-        reproduce("fig2", "smoke", [0], tmp_path, scenario={"beem_action": "mr_residual"})
+        reproduce("fig2", "smoke", [0], tmp_path, scenario={"beem_action": "absolute"})
     with pytest.raises(ValueError, match="beam_action"):
         reproduce("fig2", "smoke", [0], tmp_path, scenario={"beam_action": "sideways"})
     with pytest.raises(ValueError, match="alpha_lrr"):
@@ -247,11 +248,14 @@ def test_figures_name_the_learners_epoch():
     ppo = {"run": "ppo-proposed-seed0", "hyperparameters": {"rollout_steps": None}}
     sac = {"run": "sac-proposed-seed0", "hyperparameters": {"episodes_per_epoch": 4}}
     ddpg = {"run": "ddpg-proposed-seed0", "hyperparameters": {"episodes_per_epoch": 4}}
-    assert loop_label([heuristic, ppo, sac, ddpg, sac]) == "SAC, DDPG: 4 episodes an epoch"
-    batched = {"run": "ddpg-x-seed1", "hyperparameters": {"episodes_per_epoch": 2,
-                                                          "collect_batched": True}}  # fmt: skip
-    assert loop_label([sac, batched]) == (
-        "SAC: 4 episodes an epoch; DDPG: 2 episodes an epoch, played at once"
+    # since the one collector, several episodes are always played at once
+    assert loop_label([heuristic, ppo, sac, ddpg, sac]) == (
+        "SAC, DDPG: 4 episodes an epoch, played at once"
+    )
+    older = {"run": "ddpg-x-seed1", "hyperparameters": {"episodes_per_epoch": 2,
+                                                        "collect_batched": False}}  # fmt: skip
+    assert loop_label([sac, older]) == (
+        "SAC: 4 episodes an epoch, played at once; DDPG: 2 episodes an epoch"
     )
     assert loop_label([{"run": "sac-proposed-seed0", "hyperparameters": {}}]) == (
         "SAC: 1 episode an epoch"  # a record from before the field
@@ -266,3 +270,69 @@ def test_an_epochs_override_is_honoured(tmp_path):
     assert [r["epochs"] for r in rows] == ["3"]
     run = tmp_path / rows[0]["run_dir"]
     assert [int(r["epoch"]) for r in read(run / "metrics.csv")] == [1, 2, 3]
+
+
+def test_the_legend_says_which_lines_are_one_system(smoke):
+    """fig2 and fig3 at fixed arrays: the fixed-array scheme's line lies under its twin's, and
+    its legend entry says so; a figure whose schemes are their own runs has no such note."""
+    from maisac.experiments import draw_figure, twin_notes
+
+    out, paths = smoke
+    assert twin_notes(read(paths["fig2"]["csv"])) == {
+        "scheme2": "= scheme1 while the arrays are fixed",
+        "scheme4": "= scheme3 while the arrays are fixed",
+    }
+    labels = {
+        fig: [t.get_text() for t in draw_figure(fig, out).axes[0].get_legend().get_texts()]
+        for fig in ("fig2", "fig3")
+    }
+    assert "scheme2 (= scheme1 while the arrays are fixed)" in labels["fig2"]
+    assert "scheme1" in labels["fig2"] and "proposed" in labels["fig2"]
+    assert "scheme2 (SAC; = scheme1 while the arrays are fixed)" in labels["fig3"]
+    moving = [dict(r, run_dir=r["run_dir"].replace("scheme1", "scheme2"))
+              if r["scheme"] == "scheme2" else r for r in read(paths["fig2"]["csv"])]  # fmt: skip
+    assert "scheme2" not in twin_notes(moving)
+
+
+def test_epoch_axes_have_whole_numbers(smoke):
+    """Two smoke epochs: the ticks are 1 and 2, not 1.0, 1.2, ..., 2.0."""
+    from maisac.experiments import draw_figure
+
+    out, _ = smoke
+    for fig in ("fig2", "fig5"):
+        ax = draw_figure(fig, out).axes[0]
+        ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks), (fig, ticks)
+
+
+def test_an_output_folder_of_other_files_is_refused(smoke, tmp_path):
+    """reproduce --out into a folder holding files that are not a reproduce's is refused before
+    any work, naming the folder and the files; nothing is deleted. A folder holding only a
+    previous reproduce (any figure's) is accepted."""
+    from maisac.experiments import check_output_folder, reproduce_optimum
+
+    out, _ = smoke
+    check_output_folder(out)  # six figures and their runs: accepted
+    check_output_folder(tmp_path / "new")  # not there yet: accepted
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    (mixed / "notes.txt").write_text("mine")
+    (mixed / "fig2.csv").write_text("")
+    (mixed / ".fig2.json.123.tmp").write_text("")
+    with pytest.raises(
+        ValueError, match=r"mixed holds files that are not a reproduce's \(notes.txt\)"
+    ):
+        reproduce("fig4", "smoke", [0], mixed, jobs=1)
+    with pytest.raises(ValueError, match="notes.txt"):
+        reproduce_optimum("smoke", mixed, jobs=1)
+    assert sorted(p.name for p in mixed.iterdir()) == [
+        ".fig2.json.123.tmp",
+        "fig2.csv",
+        "notes.txt",
+    ]
+
+
+def test_the_optimum_figure_has_a_measurement_for_every_profile():
+    from maisac.experiments import OPTIMUM_PROFILES, PROFILES
+
+    assert list(OPTIMUM_PROFILES) == list(PROFILES)

@@ -5,15 +5,19 @@ Layers, bottom up (README, "What is where"):
 - physics: antenna, channel, sensing, flight, and config (the scenario's settings; it also holds
   `check_rule` and `check_known_fields`, the two checks every config makes, learners' included);
 - association: assoc;
-- environment: env;
+- environment: readings (how the action is read), scenario (the slot's state and physics, the
+  episode's draws), observation, env;
 - learners: the shared pieces nets, buffers, agent, and the learners sac, ddpg, ppo, cmaes;
-- orchestration: train, cli, experiments, demo, record, optimise and the package ``__init__``.
+- orchestration: train (with presets, tasks, collect, evaluation), cli, experiments (with
+  figures, pool, results, plots, optimum_figure), demo, record, optimise and the package
+  ``__init__``.
 
-Rules: a physics module imports physics modules only; assoc imports physics; env imports physics
-and assoc; a shared learner piece imports shared learner pieces and config (nothing else); a
-learner imports only those (no other learner, no physics or environment module, no training loop),
-so each learner reads as one file over the shared pieces; orchestration may import anything. And
-there is no import cycle among the package's modules at all.
+Rules: a physics module imports physics modules only; assoc imports physics; an environment
+module imports physics, assoc and environment modules; a shared learner piece imports shared
+learner pieces and config (nothing else); a learner imports only those (no other learner, no
+physics or environment module, no training loop), so each learner reads as one file over the
+shared pieces; orchestration may import anything. And there is no import cycle among the
+package's modules at all.
 
 Every ``maisac`` import counts, wherever it stands: module level, inside a function (a lazy
 import), or under ``if TYPE_CHECKING:``, since each is a dependency of the module that writes it.
@@ -34,18 +38,20 @@ PACKAGE = Path(__file__).resolve().parents[1] / "maisac"
 
 PHYSICS = {"antenna", "channel", "sensing", "flight", "config"}
 ASSOCIATION = {"assoc"}
-ENVIRONMENT = {"env"}
+ENVIRONMENT = {"readings", "scenario", "observation", "env"}
 SHARED = {"nets", "buffers", "agent"}
 LEARNERS = {"sac", "ddpg", "ppo", "cmaes"}
 ORCHESTRATION = {
     "train", "checkpoint", "metrics", "cli", "experiments", "demo", "record", "optimise",
     "profiles", "runfolder", "plan", "ray_backend", "__init__",
+    "figures", "pool", "results", "plots", "optimum_figure",
+    "presets", "tasks", "collect", "evaluation",
 }  # fmt: skip
 
 ALLOWED = {
     **{m: PHYSICS for m in PHYSICS},
     **{m: PHYSICS for m in ASSOCIATION},
-    **{m: PHYSICS | ASSOCIATION for m in ENVIRONMENT},
+    **{m: PHYSICS | ASSOCIATION | ENVIRONMENT for m in ENVIRONMENT},
     **{m: SHARED | {"config"} for m in SHARED | LEARNERS},
 }
 """Module -> the modules it may import; orchestration modules are not listed (anything)."""

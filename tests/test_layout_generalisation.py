@@ -1,5 +1,5 @@
-"""benchmarks/layout_generalisation.py: the scores' invariants on real slot models, and the script
-end to end on a smoke run (its two lines, its clear refusals)."""
+"""benchmarks/probes/layout_generalisation.py: the scores' invariants on real slot models, and the
+script end to end on a smoke run (its two lines, its clear refusals)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from maisac.cli import main
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACVectorEnv
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "layout_generalisation.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "probes" / "layout_generalisation.py"
 
 
 def _module():
@@ -36,26 +36,25 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 def slots():
     """Slot models and actions of 3 slots of the default scenario (random actions)."""
     venv = MAISACVectorEnv(3, ScenarioConfig())
-    venv.core.report_slot_model = True
     venv.reset(seed=5)
     rng = np.random.default_rng(0)
     act = rng.uniform(-1, 1, (3, venv.single_action_space.shape[0]))
     _, _, _, _, info = venv.step(act)
-    return venv.core, torch.as_tensor(info["slot_model"]), torch.as_tensor(act)
+    return venv, torch.as_tensor(info["slot_model"]), torch.as_tensor(act)
 
 
 def test_zero_policy_scores_as_the_equal_split_and_the_optimum_is_never_below(slots):
-    core, models, act = slots
-    known = core.layout.logit_entries()
+    env, models, act = slots
+    known = env.power_entries()
     mod = _module()
-    zero = mod.scores(core, models, act, torch.zeros(3, int(known.sum())), iters=0)
+    zero = mod.scores(env, models, act, torch.zeros(3, int(known.sum())), iters=0)
     assert zero["policy"] == pytest.approx(zero["equal"], abs=1e-12)
     assert zero["optimum"] == pytest.approx(zero["equal"], abs=1e-12)
     # the equal split's value by hand: the slot model at zero logits, the rest of the action kept
     a = act.clone().double()
     a[:, known] = 0.0
-    assert zero["equal"] == pytest.approx(core.slot_model_reward(models.double(), a).mean().item())
-    res = mod.scores(core, models, act, act[:, known], iters=40)
+    assert zero["equal"] == pytest.approx(env.slot_model_reward(models.double(), a).mean().item())
+    res = mod.scores(env, models, act, act[:, known], iters=40)
     assert res["optimum"] >= max(res["policy"], res["equal"])
     assert res["optimum"] > res["equal"] + 1e-3  # Adam from the equal split does improve it
 

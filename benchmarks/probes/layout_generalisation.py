@@ -1,7 +1,7 @@
 """Does a trained power split generalise to fresh layouts? Its buffer's layouts against new ones.
 
 Scores the power split of a run's deterministic policy tanh(mu(s)) by the slot's reward from the
-environment's model of the slot (se - sensing penalty, `maisac.env.ScenarioCore.slot_model_reward`;
+environment's model of the slot (se - sensing penalty, `MAISACVectorEnv.slot_model_reward`;
 the part of reward (20) that the power logits decide, model.md §10), beside the equal split (zero
 logits) and the per-slot optimum of the bounded logits (Adam on tanh(z) from the equal split, the
 best iterate kept), on two sets of slots:
@@ -14,7 +14,7 @@ A policy that fits its layouts and not the task scores near the optimum on the f
 equal split on the second. Needs a maisac run trained with the slot model in its buffer (SAC's
 ``reward_grad_source="model"``, the default).
 
-    python benchmarks/layout_generalisation.py runs/q0 --episodes 20
+    python benchmarks/probes/layout_generalisation.py runs/q0 --episodes 20
 """
 
 from __future__ import annotations
@@ -25,21 +25,23 @@ import numpy as np
 import torch
 
 from maisac.buffers import ReplayBuffer
+from maisac.checkpoint import BufferFiles
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACVectorEnv
-from maisac.train import BufferFiles, load_agent
+from maisac.evaluation import load_agent
 
 
-def scores(core, models, actions, policy_logits, iters: int) -> dict[str, float]:
+def scores(env, models, actions, policy_logits, iters: int) -> dict[str, float]:
     """Mean slot value per slot of the policy's logits, zero logits and the per-slot optimum,
-    for slot models [n, S] and actions [n, A] (whose other entries stay)."""
-    known = core.layout.logit_entries()
+    for slot models [n, S] and actions [n, A] (whose other entries stay) of the maisac
+    environment ``env`` (its `power_entries` and `slot_model_reward`)."""
+    known = env.power_entries()
     models, actions = models.double(), actions.double()
 
     def value(logits):
         a = actions.clone()
         a[:, known] = logits
-        return core.slot_model_reward(models, a)
+        return env.slot_model_reward(models, a)
 
     with torch.no_grad():
         pol = value(policy_logits.double())
@@ -78,21 +80,19 @@ def main() -> None:
     buf.load_state_dict({**b, "reward_grads": False})
     rows = buf._split(buf.rows[: len(buf)])  # the filled rows (in any order)
     venv = MAISACVectorEnv(args.episodes, cfg)
-    core = venv.core
-    known = core.layout.logit_entries()
+    known = venv.power_entries()
     with torch.no_grad():
         mean = agent.actor.deterministic(rows.obs)[:, known]
     print(f"{args.run}: epoch {state['epoch']}; slot value (se - sensing penalty) per slot")
-    res = scores(core, rows.slot_models, rows.actions, mean, args.iters)
+    res = scores(venv, rows.slot_models, rows.actions, mean, args.iters)
     print(f"  buffer ({len(buf)} slots of its training episodes): " + _fmt(res))
-    core.report_slot_model = True
     obs, _ = venv.reset(seed=args.seed)
     tot = {"policy": 0.0, "equal": 0.0, "optimum": 0.0}
     for _ in range(cfg.episode_slots):
         with torch.no_grad():
             act = agent.actor.deterministic(torch.as_tensor(obs, dtype=torch.float32))
         obs, _, _, _, info = venv.step(act.numpy().astype(np.float64))
-        s = scores(core, torch.as_tensor(info["slot_model"]), act, act[:, known], args.iters)
+        s = scores(venv, torch.as_tensor(info["slot_model"]), act, act[:, known], args.iters)
         tot = {k: tot[k] + s[k] / cfg.episode_slots for k in tot}
     print(f"  fresh ({args.episodes} episodes from seed {args.seed}): " + _fmt(tot))
 

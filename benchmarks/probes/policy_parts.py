@@ -14,7 +14,7 @@ else of the action unchanged:
 and the heuristic itself for reference. If heuristic or random flight earns more than the
 policy's own, the flight was not learned (README, Training).
 
-    python benchmarks/policy_parts.py runs/q0 --episodes 100
+    python benchmarks/probes/policy_parts.py runs/q0 --episodes 100
 """
 
 from __future__ import annotations
@@ -24,8 +24,9 @@ import argparse
 import numpy as np
 import torch
 
-from maisac.env import ActionLayout
-from maisac.train import agent_policy, evaluate, load_agent, make_env
+from maisac.evaluation import agent_policy, evaluate, load_agent
+from maisac.readings import ActionLayout, EntityPower
+from maisac.tasks import make_env
 
 PARTS = ("policy", "heuristic flight", "random flight", "equal power", "users' mean", "heuristic")
 
@@ -40,9 +41,9 @@ def main() -> None:
     agent, state, _ = load_agent(args.run)
     env = make_env(state["meta"]["env"])
     cfg = getattr(env.unwrapped, "config", None)
-    if cfg is None or cfg.power_action != "entity":
+    layout = None if cfg is None else ActionLayout.of(cfg)
+    if layout is None or not isinstance(layout.power, EntityPower):
         raise SystemExit("needs a maisac run with power_action='entity' (one logit per entity)")
-    layout = ActionLayout.of(cfg)
     size = layout.size
     vel = np.zeros(size, dtype=bool)
     vel[: layout.n_uav * layout.per_uav] = np.tile(

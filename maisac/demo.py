@@ -20,7 +20,11 @@ from typing import Any
 from maisac.results import NOT_MEASURED
 from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
-__all__ = ["run_demo", "plot_curve", "draw_curve", "verdict", "COMPARED"]
+__all__ = ["run_demo", "plot_curve", "draw_curve", "verdict", "COMPARED", "EVAL_EVERY"]
+
+EVAL_EVERY = 2
+"""The demo evaluates its policy every this many epochs (and after the last), on the summary's
+episodes: the points of its curve."""
 
 COMPARED = (
     ("mean_return", "return", "{:.1f}"),
@@ -31,8 +35,11 @@ COMPARED = (
 
 
 def draw_curve(metrics_csv: str | Path, heuristic: dict | None = None):
-    """The matplotlib figure of the training curve from a run's metrics.csv: mean sum rate and
-    sensing satisfaction per epoch (whole-number epoch ticks), the heuristic's as lines."""
+    """The matplotlib figure of the learning curve from a run's metrics.csv: mean sum rate and
+    sensing satisfaction per epoch (whole-number epoch ticks). Where the run evaluated its
+    deterministic policy (the eval_* columns, on the same episodes as the heuristic's line),
+    those points are the curve; the training episodes' values (random layouts, exploration
+    noise, random warm-up actions) are drawn faint behind them."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -43,8 +50,15 @@ def draw_curve(metrics_csv: str | Path, heuristic: dict | None = None):
         rows = list(csv.DictReader(fh))
     epochs = [int(r["epoch"]) for r in rows]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
-    a1.plot(epochs, [float(r["mean_sum_rate_mbps"]) for r in rows], marker=".", label="SAC")
-    a2.plot(epochs, [float(r["sensing_ok_frac"]) for r in rows], marker=".", label="SAC")
+    panels = ((a1, "mean_sum_rate_mbps", "eval_sum_rate_mbps"),
+              (a2, "sensing_ok_frac", "eval_sensing_ok_frac"))  # fmt: skip
+    for ax, key, evaluated in panels:
+        ax.plot(epochs, [float(r[key]) for r in rows], color="C0", alpha=0.3, lw=1,
+                label="SAC, training episodes")  # fmt: skip
+        done = [(int(r["epoch"]), float(r[evaluated])) for r in rows if r.get(evaluated)]
+        if done:
+            ax.plot(*zip(*done, strict=True), marker="o", color="C0",
+                    label="SAC, evaluated (deterministic)")  # fmt: skip
     if heuristic is not None:
         a1.axhline(heuristic["mean_sum_rate_mbps"], color="grey", ls="--", label="heuristic")
         a2.axhline(heuristic["sensing_ok_frac"], color="grey", ls="--", label="heuristic")
@@ -52,8 +66,11 @@ def draw_curve(metrics_csv: str | Path, heuristic: dict | None = None):
     a2.set(xlabel="epoch", ylabel="target-slots meeting Gamma_thr", ylim=(-0.02, 1.02))
     for ax in (a1, a2):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    a1.legend()
-    fig.suptitle("maisac demo: SAC on the default scenario (training episodes)", fontsize=10)
+    a1.legend(fontsize=8)
+    fig.suptitle(
+        "maisac demo: SAC on the default scenario; evaluated on the heuristic's episodes",
+        fontsize=10,
+    )
     fig.tight_layout()
     return fig
 
@@ -185,6 +202,8 @@ def _demo(out, env, scenario, cfg, request, resume, implied, force, progress, fi
                 out_dir=str(out),
                 checkpoint_every=1,
                 threads=1,
+                eval_every=EVAL_EVERY,
+                eval_episodes=request["eval_episodes"],
                 progress=progress,
             ),
             preset="maisac",

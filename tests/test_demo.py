@@ -107,3 +107,23 @@ def test_the_verdict_says_who_won_with_both_numbers():
     assert "the trained SAC policy beat the heuristic on return and sum rate" in verdict(won)
     mixed = {**lost, "sac": {**lost["sac"], "mean_return": 1300.0}}
     assert "beat the heuristic on return but not on sum rate" in verdict(mixed)
+
+
+def test_the_curve_draws_the_evaluated_points_where_the_run_has_them(tmp_path):
+    """The eval_* columns (the deterministic policy on the heuristic's episodes) are the curve's
+    points, one per evaluated epoch; the training episodes' values are drawn behind them."""
+    from maisac.demo import draw_curve
+
+    metrics = tmp_path / "metrics.csv"
+    metrics.write_text(
+        "epoch,mean_sum_rate_mbps,sensing_ok_frac,eval_sum_rate_mbps,eval_sensing_ok_frac\n"
+        "1,300,0.4,,\n2,310,0.5,320.5,0.47\n3,290,0.3,,\n4,315,0.5,322.0,0.46\n"
+    )
+    fig = draw_curve(metrics, {"mean_sum_rate_mbps": 305.0, "sensing_ok_frac": 0.45})
+    rate, sensing = fig.axes
+    lines = {ln.get_label(): ln for ln in rate.get_lines()}
+    evaluated = lines["SAC, evaluated (deterministic)"]
+    assert list(evaluated.get_xdata()) == [2, 4] and list(evaluated.get_ydata()) == [320.5, 322.0]
+    assert len(lines["SAC, training episodes"].get_xdata()) == 4
+    evaluated = {ln.get_label(): ln for ln in sensing.get_lines()}["SAC, evaluated (deterministic)"]
+    assert list(evaluated.get_ydata()) == [0.47, 0.46]

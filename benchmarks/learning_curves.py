@@ -2,7 +2,7 @@
 blocks of epochs) and the periodic evaluation return (the eval_* columns of metrics.csv) against
 the epoch.
 
-Used for the long runs of the README (three times the quick length, the paper's 1200 epochs):
+Used for the long runs of docs/results.md (three times the quick length, the paper's 1200 epochs):
 
     python benchmarks/learning_curves.py "seed 0=runs/q0-300" "seed 1=runs/q1-300" \\
         --block 10 --hline "heuristic=1429.0" --out docs/figures/long.png

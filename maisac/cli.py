@@ -10,6 +10,7 @@ Examples::
     maisac train --scheme scheme2 --set gamma_thr_db=15 --epochs 300
     maisac train --out runs/quick-proposed-s0 --resume          # continue a stopped run
     maisac train --env Pendulum-v1 --hp lr=3e-4 --epochs 100    # any gymnasium Box-action task
+    maisac train --preset none --epochs 100                    # plain SAC on maisac
     maisac evaluate runs/quick-proposed-s0 --episodes 10 --heuristic
 
 Profiles (``--profile``, one table for train and reproduce, `maisac.profiles`): smoke (2
@@ -447,7 +448,7 @@ def _reproduce_dry_run(args, figs: list[str], trained: list[str], overrides) -> 
     if OPTIMUM_FIGURE in figs:
         print(
             f"{OPTIMUM_FIGURE}: no training runs; the per-slot optimiser on its profile's "
-            "slots, in local processes (README, MA at the optimum, for its wall time)"
+            "slots, in local processes (docs/results.md, MA at the optimum, for its wall time)"
         )
     return 0
 
@@ -658,7 +659,7 @@ def _add_reproduce_parser(sub) -> None:
         required=True,
         choices=list(PROFILES),
         help=f"how long each run trains (required; the same table as maisac train's): "
-        f"{_profile_help()}. The README's figures are quick30",
+        f"{_profile_help()}. The figures of docs/results.md are quick30",
     )
     r.add_argument(
         "--seeds",

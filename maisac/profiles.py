@@ -7,8 +7,8 @@ evaluation episodes; each name means the same in both commands (and in `maisac.e
 name     epochs   what it is for
 ======== ======== ============================================================================
 smoke    2        seconds: 5-slot episodes, 16x16 networks; checks the plumbing (tests, CI)
-quick30  30       the README's ``reproduce`` figures: about 5 minutes a SAC run on one core
-quick    100      the README's training runs: about 16 minutes a SAC run on one core
+quick30  30       the ``reproduce`` figures of docs/results.md: minutes a SAC run on one core
+quick    100      the training runs of docs/results.md: 10-20 minutes a SAC run on one core
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 
@@ -60,24 +60,25 @@ PROFILES: dict[str, Profile] = {
         summary="2 epochs of 5-slot episodes, 16x16 networks: seconds (tests, CI)",
     ),
     # Minutes per run on a 2-core CPU: 30 epochs of the default scenario (SAC and DDPG play four
-    # episodes an epoch on maisac, the `maisac` preset; PPO and CMA-ES one); the README's
+    # episodes an epoch on maisac, the `maisac` preset; PPO and CMA-ES one); docs/results.md's
     # `maisac reproduce` figures. CMA-ES gets 10 candidates per generation (3 generations)
     # instead of cma's default 40 (not one generation). 100 evaluation episodes (played at once,
     # seconds): one episode's return ranges over thousands with its random layout, so fewer
-    # cannot rank policies (README, Training).
+    # cannot rank policies (docs/results.md).
     "quick30": Profile(
         epochs=30,
         eval_episodes=100,
         hyperparameters=(("popsize", 10),),
-        summary="30 epochs of the default scenario (the README's figures): minutes a run",
+        summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
-    # The README's training runs: 100 epochs of the default scenario (SAC: 400 episodes), about
-    # 16 minutes of SAC on one core; CMA-ES 10 generations of 10.
+    # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
+    # episodes, four at once an epoch), 10-20 minutes of SAC on one core; CMA-ES 10 generations
+    # of 10.
     "quick": Profile(
         epochs=100,
         eval_episodes=100,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (the README's training runs): ~16 min a run",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): 10-20 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

@@ -1,6 +1,6 @@
 """The package's layering, enforced on its imports (parsed with ``ast``, nothing is imported).
 
-Layers, bottom up (README, "What is where"):
+Layers, bottom up (the API index of the docs site lists the modules):
 
 - physics: antenna, channel, sensing, flight, and config (the scenario's settings; it also holds
   `check_rule` and `check_known_fields`, the two checks every config makes, learners' included);
@@ -91,7 +91,7 @@ def graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_layer():
-    """A new module must be placed in a layer (here and in the README) before it can be used."""
+    """A new module must be placed in a layer (here) before it can be used."""
     layered = PHYSICS | ASSOCIATION | ENVIRONMENT | SHARED | LEARNERS | ORCHESTRATION
     assert set(modules()) == layered
 

@@ -1,4 +1,4 @@
-"""Bad input and faults (issue 13; the README's Reliability table): each gets a clear error that
+"""Bad input and faults (issue 13; docs/reliability.md): each gets a clear error that
 names the option, field or file, a non-zero exit status, no traceback, and nothing saved before
 is lost or rewritten. The concurrency cases run two real processes."""
 
@@ -593,3 +593,20 @@ def test_a_cut_row_without_the_checkpoints_copy_is_refused_naming_the_line(tmp_p
     path.write_bytes(path.read_bytes()[:-7])
     rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", "4", "--quiet"])
     assert rc != 0 and "metrics.csv, line 4" in err and "cut in mid-write" in err
+
+
+def test_train_refuses_a_non_empty_folder_that_holds_no_run(tmp_path):
+    """A figure's output folder (files, no run) is refused before any work, naming the folder
+    and its files; --force on a real run keeps the files that are not the run's."""
+    other = tmp_path / "figure"
+    other.mkdir()
+    (other / "fig2.csv").write_text("a,b\n")
+    before = snapshot(other)
+    rc, _, err = run_cli(["train", *PENDULUM, "--out", other])
+    assert rc == 2 and "is not empty and holds no run (fig2.csv)" in err
+    assert snapshot(other) == before
+    run = tmp_path / "run"
+    assert run_cli(["train", *PENDULUM, "--out", run])[0] == 0
+    (run / "notes.txt").write_text("mine\n")
+    assert run_cli(["train", *PENDULUM, "--out", run, "--force"])[0] == 0
+    assert (run / "notes.txt").read_text() == "mine\n"

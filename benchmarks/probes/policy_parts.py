@@ -12,7 +12,7 @@ else of the action unchanged:
   the split among the users adds);
 
 and the heuristic itself for reference. If heuristic or random flight earns more than the
-policy's own, the flight was not learned (README, Training).
+policy's own, the flight was not learned (docs/results.md).
 
     python benchmarks/probes/policy_parts.py runs/q0 --episodes 100
 """

@@ -290,3 +290,25 @@ def test_reproduce_refuses_an_out_folder_of_other_files(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"--out: {tmp_path} holds files that are not a reproduce's (paper.pdf)" in err
     assert [p.name for p in tmp_path.iterdir()] == ["paper.pdf"]
+
+
+def test_train_applies_the_tasks_preset_records_it_and_takes_none(tmp_path, capsys):
+    """On maisac, `maisac train` applies the maisac preset and records it by name; `--preset
+    none` trains the learner's own defaults (plain SAC); an unknown preset, or another preset on
+    --resume, is refused naming the option."""
+    smoke = ["--profile", "smoke", "--quiet", "--eval-every", "0"]
+    assert main(["train", *smoke, "--out", str(tmp_path / "m")]) == 0
+    run = json.loads((tmp_path / "m" / "run.json").read_text())
+    hp = run["hyperparameters"]
+    assert run["preset"] == "maisac" and hp["gamma"] == 0.9 and hp["reward_grad_actor"] is True
+    assert hp["episodes_per_epoch"] == 4
+    assert main(["train", *smoke, "--preset", "none", "--out", str(tmp_path / "p")]) == 0
+    run = json.loads((tmp_path / "p" / "run.json").read_text())
+    hp = run["hyperparameters"]
+    assert run["preset"] is None and hp["gamma"] == 0.99 and hp["reward_grad_actor"] is False
+    assert hp["episodes_per_epoch"] == 1
+    capsys.readouterr()
+    assert main(["train", *smoke, "--preset", "bogus", "--out", str(tmp_path / "b")]) == 2
+    assert "--preset: must be one of ['maisac'] or none" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path / "m"), "--resume", "--preset", "none"]) == 2
+    assert "trained with preset 'maisac'" in capsys.readouterr().err

@@ -182,10 +182,6 @@ class MetricsWriter:
             write_text_atomic(self.path, text.getvalue(), fsync=True)
         self.columns = lines[0]
 
-    def truncate_after(self, epoch: int) -> None:
-        """Keep only rows with epoch <= ``epoch`` (rows written after the checkpoint resumed)."""
-        self.keep_rows(self.check_for_resume(self.path, epoch))
-
     def format_row(self, row: dict[str, Any]) -> list[str]:
         """``row`` as the file's fields, in its columns (what `write` appends; a checkpoint
         keeps its epoch's, `check_for_resume`'s ``last_row``)."""

@@ -268,7 +268,6 @@ def with_defaults(
     so an older checkpoint of the same configuration still resumes. ``algorithms``: the learners'
     name -> (config class, agent class) table, `maisac.presets.ALGORITHMS`."""
     meta = dict(meta)
-    meta.setdefault("preset", None)  # checkpoints from before presets: the settings say it all
     if meta.get("algorithm") in algorithms and isinstance(meta.get("hyperparameters"), dict):
         try:
             cls = algorithms[meta["algorithm"]][0]
@@ -296,7 +295,9 @@ def compare_meta(
 ) -> None:
     """Raise `CheckpointError` listing every setting that differs (``epochs`` may grow); fields
     the checkpoint predates count at their defaults (`with_defaults`)."""
-    saved = with_defaults(saved, algorithms)
+    # a checkpoint from before presets names none: its hyperparameters, compared below, hold
+    # the settings the preset's name stands for
+    saved = with_defaults({"preset": current.get("preset"), **saved}, algorithms)
     diffs: list[str] = []
 
     def compare(a: Any, b: Any, where: str) -> None:

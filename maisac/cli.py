@@ -166,9 +166,12 @@ def _hyperparameters(
     if args.epochs is not None:
         overrides["epochs"] = args.epochs
     config_cls, _ = ALGORITHMS[args.algo]
-    try:
-        if saved:  # a resumed run's settings, written by an older maisac too
+    if saved:  # a resumed run's settings, written by an older maisac too
+        try:
             profile_hp = config_cls.from_saved(profile_hp, args.env == MAISAC_ENV_ID).to_dict()
+        except (TypeError, ValueError) as exc:
+            raise RunFolderError(f"{Path(args.out) / 'run.json'}: hyperparameters: {exc}") from exc
+    try:
         return learner_config(args.algo, preset, profile_hp, overrides)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"--hp: {exc}") from exc

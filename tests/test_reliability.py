@@ -610,3 +610,33 @@ def test_train_refuses_a_non_empty_folder_that_holds_no_run(tmp_path):
     (run / "notes.txt").write_text("mine\n")
     assert run_cli(["train", *PENDULUM, "--out", run, "--force"])[0] == 0
     assert (run / "notes.txt").read_text() == "mine\n"
+
+
+def test_a_run_from_before_presets_and_removed_options_resumes_or_is_refused_by_name(tmp_path):
+    """A maisac run written before this version (no preset in run.json or its checkpoint, the
+    removed collect_batched=true) resumes; one whose removed setting the code no longer runs
+    (collect_batched=false with four episodes an epoch) is refused naming run.json and the
+    field."""
+    from maisac.checkpoint import save_checkpoint
+
+    out = tmp_path / "old"
+    smoke = ["--profile", "smoke", "--eval-every", "0", "--quiet"]
+    assert run_cli(["train", *smoke, "--out", out])[0] == 0
+
+    def make_old(batched: bool) -> None:
+        data = json.loads((out / "run.json").read_text())
+        data.pop("preset", None)
+        data["hyperparameters"]["collect_batched"] = batched
+        (out / "run.json").write_text(json.dumps(data))
+        state = load_checkpoint(out / CHECKPOINT_NAME)
+        state["meta"].pop("preset", None)
+        state["meta"]["hyperparameters"]["collect_batched"] = batched
+        save_checkpoint(out / CHECKPOINT_NAME, state)
+
+    make_old(True)
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", "3", "--quiet"])
+    assert rc == 0, err
+    assert epochs_of(out) == [1, 2, 3]
+    make_old(False)
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", "4", "--quiet"])
+    assert rc == 2 and "run.json: hyperparameters: collect_batched: False was removed" in err

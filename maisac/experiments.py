@@ -297,10 +297,15 @@ def _stale(run_dir: Path, spec: RunSpec, profile_name: str, profile: Profile) ->
                   if scenario.get(k) != v]  # fmt: skip
         if want_hp is not None and isinstance(hp, dict):
             algo_cls = ALGORITHMS[spec.algo][0]
-            try:
-                hp = algo_cls.from_dict(hp).to_dict()
+            try:  # an older version's run: its removed settings read as today's, or refused
+                hp = algo_cls.from_saved(hp).to_dict()
             except (ValueError, TypeError) as exc:
-                return f"{path} is damaged ({exc}); move the folder away to redo the run"
+                why = (
+                    "holds a setting this version removed"
+                    if "removed" in str(exc)
+                    else "is damaged"
+                )
+                return f"{path} {why} ({exc}); move the folder away to redo the run"
             found += [(f"hyperparameters.{k}", hp.get(k), v) for k, v in want_hp.items()
                       if k != "epochs" and hp.get(k) != v]  # fmt: skip
         if found:

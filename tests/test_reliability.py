@@ -640,3 +640,29 @@ def test_a_run_from_before_presets_and_removed_options_resumes_or_is_refused_by_
     make_old(False)
     rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", "4", "--quiet"])
     assert rc == 2 and "run.json: hyperparameters: collect_batched: False was removed" in err
+
+
+def test_reproduce_reads_an_older_versions_run_and_refuses_a_removed_setting(tmp_path):
+    """A figure's run written before the removals (its hyperparameters hold collect_batched) is
+    reused where the saved value is what the code does now; a run played one by one is
+    refused, naming the removed setting, and left as it is."""
+    from maisac.experiments import reproduce
+
+    reproduce("fig4", "smoke", [0], tmp_path, jobs=1)
+    run_dir = tmp_path / "runs" / "smoke" / "sac-proposed-seed0"
+
+    def set_batched(value: bool) -> None:
+        for name in ("eval.json", "run.json"):
+            data = json.loads((run_dir / name).read_text())
+            if isinstance(data.get("hyperparameters"), dict):
+                data["hyperparameters"]["collect_batched"] = value
+            (run_dir / name).write_text(json.dumps(data))
+
+    set_batched(True)
+    reproduce("fig4", "smoke", [0], tmp_path, jobs=1)  # reused: no error
+    set_batched(False)
+    before = snapshot(run_dir)
+    with pytest.raises(ValueError, match="holds a setting this version removed") as exc:
+        reproduce("fig4", "smoke", [0], tmp_path, jobs=1)
+    assert "collect_batched: False was removed" in str(exc.value)
+    assert snapshot(run_dir) == before

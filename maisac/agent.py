@@ -107,7 +107,7 @@ class SlotRewardModel(Protocol):
     size: int
     """S, the reals of one slot's model (the environment's ``info['slot_model']``)."""
     known: Tensor
-    """[A] bool: the action entries the reward depends on (the power logits)."""
+    """[A] bool: the action entries the reward depends on (all but the velocity)."""
 
     def __call__(self, models: Tensor, actions: Tensor) -> Tensor:
         """[B] rewards from models [B, S] and actions [B, A] in [-1, 1], differentiable in the
@@ -161,6 +161,15 @@ class OffPolicyAgent(Agent):
                 "made with slot_model=S)"
             )
         return batch.slot_models
+
+    @staticmethod
+    def slot_rows(models: Tensor, actions: Tensor, rows: int) -> tuple[Tensor, Tensor]:
+        """The first ``rows`` of a batch's slot models and actions (0: all of them): the
+        sub-batch on which the policy loss evaluates the slot's reward (``reward_grad_batch``;
+        the replay batch is a uniform sample, so its first rows are one too)."""
+        if rows <= 0 or rows >= len(models):
+            return models, actions
+        return models[:rows], actions[:rows]
 
     @abc.abstractmethod
     def update(self, batch: Batch) -> dict[str, Tensor]:
@@ -291,7 +300,7 @@ REMOVED_FIELDS: dict[str, tuple[Any, str]] = {
     ),
     "reward_grad_mode": (
         lambda d, v, b: v == "replace" or _slot_loss_off(d),
-        "'add'; the slot's reward replaces the critics' gradient on the power logits",
+        "'add'; the slot's reward replaces the critics' gradient on every entry but the velocity",
     ),
     "reward_grad_weight": (
         lambda d, v, b: v == 1.0 or _slot_loss_off(d),
@@ -325,6 +334,7 @@ _LOOP_RULES = (
     ("learning_starts", lambda v: v >= 0, "must be >= 0"),
     # the slot's reward in the policy loss (SAC, DDPG; model.md §10)
     ("reward_grad_step_db", lambda v: math.isfinite(v) and v >= 0, "must be a finite number >= 0"),
+    ("reward_grad_batch", lambda v: v >= 0, "must be >= 0 (0: the whole batch)"),
 )
 
 
@@ -332,8 +342,8 @@ def check_common_fields(cfg: Any) -> None:
     """The checks every learner's config shares (hidden sizes, field types, and the fields of
     `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
     steps_per_epoch, updates_per_epoch, episodes_per_epoch, gamma, tau, learning_starts,
-    buffer_size; and SAC's and DDPG's reward_grad_step_db), applied to the fields that ``cfg``
-    has. Each learner adds the checks of its own fields."""
+    buffer_size; and SAC's and DDPG's reward_grad_step_db and reward_grad_batch), applied to
+    the fields that ``cfg`` has. Each learner adds the checks of its own fields."""
     check_hidden(cfg)
     check_field_types(cfg, skip=("hidden",))
     for name, ok, rule in _LOOP_RULES:

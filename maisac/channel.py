@@ -23,6 +23,8 @@ __all__ = [
     "rate",
     "split_power",
     "slnr_beams",
+    "wmmse_step",
+    "wmmse_beams",
 ]
 
 
@@ -191,3 +193,138 @@ def slnr_beams(h: Tensor, power: Tensor, noise: float) -> Tensor:
     A = gram - outer + reg[..., None, None] * eye
     v = torch.linalg.solve(A, hs.unsqueeze(-1)).squeeze(-1)
     return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+
+
+def _abs2(z: Tensor) -> Tensor:
+    """|z|^2 as re^2 + im^2: the same value as ``z.abs().square()``, whose gradient at z = 0 is
+    not 0 * inf (the WMMSE iterations reach exact zeros)."""
+    return z.real.square() + z.imag.square()
+
+
+def _power_multiplier_solve(A: Tensor, b: Tensor, served: Tensor, budget: Tensor, newton: int):
+    """Solve (A + lam I) x_k = b_k for every served k with lam >= 0 the smallest multiplier
+    for which sum_k |x_k|^2 <= budget (`wmmse_step`'s per-UAV power constraint).
+
+    Newton on phi(lam) = P(lam)^(-1/2) - budget^(-1/2), P(lam) = sum_k |x_k(lam)|^2 (the
+    trust-region secular equation of More and Sorensen, 1983: phi is nearly linear in lam, so
+    Newton from lam = 0 converges in a few steps without overshoot), a fixed number of steps so
+    that the result is differentiable; lam is clamped at 0 (the constraint inactive).
+
+    Inputs: A [..., M, M] Hermitian PSD; b [..., K, M]; served [..., K] {0, 1}; budget [...]
+    (> 0); newton: steps. Returns x [..., K, M] (zero where not served).
+    """
+    M = A.shape[-1]
+    eye = torch.eye(M, dtype=A.dtype, device=A.device)
+    info = torch.finfo(budget.dtype)
+    tr = torch.diagonal(A, dim1=-2, dim2=-1).real.sum(-1).clamp_min(info.tiny)
+    # a ridge far below the multipliers that matter, above the dtype's rounding of A
+    ridge = (max(1e-10, 1e3 * info.eps) * tr / M)[..., None, None]
+    B = (b * served.unsqueeze(-1)).transpose(-1, -2)  # [..., M, K]
+    lam = torch.zeros_like(budget)
+    # cholesky_ex: a non-finite input (a NaN action) gives NaN out, not an exception here; the
+    # environment refuses such actions before they reach the physics
+    for _ in range(newton):
+        L = torch.linalg.cholesky_ex(A + (lam[..., None, None] + ridge) * eye).L
+        X = torch.cholesky_solve(B, L)
+        Q = torch.linalg.solve_triangular(L, X, upper=False)
+        P = _abs2(X).sum((-1, -2)).clamp_min(torch.finfo(budget.dtype).tiny)
+        S = _abs2(Q).sum((-1, -2)).clamp_min(torch.finfo(budget.dtype).tiny)
+        lam = (lam + (P / S) * (torch.sqrt(P / budget) - 1.0)).clamp_min(0.0)
+    L = torch.linalg.cholesky_ex(A + (lam[..., None, None] + ridge) * eye).L
+    return torch.cholesky_solve(B, L).transpose(-1, -2)
+
+
+def wmmse_step(
+    h: Tensor,
+    v: Tensor,
+    assoc: Tensor,
+    budget: Tensor,
+    weight: Tensor,
+    noise: float,
+    newton: int = 1,
+) -> Tensor:
+    """One iteration of weighted-MMSE precoding for the downlink of eqs. (10)-(12) (beyond the
+    paper: the user beams of ``beam_action='wmmse'``, docs/model.md §10; Shi, Razaviyayn, Luo
+    and He, IEEE Trans. Signal Process. 59(9), 2011, the interfering broadcast channel with
+    single-antenna receivers).
+
+    With precoders v_{n,l} = sqrt(p_{n,l}) w_{n,l} and c_{k,l} = h_{n(l),k}^H v_l (user k
+    receiving user l's beam from l's UAV n(l)):
+
+        T_k = sum_l |c_{k,l}|^2 + sigma^2,   g_k = c_{k,k}^* / T_k  (MMSE receiver)
+        e_k = 1 - |c_{k,k}|^2 / T_k,         u_k = 1 / e_k = 1 + gamma_k  (MSE weight)
+        v_{n,l} = (sum_k mu_k u_k |g_k|^2 h_{n,k} h_{n,k}^H + lam_n I)^{-1} mu_l u_l g_l^* h_{n,l}
+
+    for every user l that UAV n serves, the sum running over every user k (UAV n's beams reach
+    all of them), with lam_n >= 0 the smallest multiplier that keeps sum_l |v_{n,l}|^2 <=
+    budget_n (`_power_multiplier_solve`). The fixed points are the stationary points of the
+    weighted sum rate sum_k mu_k log2(1 + gamma_k) under the per-UAV budgets (Shi et al.,
+    Theorem 3). Scale-free: it runs on h divided by its largest entry per batch element.
+
+    Inputs
+        h : [..., N, K, M], complex, channels (eq. 7)
+        v : [..., N, K, M], complex, current precoders (zero where UAV n does not serve k)
+        assoc : [..., N, K], alpha in {0, 1}
+        budget : [..., N], watts UAV n may spend on its users (> 0 where it serves one)
+        weight : [..., K], mu_k >= 0, the users' priorities in the weighted sum rate
+        noise : float, watts, sigma_c^2
+        newton : Newton steps of the multiplier search (1 by default: `wmmse_beams` scales
+            each UAV's precoders to its budget at the end, and 2 to 8 steps changed the sum of
+            log2(1 + SINR) by less than 1 % on the heuristic's slots)
+    Returns
+        v : [..., N, K, M], complex, the next precoders (zero where UAV n does not serve k)
+    """
+    tiny = torch.finfo(h.real.dtype).tiny
+    scale = h.abs().amax(dim=(-1, -2, -3), keepdim=True).clamp_min(tiny)
+    hs = h / scale
+    ns = noise / scale.squeeze(-1).squeeze(-1).square()  # [..., 1]
+    a = assoc.to(h.real.dtype)
+    c = torch.einsum("...nkm,...nlm->...kl", hs.conj(), v * a.unsqueeze(-1))  # [..., K, K]
+    T = _abs2(c).sum(-1) + ns
+    ckk = torch.diagonal(c, dim1=-2, dim2=-1)
+    g = ckk.conj() / T
+    u = T / (T - _abs2(ckk)).clamp_min(tiny * T)  # 1 / e_k = 1 + gamma_k
+    coef = weight * u * _abs2(g)  # [..., K]
+    A = torch.einsum("...k,...nkm,...nkl->...nml", coef.to(h.dtype), hs, hs.conj())
+    b = (weight * u * g.conj()).unsqueeze(-2).unsqueeze(-1) * hs  # [..., N, K, M]
+    served = a.sum(-1) > 0
+    safe = torch.where(served, budget, torch.ones_like(budget))
+    x = _power_multiplier_solve(A, b, a, safe, newton)
+    return x * a.unsqueeze(-1)
+
+
+def wmmse_beams(
+    h: Tensor,
+    v0: Tensor,
+    assoc: Tensor,
+    budget: Tensor,
+    weight: Tensor,
+    noise: float,
+    iters: int,
+    newton: int = 1,
+) -> tuple[Tensor, Tensor]:
+    """``iters`` iterations of `wmmse_step` from the precoders v0, each UAV's precoders then
+    scaled to spend exactly its budget (what eq. 8 radiates): the unit beams w [..., N, K, M]
+    and their powers p [..., N, K] (watts, sum_k p_{n,k} = budget_n where UAV n serves a user;
+    zero where it does not serve k). Inputs as `wmmse_step`; differentiable in h, v0, budget and
+    weight."""
+    v = v0 * assoc.to(v0.real.dtype).unsqueeze(-1)
+    for _ in range(iters):
+        v = wmmse_step(h, v, assoc, budget, weight, noise, newton)
+    # each UAV's precoders first brought to unit total power by a constant (detached) factor:
+    # the same beams and split, but a direction's gradient, 1 / |v|, stays finite where the
+    # iterations left a UAV's precoders tiny; then safe denominators (1 where a UAV spends
+    # nothing, a pair carries nothing), so that no gradient of an unselected branch is 0 * inf
+    raw = _abs2(v).sum((-1, -2), keepdim=True).detach()
+    v = v * torch.where(raw > 0, raw, 1.0).rsqrt()
+    p = _abs2(v).sum(-1)  # [..., N, K]
+    spent = p.sum(-1, keepdim=True)
+    some = spent > 0
+    f = torch.where(some, budget.unsqueeze(-1) / torch.where(some, spent, 1.0), 0.0)
+    # a pair whose power the iterations drove below 1e-20 of its UAV's is dropped (zero power,
+    # zero beam): its direction carries nothing, and normalising it would have an unbounded
+    # gradient
+    live = (assoc > 0) & (p > 1e-20 * spent)
+    norm = torch.sqrt(torch.where(live, p, 1.0))
+    w = torch.where(live.unsqueeze(-1), v / norm.unsqueeze(-1), 0.0)
+    return w, torch.where(live, p, 0.0) * f

@@ -37,10 +37,10 @@ COMPENSATIONS = ("level", "body_normal")
 (the default Reading, the ground projection of R v) or "body_normal" (the literal rotation by mu
 about the body normal). `ScenarioConfig.array_compensation` takes one of them."""
 
-BEAM_ACTIONS = ("slnr", "absolute")
+BEAM_ACTIONS = ("wmmse", "slnr", "absolute")
 """Meanings of the action's beam entries (`ScenarioConfig.beam_action`)."""
 
-ANTENNA_ACTIONS = ("fixed", "positions", "aperture")
+ANTENNA_ACTIONS = ("fixed", "candidates", "positions", "aperture")
 """Meanings of the action's antenna entries (`ScenarioConfig.antenna_action`)."""
 
 FLIGHT_ACTIONS = ("absolute", "residual")
@@ -140,6 +140,9 @@ _INT_FIELDS = {
     "recluster_slots",
     "hdbscan_min_cluster_size",
     "hdbscan_min_samples",
+    "wmmse_iters",
+    "antenna_candidates",
+    "antenna_sweeps",
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load"}
@@ -181,6 +184,9 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "gamma_thr_db": (-60.0, 60.0, " dB", "a sensing SINR threshold; Fig. 7 sweeps 0-20 dB"),
     "attitude_std_deg": (0.0, 20.0, " degrees", "attitude noise of a flying UAV"),
     "iota_rad": (-2 * math.pi, 2 * math.pi, " rad", "an azimuth"),
+    "wmmse_iters": (0, 1000, "", "0 keeps the SLNR beams at the logits' split"),
+    "antenna_candidates": (2, 1024, "", "the lambda/2 array and at least one other spacing"),
+    "antenna_sweeps": (0, 100, "", "passes over the UAVs"),
     "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
@@ -272,14 +278,21 @@ class ScenarioConfig:
     R v projected on the ground, so the azimuth stays near iota) or 'body_normal' (eq. 5 read
     literally: rotate by mu about the body normal; the azimuth then follows the tilt and is
     nearly random each slot). See `antenna.array_axis`."""
-    beam_action: str = "slnr"
-    """Where the beams come from (eq. 19; docs/model.md), one of `BEAM_ACTIONS`. 'slnr' (the
-    default, beyond the paper): the action has no beam entries; each user gets its UAV's
-    signal-to-leakage-and-noise beam (`channel.slnr_beams`) and each target the transmit beam
-    that maximises its sensing SINR against the expected clutter (`sensing.clutter_aware_beam`),
-    so the agent flies, places antennas and splits power. 'absolute' (the paper's action): 2M
-    reals per service slot are the beam, normalised to unit norm. See `maisac.readings` and
-    model.md §7, §10."""
+    beam_action: str = "wmmse"
+    """Where the beams come from (eq. 19; docs/model.md), one of `BEAM_ACTIONS`. 'wmmse' (the
+    default, beyond the paper): the action has no beam entries; each target gets the transmit
+    beam that maximises its sensing SINR against the expected clutter
+    (`sensing.clutter_aware_beam`) and the power the power logits give it; the users' beams and
+    their split of the rest of each UAV's budget come from `wmmse_iters` iterations of weighted-
+    MMSE precoding (`channel.wmmse_beams`) from the SLNR beams, each user weighted by its share
+    of the logits' split (1 at the equal split). 'slnr': the SLNR user beams
+    (`channel.slnr_beams`) at the logits' split, the same target beams. 'absolute' (the paper's
+    action): 2M reals per service slot are the beam, normalised to unit norm. See
+    `maisac.readings` and model.md §7, §10."""
+    wmmse_iters: int = 5
+    """Weighted-MMSE iterations of ``beam_action='wmmse'`` (`channel.wmmse_beams`): 5 reach
+    about 94 % of the sum of log2(1 + SINR) that 40 give on the heuristic's slots, at about
+    5 ms a slot (model.md §10)."""
     power_action: str = "entity"
     """Where the power logits of (19) live, one of `POWER_ACTIONS`. 'entity' (the default,
     beyond the paper): one logit per ground entity, used by whichever UAV serves it. 'slot' (the
@@ -299,20 +312,33 @@ class ScenarioConfig:
     (0.25, the default until 2026-12-17: 1 m); 1 lets it override the heuristic's command
     entirely. SAC's learned correction earned no more than a random one of the same size, so
     the smaller one bounds what its critic's error costs (model.md §10)."""
-    antenna_action: str = "fixed"
-    """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`. 'fixed'
-    (the default, beyond the paper): none; every array holds the lambda/2 layout, because
-    antenna positions learned by SAC lowered the return in every configuration measured
-    (model.md §10). 'positions' (the paper's action): M reals per UAV, each antenna's place
-    through `antenna.ma_positions` (17c, 17d). 'aperture': one real per UAV sets the spacing of
-    a uniform array, from the fixed lambda/2 array (-1) to the whole segment (+1),
-    `antenna.aperture_positions`. See model.md §3, §10."""
+    antenna_action: str = "candidates"
+    """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`.
+    'candidates' (the default, beyond the paper): no entries; each slot the MA arrays take the
+    best of `antenna_candidates` uniform spacings (the lambda/2 array among them), one for all,
+    then `antenna_sweeps` passes UAV by UAV, by the slot's objective at the equal split with the
+    beam reading's beams and the clutter at its mean RCS (`readings.CandidateAntennas`), so that
+    on that objective MA is never below FA. 'fixed': none; every array holds the lambda/2
+    layout. 'positions' (the paper's action): M reals per UAV, each antenna's place through
+    `antenna.ma_positions` (17c, 17d). 'aperture': one real per UAV sets the spacing of a
+    uniform array, from the fixed lambda/2 array (-1) to the whole segment (+1),
+    `antenna.aperture_positions`. Antenna positions learned by SAC through the critic lowered
+    the return in every configuration measured. See model.md §3, §10."""
+    antenna_candidates: int = 16
+    """Uniform spacings each array chooses among under ``antenna_action='candidates'``, from
+    lambda/2 to the whole segment (`antenna.aperture_positions` at evenly spaced actions)."""
+    antenna_sweeps: int = 0
+    """Passes over the UAVs under ``antenna_action='candidates'``, after the common spacing,
+    each UAV's spacing chosen with the others held. 0 (the default): the common spacing only,
+    1.29x the fixed array's objective on the heuristic's slots, against 1.39x with one pass at
+    three times the cost (model.md §10)."""
     observation_features: str = "sinr"
     """What the observation holds beyond the state (18), one of `OBSERVATION_FEATURES`. 'sinr'
     (the default, beyond the paper): also every entity's SINR at the zero action's power split
-    (equal power, the reading's beams, the current antenna positions, the clutter at its mean
-    RCS), in dB / 20: what the coming slot gives each user and target before the action moves
-    any power, computed from what (18) already holds. 'none': the state (18) alone (the paper's).
+    (equal power, the reading's beams, the antenna positions the reading then takes, the
+    clutter at its mean RCS), in dB / 20: what the coming slot gives each user and target
+    before the action moves any power, computed from what (18) already holds. 'none': the
+    state (18) alone (the paper's).
     See `maisac.observation.equal_power_sinr_db` and model.md §10."""
 
     # --- ground entities and mobility (Table I; Readings) ---

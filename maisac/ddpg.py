@@ -17,7 +17,7 @@ the clipped action, the one the environment executed.
 On maisac's environment the ``maisac`` preset (`maisac.presets.PRESETS`) also gives DDPG
 SAC's fix of the power split (beyond DDPG; model.md §10): with ``reward_grad_actor`` the
 actor loss takes the slot's reward at the policy's own action from the environment's model of
-the slot on the power logits, in place of the critic's gradient there
+the slot on every entry but the velocity, in place of the critic's gradient there
 (`ddpg_model_slot_actor_loss`).
 
 The agent is an `maisac.agent.OffPolicyAgent`, as SAC is, so `maisac.train.train` runs it the
@@ -106,13 +106,18 @@ class DDPGConfig(HyperparameterDict):
     each action, i.e. on the agent's [-1, 1] scale (TD3 paper, CleanRL: 0.1)."""
     reward_grad_actor: bool = False
     """The actor loss takes the slot's reward at the policy's own action from the environment's
-    model of the slot, on the power logits, in place of the critic's gradient there (beyond
-    DDPG; SAC's fix, model.md §10: `ddpg_model_slot_actor_loss`). False: DDPG's actor loss. It
-    needs the slot's reward model at construction (``DDPG(..., slot_reward=...)``, as
+    model of the slot, on every entry but the velocity, in place of the critic's gradient there
+    (beyond DDPG; SAC's fix, model.md §10: `ddpg_model_slot_actor_loss`). False: DDPG's actor
+    loss. It needs the slot's reward model at construction (``DDPG(..., slot_reward=...)``, as
     `maisac.sac.SAC`). The ``maisac`` preset sets True."""
     reward_grad_step_db: float = 0.0
     """With ``reward_grad_actor``: the scale (dB) of the logistic through which the actor's
     gradient sees the sensing term's step at Gamma_thr (the value is unchanged; as SAC's)."""
+    reward_grad_batch: int = 0
+    """With ``reward_grad_actor``: the rows of each batch on which the policy loss evaluates the
+    slot's reward (0: all). The slot's model recomputes the slot's physics, beams included, so
+    it costs more than the networks; the mean over a uniform sub-batch is an unbiased estimate of
+    the same term. As SAC's; the ``maisac`` preset sets 64."""
 
     def __post_init__(self) -> None:
         check_common_fields(self)
@@ -160,11 +165,12 @@ def ddpg_model_slot_actor_loss(
 ) -> Tensor:
     """L(phi) = -E[Q_theta(s, a~) + r_slot(s, mu_phi(s))] (beyond DDPG; model.md §10): the
     slot's reward at the policy's own action, from the slot's stored model, on the entries
-    ``known`` (the power logits), where dQ/da = dr/da because they do not move the next state;
+    ``known`` (all but the velocity), where dQ/da = dr/da because they do not move the next state;
     a~ is mu_phi(s) with the known entries detached, so there the policy follows r_slot alone.
     SAC's counterpart is `maisac.sac.model_slot_actor_loss`.
 
-    Inputs: obs [B, O]; pi [B, A]; slot_reward [B] (a function of pi); known [A] bool.
+    Inputs: obs [B, O]; pi [B, A]; slot_reward [B'] (a function of pi's first B' rows, B' <= B:
+    ``reward_grad_batch``); known [A] bool.
     Returns a scalar.
     """
     qf_pi = critic(obs, torch.where(known, pi.detach(), pi))
@@ -249,7 +255,7 @@ class DDPG(OffPolicyAgent):
             pi = self.actor(data.obs)
             if models is not None:  # beyond DDPG (model.md §10)
                 known = self.slot_reward.known.to(pi.device)
-                slot_reward = self.slot_reward(models, pi)
+                slot_reward = self.slot_reward(*self.slot_rows(models, pi, cfg.reward_grad_batch))
                 pi_loss = ddpg_model_slot_actor_loss(self.critic, data.obs, pi, slot_reward, known)
             else:
                 pi_loss = ddpg_actor_loss(self.critic(data.obs, pi))

@@ -79,6 +79,7 @@ class ScenarioCore:
         self.draw: EpisodeDraw | None = None
         self.state: SlotState | None = None
         self._ready = False
+        self._layout: Tensor | None = None  # `slot_layout`'s, for the current slot
 
     # ------------------------------------------------------------------ reset and slots
     def reset(self, rngs: list[np.random.Generator]) -> None:
@@ -97,6 +98,7 @@ class ScenarioCore:
     ) -> None:
         """Make slot ``t`` the current state at these positions: the slot's attitude and
         compensated axis (eq. 5), association and guidance (Algorithm 1) and clutter RCS."""
+        self._layout = None
         att = self.draw.attitude[:, self.t]  # [B, N, 3] roll, pitch, yaw
         R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
         self.state = SlotState(
@@ -111,11 +113,24 @@ class ScenarioCore:
             t=self.t,
         )
 
+    def slot_layout(self, ant: Tensor) -> Tensor:
+        """The antenna positions [B, N, M] the slot uses for the antenna entries ``ant``
+        (`SlotPhysics.antenna_positions`). A reading without entries (fixed arrays, candidate
+        layouts) takes a layout that depends on the slot alone, so it is computed once a slot
+        (the observation, the heuristic and the step share it)."""
+        if self.layout.antennas.per_uav:
+            return self.physics.antenna_positions(self.state, ant)
+        if self._layout is None:
+            self._layout = self.physics.antenna_positions(self.state, ant)
+        return self._layout.clone()
+
     def observation(self) -> np.ndarray:
         """The state (18), scaled to order one: [B, obs_size] float32 (table in MAISACEnv)."""
         sinr = None
         if self.cfg.observation_features == "sinr":
-            sinr = equal_power_sinr_db(self.physics, self.state, self.heuristic_action())
+            heur = self.heuristic_action()
+            r = self.slot_layout(self.layout.split(heur.to(self.dtype)).antennas)
+            sinr = equal_power_sinr_db(self.physics, self.state, heur, r)
         return observe(self.physics, self.state, sinr)
 
     # ------------------------------------------------------------------ one slot
@@ -124,7 +139,7 @@ class ScenarioCore:
         `SlotPhysics.evaluate`'s outcome, se, sensing penalty), without gradients."""
         with torch.no_grad():
             parts = self.layout.split(action.to(self.dtype))
-            r = self.physics.antenna_positions(self.state, parts.antennas)
+            r = self.slot_layout(parts.antennas)
             out = self.physics.evaluate(self.state, r, parts.beams, parts.logits)
             se, sense_pen = self.physics.objective(out.user_sinr, out.sensing_sinr)
         return parts, r, out, se, sense_pen
@@ -173,7 +188,7 @@ class ScenarioCore:
             "power_per_uav": out.power.sum(-1).numpy(),
             "antenna_positions": r.numpy(),
             "slot": np.full(self.B, self.t),
-            "slot_model": self.physics.slot_model(state, out).double().numpy(),
+            "slot_model": self.physics.slot_model(state, out, r).double().numpy(),
         }
         # Ground motion and the next slot.
         self.t += 1
@@ -189,16 +204,17 @@ class ScenarioCore:
     # ------------------------------------------------------------------ the heuristic
     def heuristic_action(self) -> Tensor:
         """The heuristic policy's action [B, size] in [-1, 1]: each reading's own (`maisac.
-        readings`): the beam reading's beams (maximum ratio at the fixed layout where the action
-        holds beams; none under 'slnr', whose SLNR and clutter-aware beams are then the
-        heuristic's), equal power (zero logits), the fixed-array layout, and the flight of
+        readings`): the beam reading's beams (maximum ratio at the layout the antenna reading
+        then takes, where the action holds beams; none under 'wmmse' and 'slnr', whose beams are
+        then the heuristic's), equal power (zero logits), the antenna reading's own layout (the
+        fixed array; the best candidate under 'candidates'), and the flight of
         `heuristic_velocity`. At the defaults it is the zero action."""
-        lay, B, N = self.layout, self.B, self.cfg.n_uav
+        lay, B = self.layout, self.B
+        ant = lay.antennas.heuristic(self.fa_r, B)
         beams = lay.beams.heuristic(
-            lambda: self.physics.mr_slot_beams(self.state, self.fa_r.expand(B, N, -1))
+            lambda: self.physics.mr_slot_beams(self.state, self.slot_layout(ant.clamp(-1, 1)))
         )
         logits = lay.power.zero(B, self.dtype)
-        ant = lay.antennas.heuristic(self.fa_r, B)
         vel = lay.flight.heuristic(self.heuristic_velocity, B, self.dtype)
         return lay.join(vel, ant.clamp(-1, 1), beams, logits).clamp(-1, 1)
 
@@ -267,19 +283,29 @@ class _CoreFront:
 
     def slot_model_reward(self, model, action, step_db: float = 0.0) -> Tensor:
         """The reward (se - sensing penalty) of the slot whose info held ``model`` [..., S] under
-        ``action`` [..., A] (only its power logits enter; `power_entries`): tensors or arrays,
-        [...], differentiable in a tensor ``action``; ``step_db`` > 0 adds the gradient of a
-        logistic stand-in for the sensing step at Gamma_thr (`SlotPhysics.slot_model_reward`,
+        ``action`` [..., A] (every entry but the velocity enters; `slot_entries`): tensors or
+        arrays, [...], differentiable in a tensor ``action``; ``step_db`` > 0 adds the gradient
+        of a logistic stand-in for the sensing step at Gamma_thr (`SlotPhysics.slot_model_reward`,
         `SlotPhysics.sensing_step_surrogate`)."""
         step_db = float(step_db)
         if not (np.isfinite(step_db) and step_db >= 0):
             raise ValueError(f"step_db: must be a finite number >= 0, got {step_db}")
         model = torch.as_tensor(model)
+        S = self.slot_model_size
+        if model.shape[-1:] != (S,):
+            raise ValueError(
+                f"model: needs {S} reals a slot (this version's info['slot_model']), got shape "
+                f"{tuple(model.shape)}"
+            )
         return self.core.physics.slot_model_reward(model, torch.as_tensor(action), step_db)
 
+    def slot_entries(self) -> Tensor:
+        """[A] bool: the action entries `slot_model_reward` depends on (all but the velocity;
+        `ActionLayout.slot_entries`)."""
+        return self.core.layout.slot_entries()
+
     def power_entries(self) -> Tensor:
-        """[A] bool: the action entries `slot_model_reward` depends on (the power logits;
-        `ActionLayout.logit_entries`)."""
+        """[A] bool: the power-logit entries (`ActionLayout.logit_entries`)."""
         return self.core.layout.logit_entries()
 
 
@@ -298,18 +324,20 @@ class MAISACEnv(_CoreFront, gym.Env):
     ## Action Space (eq. 19)
 
     ``Box(-1, 1, (A,), float32)``, laid out by `ActionLayout`. At the defaults (N = 3 UAVs,
-    K_s = 3 targets, K_c = 9 users; readings 'slnr', 'entity', 'fixed', 'residual') A = 21:
+    K_s = 3 targets, K_c = 9 users; readings 'wmmse', 'entity', 'fixed', 'residual') A = 21:
 
     | index | part | meaning |
     |---|---|---|
     | 3n .. 3n+2 (n < N) | UAV n's velocity correction a | v = h + s a, s = 0.1 (below) |
     | 9 .. 11 | the targets' power logits | split of the serving UAV's P_max |
-    | 12 .. 20 | the users' power logits | split of the serving UAV's P_max |
+    | 12 .. 20 | the users' power logits | the users' weights in the WMMSE precoder |
 
     The flight map moves UAV n by clip_norm(V (g F_n + v), V), then clips to the flight box
     (17e-17i; `flight.fly`); h is the heuristic's command (`ScenarioCore.heuristic_velocity`)
     and s is ``flight_residual_scale``. Each UAV's P_max is split by a softmax of the logits of
-    the entities it serves (`channel.split_power`). Each reading changes its part (per UAV:
+    the entities it serves (`channel.split_power`); under 'wmmse' the targets keep their part
+    and the users' part is shared out by the weighted-MMSE precoder, each user weighted by its
+    share (`readings.WmmseBeams`). Each reading changes its part (per UAV:
     velocity, antennas, then xi service slots, slot i serving the UAV's i-th entity, targets
     first; `maisac.readings`):
 
@@ -320,7 +348,8 @@ class MAISACEnv(_CoreFront, gym.Env):
     | ``antenna_action``: 'fixed' | 0 | the lambda/2 layout |
     | 'aperture' | 1 per UAV | a uniform array's spacing (`aperture_positions`) |
     | 'positions' (the paper's) | M per UAV | each antenna's place (`ma_positions`, 17c-d) |
-    | ``beam_action``: 'slnr' | 0 | SLNR user and clutter-aware target beams |
+    | ``beam_action``: 'wmmse' | 0 | WMMSE user beams and power, clutter-aware target beams |
+    | 'slnr' | 0 | SLNR user and clutter-aware target beams |
     | 'absolute' (the paper's) | 2M per slot | Re then Im of the slot's beam, normalised |
     | ``power_action``: 'entity' | K_s + K_c at the end | one logit per entity |
     | 'slot' (the paper's) | 1 per slot | the logit of the slot's entity |
@@ -374,8 +403,9 @@ class MAISACEnv(_CoreFront, gym.Env):
     ``sum_rate_mbps``, ``spectral_efficiency``, ``user_sinr`` (K_c), ``sensing_sinr`` (K_s),
     ``sensing_ok`` (K_s), ``sensing_penalty``, ``collisions``, ``serving_user``,
     ``serving_target``, ``receiver``, ``power_per_uav`` (N), ``antenna_positions`` (N x M),
-    ``slot``, and ``slot_model`` (`slot_model_size` float64 reals: the slot's association and
-    beam gains, from which `slot_model_reward` gives the slot's reward under other power logits).
+    ``slot``, and ``slot_model`` (`slot_model_size` float64 reals: the slot's geometry,
+    `maisac.scenario.SlotGeometry`, from which `slot_model_reward` gives the slot's reward under
+    any other beams, power logits and antenna entries).
 
     ## Arguments
 

@@ -42,9 +42,12 @@ def observation_parts(cfg: ScenarioConfig) -> tuple[tuple[str, int], ...]:
     ) + sinr
 
 
-def equal_power_sinr_db(physics: SlotPhysics, state: SlotState, heuristic: Tensor) -> Tensor:
+def equal_power_sinr_db(
+    physics: SlotPhysics, state: SlotState, heuristic: Tensor, r: Tensor | None = None
+) -> Tensor:
     """Every entity's SINR in the coming slot under the zero action's power split (equal
-    power) and beams, at the current antenna positions, with every user's clutter RCS at its
+    power) and beams, at the antenna positions r [B, N, M] the heuristic's action then takes
+    (`ScenarioCore.slot_layout`; default: the held ones), with every user's clutter RCS at its
     mean: [B, K_s + K_c] dB, targets first as Gamma_s / Gamma_thr, then users as gamma_k (eqs.
     11, 16; -inf for an unserved user). ``heuristic``: the heuristic's action [B, size]
     (`ScenarioCore.heuristic_action`), whose beams and zero power logits it plays. The
@@ -53,7 +56,8 @@ def equal_power_sinr_db(physics: SlotPhysics, state: SlotState, heuristic: Tenso
     cfg = physics.cfg
     _, _, beams, logits = physics.layout.split(heuristic)
     mean_rcs = torch.full((state.B, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=physics.dtype)
-    out = physics.evaluate(state, state.r, beams, logits, clutter_rcs=mean_rcs)
+    r = state.r if r is None else r
+    out = physics.evaluate(state, r, beams, logits, clutter_rcs=mean_rcs)
     sinr = torch.cat([out.sensing_sinr / cfg.gamma_thr, out.user_sinr], dim=-1)
     return 10.0 * torch.log10(sinr)
 

@@ -11,15 +11,17 @@ the problem where it is hard:
    local ascent from one layout stalls in the first ripple. `search_layouts` does a per-antenna
    line search instead: for one antenna at a time (the others held), every point of a fine grid
    over [-D_off, D_off] that keeps (17c)-(17d) is scored at once, with the beams that follow in
-   closed form from the layout (signal-to-leakage user beams, clutter-aware target beams:
-   `beam_action='slnr'`) and an equal power split; the best point is kept, sweeping over every
+   closed form from the layout (weighted-MMSE user beams, clutter-aware target beams:
+   `beam_action='wmmse'`) and an equal power split; the best point is kept, sweeping over every
    antenna of every UAV (coordinate ascent, alternating between UAVs because of interference).
    It starts from the fixed half-wavelength layout and from random feasible layouts.
 2. **Beams and power** at each layout so found, and always at the fixed layout itself: Adam
    through the differentiable physics, in the action space itself (tanh-parametrised, so every
-   iterate is an action the environment accepts), from the closed-form beams, from the
-   heuristic's beams and from random beams, all layouts and starts batched in one tensor. The
-   best iterate is kept.
+   iterate is an action the environment accepts), from the closed-form beams (at the equal
+   split, and at the logits nearest the closed form's own split), from the heuristic's beams
+   and from random beams, all layouts and starts batched in one tensor. The best iterate is
+   kept. A reading with no beams in the action (the default 'wmmse') leaves Adam the power
+   logits, through its own beams.
 
 The fixed layout with the heuristic's own action is always among the candidates, so the result
 is never below the heuristic's; and an MA scheme's candidates contain the fixed-array scheme's,
@@ -45,11 +47,18 @@ from torch import Tensor
 
 from maisac.antenna import aperture_positions, ma_positions
 from maisac.env import MAISACEnv, ScenarioCore
-from maisac.readings import ApertureAntennas
+from maisac.readings import ApertureAntennas, slot_beams
 from maisac.scenario import SlotOutcome, SlotPhysics
 from maisac.sensing import sensing_ok_fraction
 
-__all__ = ["OptimiserSettings", "optimise_slot", "search_layouts", "upper_reference"]
+__all__ = [
+    "OptimiserSettings",
+    "optimise_slot",
+    "optimise_slots",
+    "search_layouts",
+    "upper_reference",
+    "full_search",
+]
 
 
 @dataclass(frozen=True)
@@ -95,15 +104,24 @@ def _objective(physics: SlotPhysics, out: SlotOutcome) -> Tensor:
     return se - pen
 
 
-def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor]:
+def _closed_form_physics(core: ScenarioCore) -> SlotPhysics:
+    """The physics whose beams are computed in closed form from the slot: the core's own where
+    its beam reading computes them ('wmmse', 'slnr'), else the default 'wmmse' reading."""
+    if core.layout.beams.per_slot == 0:
+        return core.physics
+    return SlotPhysics(core.cfg.replace(beam_action="wmmse"), core.dtype)
+
+
+def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Score C layouts r [C, N, M] of copy b's slot with the closed-form beams of the slot
-    (`beam_action='slnr'`) and an equal power split. Returns the objective [C] and those beams
-    in service-slot form [C, N, xi, M]."""
-    physics = SlotPhysics(core.cfg.replace(beam_action="slnr"), core.dtype)
+    (`_closed_form_physics`: weighted-MMSE user beams) at an equal split of the logits. Returns
+    the objective [C], those beams in service-slot form [C, N, xi, M] and the watts [C, N, E]
+    they carry."""
+    physics = _closed_form_physics(core)
     state = core.state.expand(b, r.shape[0])
     zero = physics.layout.power.zero(r.shape[0], core.dtype)  # equal power
     out = physics.evaluate(state, r, None, zero)
-    return _objective(physics, out), physics.slot_beams(state, out.beams)
+    return _objective(physics, out), physics.slot_beams(state, out.beams), out.power
 
 
 def search_layouts(core: ScenarioCore, b: int, settings: OptimiserSettings) -> Tensor:
@@ -132,7 +150,7 @@ def _search_apertures(core: ScenarioCore, b: int, settings: OptimiserSettings) -
         for n in range(N):
             cand = cur.expand(len(a), N).clone()
             cand[:, n] = a
-            obj, _ = _closed_form(core, b, aperture_positions(cand, M, cfg.d_off_m, cfg.d_min_m))
+            obj = _closed_form(core, b, aperture_positions(cand, M, cfg.d_off_m, cfg.d_min_m))[0]
             cur = cand[int(obj.argmax())].clone()
     return aperture_positions(cur, M, cfg.d_off_m, cfg.d_min_m)[None]
 
@@ -149,7 +167,7 @@ def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -
     S, G = starts.shape[0], settings.grid
     grid = torch.linspace(-cfg.d_off_m, cfg.d_off_m, G, dtype=dt)
     cur = starts.clone()
-    cur_obj, _ = _closed_form(core, b, cur)
+    cur_obj = _closed_form(core, b, cur)[0]
     for _ in range(settings.sweeps):
         for n in range(N):
             for m in range(M):
@@ -159,7 +177,7 @@ def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -
                 vals = torch.where(ok, grid.expand(S, G), cur[:, n, m : m + 1])  # infeasible: stay
                 cand = cur[:, None].expand(S, G, N, M).clone()
                 cand[:, :, n, m] = vals
-                obj, _ = _closed_form(core, b, cand.reshape(S * G, N, M))
+                obj = _closed_form(core, b, cand.reshape(S * G, N, M))[0]
                 obj = obj.reshape(S, G)
                 i = obj.argmax(-1)
                 take = obj.gather(-1, i[:, None])[:, 0] > cur_obj
@@ -181,9 +199,12 @@ def _starts(
     starts_lg = [torch.zeros(1, *lg_shape, dtype=dt)]
     starts_b: list[Tensor] = []
     if has_beams:
-        _, closed = _closed_form(core, b, layouts)  # [L, N, xi, M]
-        starts_b += [closed, core.physics.mr_slot_beams(core.state.expand(b, L), layouts)]
-        starts_lg.append(starts_lg[0])
+        _, closed, watts = _closed_form(core, b, layouts)  # [L, N, xi, M], [L, N, E]
+        starts_b += [closed, closed, core.physics.mr_slot_beams(core.state.expand(b, L), layouts)]
+        # the closed form's beams at the equal split, and at the logits nearest its own split
+        state = core.state.expand(b, L)
+        near = core.layout.power.encode(watts, state.alpha)  # [L, ...]
+        starts_lg += [_atanh(near), starts_lg[0]]
     for _ in range(settings.restarts):
         if has_beams:
             shape = closed.shape
@@ -282,13 +303,14 @@ def optimise_slot(
     if velocity is None:
         velocity = torch.zeros(B, N, 3, dtype=dt)
     heur = lay.split(core.heuristic_action())
+    own = core.physics.antenna_positions(core.state, heur.antennas)  # the reading's own layout
     acts, objs = [], []
     for b in range(B):
         # The layout the environment uses without a layout search (FA schemes, fixed arrays), and
         # always a candidate: solved on its own, as the FA scheme solves it, so that the batch
         # shapes and with them every rounding are the same (Adam's path on this non-convex
         # objective depends on the last bit), and MA >= FA holds exactly on the same slot.
-        res = [_solve_at_layouts(core, b, core.state.r[b : b + 1].clone(), settings)]
+        res = [_solve_at_layouts(core, b, own[b : b + 1].clone(), settings)]
         searches = lay.antennas.searches_layout
         searched = search_layouts(core, b, settings) if searches else None
         if searched is not None and len(searched):
@@ -313,14 +335,14 @@ def optimise_slot(
 
 
 def _play(config, policy, seed: int, slots: int | None):
-    """One episode of `policy` (`upper_reference`): the environment after it, the actions
-    (clipped), the UAV positions before each, and the per-slot reward, sum rate and sensing."""
+    """One episode of `policy` (`upper_reference`): the actions (clipped), the UAV positions
+    before each, the slot models, and the per-slot reward, sum rate and sensing."""
     env = MAISACEnv(config)
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
     T = slots or env.config.episode_slots
-    actions, pol = [], {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
-    positions = []
+    actions, models, positions = [], [], []
+    pol = {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
     for _ in range(T):
         positions.append(env.core.state.uav_pos.clone())
         if policy == "heuristic":
@@ -333,12 +355,13 @@ def _play(config, policy, seed: int, slots: int | None):
             raise ValueError(f"policy: 'heuristic', 'random' or a callable, got {policy!r}")
         actions.append(np.clip(a, -1, 1))
         obs, r, _, trunc, info = env.step(a)
+        models.append(info["slot_model"])
         pol["reward"].append(r)
         pol["sum_rate_mbps"].append(info["sum_rate_mbps"])
         pol["sensing_ok"].append(_ok_fraction(info))
         if trunc:
             break
-    return env, actions, positions, pol
+    return env, actions, np.stack(models), positions, pol
 
 
 def upper_reference(
@@ -348,57 +371,87 @@ def upper_reference(
     settings: OptimiserSettings = OptimiserSettings(),
     slots: int | None = None,
     search=None,
+    trace: list | None = None,
 ) -> dict[str, np.ndarray]:
     """Run `policy` for one episode, then replay its flight with optimised beams/power/antennas.
+
+    Every slot of the episode is optimised at once by `optimise_slots`, from the slot models
+    the policy's own steps reported (so at the policy's UAV positions, association and draws),
+    starting also from the policy's actions and the search reading's heuristic; the optimised
+    actions are then replayed with the policy's velocity entries, which fly the same path (all
+    randomness is drawn at reset; checked slot by slot).
 
     Inputs
         config : `ScenarioConfig`
         policy : "heuristic", "random", or a callable obs -> action
         seed : episode seed (both runs use it)
-        settings : `OptimiserSettings`
+        settings : `OptimiserSettings` (restarts, iters, lr, seed)
         slots : stop after this many slots (default: the whole episode)
         search : the `ScenarioConfig` whose action the optimiser searches at the policy's flight
-            (default: ``config``, whose reading may leave only the power split to search: with
-            ``beam_action="slnr"`` and ``antenna_action="fixed"``). It may differ from
-            ``config`` only in ``beam_action``, ``power_action`` and ``antenna_action``, for
-            example ``config.replace(beam_action="absolute", antenna_action="positions")``: free
-            beams and antenna positions at the same UAV positions. The replayed UAV positions
-            are checked against the policy's, slot by slot.
+            (default: ``config``). It may differ from ``config`` only in ``beam_action``,
+            ``power_action``, ``antenna_action``, ``wmmse_iters``, ``antenna_candidates`` and
+            ``antenna_sweeps``: for example ``config.replace(antenna_action="positions",
+            wmmse_iters=20)`` (`full_search`), or the paper's action
+            ``config.replace(beam_action="absolute", antenna_action="positions")``.
+        trace : a list that receives `optimise_slots`' (iteration, seconds, mean objective)
     Returns
         dict of per-slot arrays: ``policy_reward``, ``policy_sum_rate_mbps``,
         ``policy_sensing_ok``, ``optimised_reward``, ``optimised_sum_rate_mbps``,
         ``optimised_sensing_ok``, ``heuristic_objective`` and ``optimised_objective``
-        (se - sensing penalty of the heuristic and of the optimised beams at the same slot).
+        (se - sensing penalty of the search reading's heuristic and of the optimised action at
+        the same slot), and ``seconds`` (the optimiser's wall time, one value).
     """
     search = config if search is None else search
-    free = {"beam_action", "power_action", "antenna_action"}
+    free = {
+        "beam_action",
+        "power_action",
+        "antenna_action",
+        "wmmse_iters",
+        "antenna_candidates",
+        "antenna_sweeps",
+    }
     differ = sorted(k for k, v in config.to_dict().items() if search.to_dict()[k] != v)
     if set(differ) - free:
         raise ValueError(
             f"search: may differ from config only in {sorted(free)}, differs in "
             f"{sorted(set(differ) - free)}"
         )
-    env, actions, positions, pol = _play(config, policy, seed, slots)
+    env, actions, models, positions, pol = _play(config, policy, seed, slots)
     own_layout = env.core.layout
     env = MAISACEnv(search)
     env.reset(seed=seed)
-    core = env.core
-    out = {"reward": [], "sum_rate_mbps": [], "sensing_ok": [], "heur": [], "opt": []}
-    for t, a in enumerate(actions):
+    core, lay = env.core, env.core.layout
+    T = len(actions)
+    acts = torch.as_tensor(np.stack(actions), dtype=core.dtype)
+    vel = own_layout.split(acts).velocity
+    # the search reading's heuristic at each slot, and the policy's own entries where the
+    # readings agree
+    heur = []
+    for t in range(T):
+        if t:
+            env.step(lay.join(vel[t - 1 : t], *lay.split(heur[-1])[1:])[0].numpy())
         if not torch.allclose(core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
-        vel, _, _, _ = own_layout.split(torch.as_tensor(a, dtype=core.dtype)[None])
-        heur = core.heuristic_action()
-        _, ant, beams, logits = core.layout.split(heur)
-        r = core.physics.antenna_positions(core.state, ant)
-        heur_obj = _objective(core.physics, core.physics.evaluate(core.state, r, beams, logits))
-        act, obj = optimise_slot(core, vel, settings)
-        _, r, _, _, info = env.step(act[0].numpy())
+        heur.append(core.heuristic_action())
+    heur = torch.cat(heur)
+    same = own_layout == lay
+    base = acts if same else lay.join(vel, *lay.split(heur)[1:])
+    heur = lay.join(vel, *lay.split(heur)[1:])
+    m = torch.as_tensor(models)
+    t0 = time.perf_counter()
+    best, obj = optimise_slots(search, m, base, settings, trace=trace, extra=[heur])
+    seconds = time.perf_counter() - t0
+    heur_obj = core.physics.slot_model_reward(m.to(core.dtype), heur)
+    env = MAISACEnv(search)
+    env.reset(seed=seed)
+    out = {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
+    for t in range(T):
+        if not torch.allclose(env.core.state.uav_pos, positions[t]):
+            raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
+        _, r, _, _, info = env.step(best[t].numpy())
         out["reward"].append(r)
         out["sum_rate_mbps"].append(info["sum_rate_mbps"])
         out["sensing_ok"].append(_ok_fraction(info))
-        out["heur"].append(float(heur_obj))
-        out["opt"].append(float(obj[0]))
     return {
         "policy_reward": np.array(pol["reward"]),
         "policy_sum_rate_mbps": np.array(pol["sum_rate_mbps"]),
@@ -406,9 +459,19 @@ def upper_reference(
         "optimised_reward": np.array(out["reward"]),
         "optimised_sum_rate_mbps": np.array(out["sum_rate_mbps"]),
         "optimised_sensing_ok": np.array(out["sensing_ok"]),
-        "heuristic_objective": np.array(out["heur"]),
-        "optimised_objective": np.array(out["opt"]),
+        "heuristic_objective": heur_obj.numpy(),
+        "optimised_objective": obj.numpy(),
+        "seconds": np.array(seconds),
     }
+
+
+def full_search(config, wmmse_iters: int = 20):
+    """The search of ``examples/upper_reference.py --search full`` for ``config``: the weighted-
+    MMSE beams iterated ``wmmse_iters`` times, the power logits (the targets' power and the
+    users' weights) and every antenna's position (``antenna_action='positions'``, on MA
+    schemes) all free. (The paper's action, free beams with the power split of bounded logits,
+    reaches less: the logits cannot give a user less than e^-2 of another's power.)"""
+    return config.replace(beam_action="wmmse", antenna_action="positions", wmmse_iters=wmmse_iters)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -424,10 +487,11 @@ equal power)."""
 
 def matched_restarts(settings: OptimiserSettings) -> int:
     """Random restarts that give the fixed array as many Adam starts as the MA search uses:
-    (2 + restarts) starts at each of the 2 + layout_starts layouts (the fixed one and the line
-    search's results), against 2 + restarts at the fixed layout alone."""
-    per = 2 + settings.restarts
-    return per * (2 + settings.layout_starts) - 2
+    (3 + restarts) starts at each of the 2 + layout_starts layouts (the fixed one and the line
+    search's results), against 3 + restarts at the fixed layout alone (with beams in the
+    action: the closed-form beams at the equal split and at their own split, maximum ratio)."""
+    per = 3 + settings.restarts
+    return per * (2 + settings.layout_starts) - 3
 
 
 def ma_gain_episode(
@@ -507,3 +571,136 @@ def ma_gain_episode(
                     }
                 )
     return rows
+
+
+# ---------------------------------------------------------------------------------------------
+# The batched optimiser: many slots in one call, through their slot models
+# ---------------------------------------------------------------------------------------------
+def _closed_form_start(physics: SlotPhysics, geom, r: Tensor) -> tuple[Tensor | None, Tensor]:
+    """The closed-form start of a batch of slots (`SlotGeometry` ``geom``) at layouts r
+    [T, N, M]: the weighted-MMSE beams in service-slot form (None when the reading has no beams
+    in the action) and the logits nearest their split (zero under a reading that computes its
+    own beams: its equal split is its heuristic)."""
+    lay = physics.layout
+    T = r.shape[0]
+    if lay.beams.per_slot == 0:
+        return None, lay.power.zero(T, physics.dtype)
+    closed = SlotPhysics(physics.cfg.replace(beam_action="wmmse"), physics.dtype)
+    out = closed.evaluate_geometry(geom, r, None, closed.layout.power.zero(T, physics.dtype))
+    beams = slot_beams(out.beams, geom.alpha, physics.cfg.xi)
+    return beams, lay.power.encode(out.power, geom.alpha)
+
+
+def optimise_slots(
+    config,
+    models: Tensor,
+    actions: Tensor,
+    settings: OptimiserSettings = OptimiserSettings(),
+    trace: list | None = None,
+    extra: list[Tensor] = (),
+) -> tuple[Tensor, Tensor]:
+    """Best beams, power logits and antenna entries for T slots at once, from their slot
+    models (beyond the paper; docs/model.md §10): the batched per-slot optimiser.
+
+    Each slot's reward as a function of its action is `SlotPhysics.slot_model_reward` of its
+    stored `SlotGeometry` (exactly the step's, less the collision penalty), so every slot of an
+    episode is optimised in one tensor: Adam (``iters`` steps, ``lr``) on the entries the slot
+    decides (all but the velocity, which stays ``actions``'), tanh-parametrised so that every
+    iterate is an action, from these starts at once:
+
+    - the closed form at the slot's own layout (the weighted-MMSE beams and the logits nearest
+      their split, `_closed_form_start`; a reading without beams in the action: its equal split),
+      and ``actions`` themselves (the policy's), their antenna entries held (so that the result
+      is never below what the slot's own layout allows from these starts);
+    - where the antennas are in the action (``antenna_action`` 'positions' or 'aperture' on an MA
+      scheme): the same two at the fixed lambda/2 array, held too (so that MA is never below FA
+      from these starts), and free from the slot's own layout;
+    - ``extra`` ([T, A] actions, e.g. the reading's heuristic), as given, held too;
+    - ``restarts`` random starts, free.
+
+    The best iterate of each slot is kept (with ``trace``, a list, it receives (iteration,
+    seconds, mean best objective) after each step: the objective against time).
+
+    Inputs
+        config : the `ScenarioConfig` whose action is searched; ``models`` must come from the
+            same scenario (`SlotPhysics.slot_model_size` reals each)
+        models : [T, S] slot models (``info['slot_model']``)
+        actions : [T, A] actions of ``config`` (the velocity entries are kept)
+        settings : `OptimiserSettings` (restarts, iters, lr, seed)
+    Returns
+        actions : [T, A] in [-1, 1]
+        objective : [T] se - sensing penalty of each (bit/s/Hz)
+    """
+    from maisac.scenario import SlotGeometry
+
+    t0 = time.perf_counter()
+    physics = SlotPhysics(config)
+    lay, dt = physics.layout, physics.dtype
+    S = physics.slot_model_size
+    if models.ndim != 2 or models.shape[1] != S:
+        raise ValueError(f"models: must be [T, {S}], got {tuple(models.shape)}")
+    if actions.shape != (models.shape[0], lay.size):
+        raise ValueError(
+            f"actions: must be [{models.shape[0]}, {lay.size}], got {tuple(actions.shape)}"
+        )
+    models, actions = models.to(dt), actions.to(dt).clamp(-1, 1)
+    T = models.shape[0]
+    geom = SlotGeometry.unflat(models, config)
+    parts = lay.split(actions)
+    searches = lay.antennas.searches_layout
+    r_own = geom.r  # the layout the slot used
+    own_ant = lay.antennas.encode(r_own).clamp(-1, 1).to(dt) if searches else parts.antennas
+
+    def start(ant: Tensor, r: Tensor) -> list[Tensor]:
+        beams, logits = _closed_form_start(physics, geom, r)
+        closed = lay.join(parts.velocity, ant, beams, logits)
+        policy = lay.join(parts.velocity, ant, parts.beams, parts.logits)
+        return [closed, policy]
+
+    # (with the antennas in the action, the slot's own layout is that of its stored geometry,
+    # whatever entries ``actions`` hold: the layout the step used)
+
+    held = start(own_ant, r_own) + [x.to(dt).clamp(-1, 1) for x in extra]
+    free: list[Tensor] = []
+    if searches:
+        fa = physics.fa_r.expand(T, config.n_uav, -1)
+        held += start(lay.antennas.encode(fa).clamp(-1, 1).to(dt), fa)
+        free += start(own_ant, r_own)
+    gen = torch.Generator().manual_seed(settings.seed)
+    for _ in range(settings.restarts):
+        x = torch.rand(T, lay.size, generator=gen, dtype=dt) * 2 - 1
+        free.append(torch.where(lay.slot_entries(), x, actions))
+    X = torch.cat(held + free, dim=0)  # [C T, A]: start c of slot t at row c T + t
+    C = len(held) + len(free)
+    known = lay.slot_entries()
+    move = known.expand(C * T, -1).clone()
+    if searches:  # the held starts keep their antenna entries
+        ant_entries = lay.join(
+            torch.zeros_like(parts.velocity[:1]),
+            torch.ones_like(own_ant[:1]),
+            None if parts.beams is None else torch.zeros_like(parts.beams[:1]),
+            torch.zeros_like(parts.logits[:1]),
+        )[0].bool()
+        move[: len(held) * T] &= ~ant_entries
+    reps = models.repeat(C, 1)
+    u = _atanh(X).detach().requires_grad_(True)
+    opt = torch.optim.Adam([u], lr=settings.lr)
+    best_obj = torch.full((C * T,), -math.inf, dtype=dt)
+    best_x = X.clone()
+    for it in range(settings.iters + 1):
+        x = torch.where(move, torch.tanh(u), X)
+        obj = physics.slot_model_reward(reps, x)
+        better = obj.detach() > best_obj
+        best_obj = torch.where(better, obj.detach(), best_obj)
+        best_x = torch.where(better[:, None], x.detach(), best_x)
+        if trace is not None:
+            per = best_obj.reshape(C, T).amax(0)
+            trace.append((it, time.perf_counter() - t0, float(per.mean())))
+        if it == settings.iters:
+            break
+        opt.zero_grad()
+        (-obj.sum()).backward()
+        opt.step()
+    k = best_obj.reshape(C, T).argmax(0)  # [T]
+    pick = k * T + torch.arange(T)
+    return best_x[pick].clamp(-1, 1), best_obj[pick]

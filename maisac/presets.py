@@ -61,8 +61,9 @@ PRESETS: dict[str, Preset] = {
     #   critic's Q is about 100 rewards and the part the power moves about 1 % of it, with 0.9
     #   about 10 %;
     # - SAC's and DDPG's policy loss takes the slot's reward from the environment's model of the
-    #   slot, at the policy's own action, on the power logits (the critics' gradient there was at
-    #   chance level), with the sensing step seen through a 1 dB logistic;
+    #   slot, at the policy's own action, on every entry but the velocity (the critics' gradient
+    #   on the power logits was at chance level), with the sensing step seen through a 1 dB
+    #   logistic, on 64 rows of each batch (the slot's model recomputes the WMMSE beams);
     # - four episodes (four random layouts) an epoch, played at once, before the same K = 200
     #   updates: with one, the policy fitted the layouts of its buffer.
     "maisac": Preset(
@@ -70,10 +71,11 @@ PRESETS: dict[str, Preset] = {
             ("gamma", 0.9),
             ("reward_grad_actor", True),
             ("reward_grad_step_db", 1.0),
+            ("reward_grad_batch", 64),
             ("episodes_per_epoch", 4),
         ),
-        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss, four "
-        "episodes an epoch",
+        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (64 rows a "
+        "batch), four episodes an epoch",
     ),
 }
 """The named presets (module docstring)."""

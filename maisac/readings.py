@@ -26,7 +26,7 @@ import torch
 from torch import Tensor
 
 from maisac.antenna import aperture_action, aperture_positions, ma_action, ma_positions
-from maisac.channel import slnr_beams, split_power
+from maisac.channel import slnr_beams, split_power, wmmse_beams
 from maisac.config import ScenarioConfig
 from maisac.sensing import BistaticScene, clutter_aware_beam
 
@@ -35,6 +35,7 @@ __all__ = [
     "ActionParts",
     "READINGS",
     "BeamReading",
+    "WmmseBeams",
     "SlnrBeams",
     "AbsoluteBeams",
     "PowerReading",
@@ -42,6 +43,7 @@ __all__ = [
     "SlotPower",
     "AntennaReading",
     "FixedAntennas",
+    "CandidateAntennas",
     "PositionAntennas",
     "ApertureAntennas",
     "FlightReading",
@@ -50,6 +52,10 @@ __all__ = [
     "slot_of",
     "slot_beams",
 ]
+
+
+LayoutScore = Callable[[Tensor], Tensor]
+"""The slot's score of candidate layouts: [B, C, N, M] metres -> [B, C] (higher is better)."""
 
 
 def slot_of(alpha: Tensor) -> Tensor:
@@ -95,13 +101,22 @@ class BeamReading(ABC):
 
     @abstractmethod
     def decode(
-        self, beams: Tensor | None, alpha: Tensor, tx: Tensor, h: Tensor, scene: BistaticScene
-    ) -> tuple[Tensor, Tensor]:
-        """The slot's unit beams from the action's (``beams`` as `split` gives them), the
-        association alpha [B, N, E], the targets' transmitters tx [B, K_s], the user channels h
-        [B, N, K_c, M] and the slot's `BistaticScene`: w_users [B, N, K_c, M] (UAV n's beam
-        toward user k, used where n serves k) and w_targets [B, K_s, M] (the transmitter's beam
-        toward each target)."""
+        self,
+        beams: Tensor | None,
+        alpha: Tensor,
+        tx: Tensor,
+        h: Tensor,
+        scene: BistaticScene,
+        power: Tensor,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The slot's unit beams and powers from the action's beams (as `split` gives them),
+        the association alpha [B, N, E], the targets' transmitters tx [B, K_s], the user
+        channels h [B, N, K_c, M], the slot's `BistaticScene` and the power reading's watts
+        ``power`` [B, N, E] (`PowerReading.watts`): w_users [B, N, K_c, M] (UAV n's beam toward
+        user k, used where n serves k), w_targets [B, K_s, M] (the transmitter's beam toward
+        each target) and the watts [B, N, E] the slot radiates (``power`` itself, unless the
+        reading shares the users' part out itself, as `WmmseBeams` does; each UAV's sum is
+        kept)."""
 
     @abstractmethod
     def heuristic(self, mr_beams: Callable[[], Tensor]) -> Tensor | None:
@@ -110,9 +125,10 @@ class BeamReading(ABC):
 
 
 class SlnrBeams(BeamReading):
-    """``beam_action='slnr'`` (the default, beyond the paper): no beam in the action; each user
-    gets its UAV's signal-to-leakage-and-noise beam (`channel.slnr_beams`) and each target the
-    clutter-aware transmit beam (`sensing.clutter_aware_beam`), both for an equal power split."""
+    """``beam_action='slnr'`` (beyond the paper; the default until 2026-12-22): no beam in the
+    action; each user gets its UAV's signal-to-leakage-and-noise beam (`channel.slnr_beams`) and
+    each target the clutter-aware transmit beam (`sensing.clutter_aware_beam`), both for an
+    equal power split; the power is the power reading's."""
 
     per_slot = 0
 
@@ -122,7 +138,7 @@ class SlnrBeams(BeamReading):
     def join(self, beams: Tensor | None) -> list[Tensor]:
         return []
 
-    def decode(self, beams, alpha, tx, h, scene):
+    def decode(self, beams, alpha, tx, h, scene, power):
         cfg = self.cfg
         p_eq = cfg.p_max_w / alpha.sum(-1).clamp_min(1)  # [B, N], equal split
         p_u = p_eq.unsqueeze(-1).expand(*h.shape[:-1])
@@ -131,10 +147,54 @@ class SlnrBeams(BeamReading):
         w_t = clutter_aware_beam(
             scene, p_t, cfg.target_rcs_m2, cfg.clutter_rcs_mean_m2, cfg.kappa2, cfg.noise_w
         )
-        return w_users, w_t
+        return w_users, w_t, power
 
     def heuristic(self, mr_beams: Callable[[], Tensor]) -> None:
         return None
+
+
+class WmmseBeams(SlnrBeams):
+    """``beam_action='wmmse'`` (the default, beyond the paper; model.md §10): no beam in the
+    action. Each target gets the clutter-aware transmit beam and the watts of the power reading
+    (as under 'slnr'). Each UAV's users share the rest of its budget, and get their beams, from
+    ``wmmse_iters`` iterations of weighted-MMSE precoding (`channel.wmmse_beams`) started from
+    the SLNR beams at the power reading's split, user k weighted in the weighted sum rate by
+    mu_k = p_k / (the UAV's user watts / its user count): 1 at the equal split, so the power
+    logits steer the precoder (a user's logit raises its weight) and set the targets' power.
+    With ``wmmse_iters=0`` it is 'slnr' exactly. The iterations run in float64 whatever the
+    physics' dtype."""
+
+    def decode(self, beams, alpha, tx, h, scene, power):
+        cfg = self.cfg
+        Ks = cfg.k_targets
+        w_slnr, w_t, _ = super().decode(beams, alpha, tx, h, scene, power)
+        if cfg.wmmse_iters == 0:
+            return w_slnr, w_t, power
+        a_u = alpha[..., Ks:].to(power.dtype)
+        p_u = power[..., Ks:] * a_u  # [B, N, K_c] the logits' watts of each served user
+        budget = p_u.sum(-1)  # [B, N]
+        mean = budget / a_u.sum(-1).clamp_min(1)
+        mean = torch.where(mean > 0, mean, torch.ones_like(mean))  # no user: no weight to set
+        weight = (p_u / mean.unsqueeze(-1)).sum(-2)  # [B, K_c], each user has one UAV
+        live = a_u > 0
+        root = torch.sqrt(torch.where(live, p_u, torch.ones_like(p_u))) * a_u
+        v0 = w_slnr * root.unsqueeze(-1).to(w_slnr.dtype)
+        # in float64 whatever the physics' dtype: at these SINRs (1e4 and more) float32 rounds
+        # the MSE weights 1 / e_k = T_k / (T_k - |c_kk|^2) too coarsely
+        c128, f64 = torch.complex128, torch.float64
+        w, p_new = wmmse_beams(
+            h.to(c128),
+            v0.to(c128),
+            a_u.to(f64),
+            budget.to(f64),
+            weight.to(f64),
+            cfg.noise_w,
+            cfg.wmmse_iters,
+        )
+        w, p_new = w.to(w_slnr.dtype), p_new.to(power.dtype)
+        # unit beams everywhere: a pair the iterations dropped (or not served) keeps its SLNR one
+        w_users = torch.where((p_new > 0).unsqueeze(-1), w, w_slnr)
+        return w_users, w_t, torch.cat([power[..., :Ks], p_new], dim=-1)
 
 
 class AbsoluteBeams(BeamReading):
@@ -153,14 +213,14 @@ class AbsoluteBeams(BeamReading):
     def join(self, beams: Tensor | None) -> list[Tensor]:
         return [beams.real, beams.imag]
 
-    def decode(self, beams, alpha, tx, h, scene):
+    def decode(self, beams, alpha, tx, h, scene, power):
         Ks = self.cfg.k_targets
         slot = slot_of(alpha)
         M = beams.shape[-1]
         w = torch.gather(beams, -2, slot.unsqueeze(-1).expand(*slot.shape, M))
         w = w / torch.sqrt(w.abs().square().sum(-1, keepdim=True) + 1e-12)
         w_t = torch.gather(w[..., :Ks, :], 1, tx[:, None, :, None].expand(-1, 1, -1, M)).squeeze(1)
-        return w[..., Ks:, :], w_t
+        return w[..., Ks:, :], w_t, power
 
     def heuristic(self, mr_beams: Callable[[], Tensor]) -> Tensor:
         return mr_beams()
@@ -213,6 +273,20 @@ class PowerReading(ABC):
         """The zero logits [B, *shape]: an equal split (the heuristic's)."""
         return torch.zeros(B, *self.shape, dtype=dtype)
 
+    def encode(self, watts: Tensor, alpha: Tensor) -> Tensor:
+        """Logits in [-1, 1] [B, *shape] whose split comes nearest to ``watts`` [B, N, E]
+        (> 0 where served) in log ratio: log p minus its mean over the UAV's served entities,
+        clamped to [-1, 1] (a softmax of bounded logits spans ratios up to e^2 only)."""
+        served = alpha.bool()
+        lp = torch.log(torch.where(served, watts, 1.0).clamp_min(torch.finfo(watts.dtype).tiny))
+        n = served.sum(-1, keepdim=True).clamp_min(1)
+        mean = (lp * served).sum(-1, keepdim=True) / n
+        return self._from_pairs(((lp - mean) * served).clamp(-1.0, 1.0), alpha)
+
+    @abstractmethod
+    def _from_pairs(self, pair_logits: Tensor, alpha: Tensor) -> Tensor:
+        """Inverse of `per_pair` on the served pairs: [B, N, E] -> [B, *shape]."""
+
 
 class EntityPower(PowerReading):
     """``power_action='entity'`` (the default, beyond the paper): one logit per ground entity
@@ -235,6 +309,9 @@ class EntityPower(PowerReading):
     def per_pair(self, logits: Tensor, alpha: Tensor) -> Tensor:
         return logits.unsqueeze(-2).expand(*alpha.shape)
 
+    def _from_pairs(self, pair_logits: Tensor, alpha: Tensor) -> Tensor:
+        return (pair_logits * alpha).sum(-2)  # each entity has one UAV
+
 
 class SlotPower(PowerReading):
     """``power_action='slot'`` (the paper's action): one logit per service slot of each UAV, slot
@@ -255,6 +332,12 @@ class SlotPower(PowerReading):
     def per_pair(self, logits: Tensor, alpha: Tensor) -> Tensor:
         return torch.gather(logits, -1, slot_of(alpha))
 
+    def _from_pairs(self, pair_logits: Tensor, alpha: Tensor) -> Tensor:
+        xi = self.cfg.xi
+        idx = torch.where(alpha.bool(), slot_of(alpha), torch.full_like(alpha.long(), xi))
+        out = torch.zeros(*alpha.shape[:-1], xi + 1, dtype=pair_logits.dtype)
+        return out.scatter(-1, idx, pair_logits)[..., :xi]
+
 
 # ---------------------------------------------------------------------------------------------
 # Antennas
@@ -273,15 +356,17 @@ class AntennaReading(ABC):
         """Whether the entries move the antennas (an MA scheme and a reading with entries)."""
         return self.cfg.uses_ma and self.per_uav > 0
 
-    def positions(self, ant: Tensor, held: Tensor) -> Tensor:
+    def positions(self, ant: Tensor, held: Tensor, score: LayoutScore | None = None) -> Tensor:
         """Antenna positions [B, N, M] for the entries ``ant`` [B, N, per_uav]; ``held``: the
-        layout the arrays hold (a copy of it on fixed-array schemes, whatever the entries)."""
+        layout the arrays hold (a copy of it on fixed-array schemes, whatever the entries);
+        ``score``: the slot's score of candidate layouts, for a reading that chooses among
+        them (`CandidateAntennas`; without it that reading keeps ``held``)."""
         if not self.cfg.uses_ma:
             return held.clone()  # the fixed layout, set at reset (a copy: info keeps it)
-        return self._positions(ant, held)
+        return self._positions(ant, held, score)
 
     @abstractmethod
-    def _positions(self, ant: Tensor, held: Tensor) -> Tensor:
+    def _positions(self, ant: Tensor, held: Tensor, score: LayoutScore | None) -> Tensor:
         """`positions` on a movable-antenna scheme."""
 
     def encode(self, r: Tensor) -> Tensor:
@@ -297,8 +382,44 @@ class FixedAntennas(AntennaReading):
     """``antenna_action='fixed'`` (the default, beyond the paper): no entries; every array holds
     the lambda/2 layout."""
 
-    def _positions(self, ant: Tensor, held: Tensor) -> Tensor:
+    def _positions(self, ant, held, score):
         return held.clone()
+
+
+class CandidateAntennas(AntennaReading):
+    """``antenna_action='candidates'`` (beyond the paper; model.md §10): no entries. Each slot
+    the arrays take the best of ``antenna_candidates`` uniform spacings
+    (`antenna.aperture_positions` at evenly spaced actions, from the lambda/2 array to the
+    whole segment) by the slot's ``score`` (`maisac.scenario.SlotPhysics.layout_score`: the
+    objective at the equal split, with the beam reading's beams, the clutter at its mean RCS):
+    first one spacing for all arrays, then ``antenna_sweeps`` passes UAV by UAV, each array's
+    spacing chosen with the others held. The lambda/2 array is among the first candidates and
+    each later choice keeps the current spacing among its own, so the chosen layout never
+    scores below the fixed array's. Without a score (the slot's reward model, which stores the
+    layout chosen at the step) the held layout stays."""
+
+    def candidates(self, dtype: torch.dtype) -> Tensor:
+        """[C, M] the uniform layouts an array chooses among (the lambda/2 array first)."""
+        cfg = self.cfg
+        a = torch.linspace(-1.0, 1.0, cfg.antenna_candidates, dtype=dtype)
+        return aperture_positions(a, cfg.n_antennas, cfg.d_off_m, cfg.d_min_m)
+
+    def _positions(self, ant, held, score):
+        if score is None:
+            return held.clone()
+        cfg = self.cfg
+        B, N, M = held.shape
+        fam = self.candidates(held.dtype)  # [C, M]
+        C = fam.shape[0]
+        rows = torch.arange(B)
+        common = fam[None, :, None, :].expand(B, C, N, M)  # one spacing for every array
+        cur = common[rows, score(common).argmax(-1)]  # the lambda/2 array among them
+        for _ in range(cfg.antenna_sweeps):
+            for n in range(N):
+                cand = cur.unsqueeze(1).expand(B, C, N, M).clone()
+                cand[:, :, n] = fam
+                cur = cand[rows, score(cand).argmax(-1)]
+        return cur
 
 
 class PositionAntennas(AntennaReading):
@@ -309,7 +430,7 @@ class PositionAntennas(AntennaReading):
     def per_uav(self) -> int:
         return self.cfg.n_antennas
 
-    def _positions(self, ant: Tensor, held: Tensor) -> Tensor:
+    def _positions(self, ant, held, score):
         return ma_positions(ant, self.cfg.d_off_m, self.cfg.d_min_m)
 
     def encode(self, r: Tensor) -> Tensor:
@@ -325,7 +446,7 @@ class ApertureAntennas(AntennaReading):
 
     per_uav = 1
 
-    def _positions(self, ant: Tensor, held: Tensor) -> Tensor:
+    def _positions(self, ant, held, score):
         cfg = self.cfg
         return aperture_positions(ant[..., 0], cfg.n_antennas, cfg.d_off_m, cfg.d_min_m)
 
@@ -379,10 +500,11 @@ class ResidualFlight(FlightReading):
 
 
 READINGS: dict[str, dict[str, type]] = {
-    "beam_action": {"slnr": SlnrBeams, "absolute": AbsoluteBeams},
+    "beam_action": {"wmmse": WmmseBeams, "slnr": SlnrBeams, "absolute": AbsoluteBeams},
     "power_action": {"entity": EntityPower, "slot": SlotPower},
     "antenna_action": {
         "fixed": FixedAntennas,
+        "candidates": CandidateAntennas,
         "positions": PositionAntennas,
         "aperture": ApertureAntennas,
     },
@@ -463,9 +585,17 @@ class ActionLayout:
         flat = torch.cat([vel, ant, slots.flatten(-2)], dim=-1).flatten(-2)
         return self.power.join_end(flat, logits)
 
+    def slot_entries(self) -> Tensor:
+        """[size] bool: every entry but the velocity (what `SlotPhysics.slot_model_reward`
+        depends on: the beams, power logits and antenna entries decide only the slot's own
+        reward)."""
+        vel = torch.arange(self.per_uav) < 3
+        known = torch.ones(self.size, dtype=torch.bool)
+        known[: self.n_uav * self.per_uav] = ~vel.repeat(self.n_uav)
+        return known
+
     def logit_entries(self) -> Tensor:
-        """[size] bool: the power-logit entries (what `SlotPhysics.slot_model_reward` depends
-        on)."""
+        """[size] bool: the power-logit entries."""
         N, xi, f64 = self.n_uav, self.xi, torch.float64
         zero = torch.zeros(N, xi, self.beams.per_slot // 2, dtype=f64)
         beams = self.beams.split(torch.cat([zero, zero], dim=-1))

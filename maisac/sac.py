@@ -142,6 +142,11 @@ class SACConfig(HyperparameterDict):
     `maisac.scenario.SlotPhysics.sensing_step_surrogate`, model.md §10). 0: the exact gradient, to
     which the step is invisible (on a target just above the threshold it asks only for less
     power). The ``maisac`` preset sets 1 dB."""
+    reward_grad_batch: int = 0
+    """With ``reward_grad_actor``: the rows of each batch on which the policy loss evaluates the
+    slot's reward (0: all). The slot's model recomputes the slot's physics, beams included, so
+    it costs more than the networks; the mean over a uniform sub-batch is an unbiased estimate of
+    the same term. The ``maisac`` preset sets 64 (model.md §10)."""
 
     def __post_init__(self) -> None:
         check_common_fields(self)
@@ -288,15 +293,15 @@ def model_slot_actor_loss(
     model.md §10): E[alpha log pi(a|s) - min_i Q_theta_i(s, a~) - r_slot(s, a)], a ~ pi.
 
     r_slot(s, a) is the slot's reward from its stored model (`SACConfig.reward_grad_actor`),
-    differentiable in a's entries ``known`` (the power logits), where dQ/da = dr/da because they
+    differentiable in a's entries ``known`` (all but the velocity), where dQ/da = dr/da because they
     do not move the next state; a~ is a with the known entries detached, so there the policy
     follows r_slot alone and the critics' gradient drives the other entries.
 
-    Inputs: obs [B, O]; pi, log_pi [B, A], [B]; slot_reward [B] (a function of pi); known [A]
-    bool. Returns a scalar.
+    Inputs: obs [B, O]; pi, log_pi [B, A], [B]; slot_reward [B'] (a function of pi's first B'
+    rows, B' <= B: ``reward_grad_batch``); known [A] bool. Returns a scalar.
     """
     q = critic(obs, torch.where(known, pi.detach(), pi))
-    return (alpha * log_pi - torch.min(q[0], q[1]) - slot_reward.float()).mean()
+    return (alpha * log_pi - torch.min(q[0], q[1])).mean() - slot_reward.float().mean()
 
 
 def alpha_loss(log_alpha: Tensor, log_pi: Tensor, target_entropy: float) -> Tensor:
@@ -416,7 +421,7 @@ class SAC(OffPolicyAgent):
         with frozen(self.critic):
             pi, log_pi = self.actor.sample(data.obs, self.generator)
             if models is not None:  # beyond the paper (model.md §10)
-                slot_reward = self.slot_reward(models, pi)
+                slot_reward = self.slot_reward(*self.slot_rows(models, pi, cfg.reward_grad_batch))
                 known = self.slot_reward.known.to(pi.device)
                 pi_loss = model_slot_actor_loss(
                     self.critic, data.obs, pi, log_pi, slot_reward, known, alpha

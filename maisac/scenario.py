@@ -38,6 +38,7 @@ from maisac.sensing import (
 
 __all__ = [
     "SlotState",
+    "SlotGeometry",
     "SlotOutcome",
     "SlotPhysics",
     "EpisodeDraw",
@@ -45,6 +46,58 @@ __all__ = [
     "ground_velocity",
     "move_ground",
 ]
+
+
+class SlotGeometry(NamedTuple):
+    """What the part of a slot's reward (20) that beams, power and antennas control depends on,
+    besides the action (`SlotState.geometry`): the positions, the array axes, the layout the
+    arrays hold, the association, each target's transmitter and receiver and the users' clutter
+    RCS. `SlotPhysics.evaluate_geometry` gives the slot's outcome from it for any action, so it
+    is the slot's reward model (`SlotPhysics.slot_model`, flat). Shapes [B, ...]."""
+
+    uav_pos: Tensor
+    """[B, N, 3] metres"""
+    user_pos: Tensor
+    """[B, K_c, 3] metres"""
+    target_pos: Tensor
+    """[B, K_s, 3] metres"""
+    axis: Tensor
+    """[B, N, 3] the compensated array axes (eq. 5)"""
+    r: Tensor
+    """[B, N, M] metres, the layout the arrays hold (what fixed-array schemes use)"""
+    alpha: Tensor
+    """[B, N, E] the entity association, targets then users"""
+    tx: Tensor
+    """[B, K_s] long, each target's transmitter (its associated UAV)"""
+    rx: Tensor
+    """[B, K_s] long, each target's receiver (`maisac.sensing.select_receiver`)"""
+    clutter_rcs: Tensor
+    """[B, K_c] m^2, the users' clutter RCS drawn for the slot"""
+
+    @property
+    def B(self) -> int:
+        return self.uav_pos.shape[0]
+
+    def flat(self) -> Tensor:
+        """[B, S] float64: every field flattened, in field order (`SlotPhysics.slot_model`)."""
+        f64 = torch.float64
+        return torch.cat([x.reshape(self.B, -1).to(f64) for x in self], dim=-1)
+
+    @staticmethod
+    def sizes(cfg: ScenarioConfig) -> list[int]:
+        """The reals of each field of one copy, in field order."""
+        N, Kc, Ks, M = cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.n_antennas
+        return [3 * N, 3 * Kc, 3 * Ks, 3 * N, N * M, N * (Ks + Kc), Ks, Ks, Kc]
+
+    @classmethod
+    def unflat(cls, flat: Tensor, cfg: ScenarioConfig) -> SlotGeometry:
+        """Inverse of `flat` for rows [B, S] of ``cfg``'s scenario (in their dtype)."""
+        N, Kc, Ks, M = cfg.n_uav, cfg.k_users, cfg.k_targets, cfg.n_antennas
+        shapes = [(N, 3), (Kc, 3), (Ks, 3), (N, 3), (N, M), (N, Ks + Kc), (Ks,), (Ks,), (Kc,)]
+        parts = flat.split(cls.sizes(cfg), dim=-1)
+        x = [p.reshape(flat.shape[0], *shape) for p, shape in zip(parts, shapes, strict=True)]
+        x[6], x[7] = x[6].round().long(), x[7].round().long()
+        return cls(*x)
 
 
 @dataclass(frozen=True)
@@ -78,6 +131,41 @@ class SlotState:
     def alpha(self) -> Tensor:
         """The entity association alpha [B, N, E], E = K_s + K_c (targets then users)."""
         return torch.cat([self.assoc.alpha_targets, self.assoc.alpha_users], dim=-1)
+
+    def receivers(self) -> Tensor:
+        """[B, K_s] long: each target's receiving UAV (`maisac.sensing.select_receiver`)."""
+        a = self.assoc
+        return select_receiver(
+            a.serving_target, self.uav_pos, self.target_pos, a.cluster_load, a.shared
+        )
+
+    def geometry(self, rx: Tensor | None = None, r: Tensor | None = None) -> SlotGeometry:
+        """The slot's `SlotGeometry`; ``rx``: `receivers` if the caller has them already;
+        ``r``: the layout to record in it (default: the held one, ``self.r``)."""
+        return SlotGeometry(
+            uav_pos=self.uav_pos,
+            user_pos=self.user_pos,
+            target_pos=self.target_pos,
+            axis=self.axis,
+            r=self.r if r is None else r,
+            alpha=self.alpha,
+            tx=self.assoc.serving_target,
+            rx=self.receivers() if rx is None else rx,
+            clutter_rcs=self.clutter_rcs,
+        )
+
+    def repeat_each(self, copies: int) -> SlotState:
+        """Every copy repeated ``copies`` times in a row (row b * copies + c is copy b): a state
+        on which `SlotPhysics.evaluate` scores ``copies`` actions of each slot at once."""
+        if copies < 1:
+            raise ValueError(f"copies: must be >= 1, got {copies}")
+
+        def rep(x):
+            return x.repeat_interleave(copies, dim=0) if isinstance(x, Tensor) else x
+
+        assoc = AssocResult(**{f: rep(v) for f, v in vars(self.assoc).items()})
+        tensors = {f.name: rep(getattr(self, f.name)) for f in fields(self) if f.name != "assoc"}
+        return replace(self, **tensors, assoc=assoc)
 
     def expand(self, b: int, copies: int) -> SlotState:
         """Copy b's slot, repeated ``copies`` times (expanded views, not copies of the tensors):
@@ -129,6 +217,7 @@ class SlotPhysics:
         self.layout = ActionLayout.of(config)
         self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
         """[M] the fixed half-wavelength layout"""
+        self._closed_form: SlotPhysics | None = None  # `layout_score`'s, made when needed
 
     def steering(self, state: SlotState, r: Tensor) -> tuple[Tensor, Tensor]:
         """Steering vectors (6) of every UAV toward users [B,N,Kc,M] and targets [B,N,Ks,M]."""
@@ -149,8 +238,32 @@ class SlotPhysics:
 
     def antenna_positions(self, state: SlotState, ant: Tensor) -> Tensor:
         """Antenna positions [B, N, M] for the action's antenna entries
-        (`AntennaReading.positions`; fixed-array schemes keep their layout)."""
-        return self.layout.antennas.positions(ant, state.r)
+        (`AntennaReading.positions`, with `layout_score` for a reading that chooses among
+        candidate layouts; fixed-array schemes keep their layout)."""
+        return self.layout.antennas.positions(
+            ant, state.r, score=lambda r: self.layout_score(state, r)
+        )
+
+    def layout_score(self, state: SlotState, r: Tensor) -> Tensor:
+        """The slot's objective (se - sensing penalty, `objective`) of C candidate layouts r
+        [B, C, N, M] of each copy at the equal split (zero logits), with the beam reading's
+        beams and the users' clutter at its mean RCS (what the transmitters know before the
+        slot): [B, C]. What `readings.CandidateAntennas` maximises. A beam reading that leaves
+        the beams to the action ('absolute') is scored with the default reading's closed-form
+        beams ('wmmse') instead: the layout is chosen before the action's beams are known."""
+        cfg = self.cfg
+        B, C = r.shape[:2]
+        scorer = self
+        if self.layout.beams.per_slot:
+            if self._closed_form is None:
+                self._closed_form = SlotPhysics(cfg.replace(beam_action="wmmse"), self.dtype)
+            scorer = self._closed_form
+        view = state.repeat_each(C)
+        zero = scorer.layout.power.zero(B * C, self.dtype)
+        rcs = torch.full((B * C, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=self.dtype)
+        out = scorer.evaluate(view, r.reshape(B * C, *r.shape[2:]), None, zero, clutter_rcs=rcs)
+        se, pen = scorer.objective(out.user_sinr, out.sensing_sinr)
+        return (se - pen).reshape(B, C)
 
     def evaluate(
         self,
@@ -162,25 +275,36 @@ class SlotPhysics:
         clutter_rcs: Tensor | None = None,
     ) -> SlotOutcome:
         """SINRs, rates and sensing of the slot for antenna positions r and the action's beam
-        and power parts (as `ActionLayout.split` gives them): eqs. (6)-(16) through the beam
-        reading's `decode` and the power reading's `watts`. ``steering``: `steering(state, r)`
-        if the caller has it already; ``clutter_rcs`` [B, K_c]: the users' RCS, by default the
-        slot's draw."""
+        and power parts (as `ActionLayout.split` gives them): `evaluate_geometry` of the
+        state's `SlotGeometry`. ``steering``: `steering(state, r)` if the caller has it
+        already; ``clutter_rcs`` [B, K_c]: the users' RCS, by default the slot's draw."""
+        return self.evaluate_geometry(state.geometry(), r, beams, logits, steering, clutter_rcs)
+
+    def evaluate_geometry(
+        self,
+        geom: SlotGeometry,
+        r: Tensor,
+        beams: Tensor | None,
+        logits: Tensor,
+        steering: tuple[Tensor, Tensor] | None = None,
+        clutter_rcs: Tensor | None = None,
+    ) -> SlotOutcome:
+        """SINRs, rates and sensing of the slot ``geom`` (`SlotGeometry`) for antenna
+        positions r [B, N, M] and the action's beam and power parts: eqs. (6)-(16) through the
+        power reading's `watts` and the beam reading's `decode`. Arguments as `evaluate`."""
         cfg = self.cfg
         Ks = cfg.k_targets
-        a_u, a_t = self.steering(state, r) if steering is None else steering
-        h = self.user_channels(state, r, a_u)
-        assoc = state.assoc
-        tx = assoc.serving_target
-        rx = select_receiver(tx, state.uav_pos, state.target_pos, assoc.cluster_load, assoc.shared)
-        scene = bistatic_scene(a_t, a_u, state.uav_pos, state.target_pos, state.user_pos, tx, rx)
-        alpha = state.alpha
-        w_u, w_t = self.layout.beams.decode(beams, alpha, tx, h, scene)
+        a_u, a_t = self.steering(geom, r) if steering is None else steering
+        h = self.user_channels(geom, r, a_u)
+        tx, rx = geom.tx, geom.rx
+        scene = bistatic_scene(a_t, a_u, geom.uav_pos, geom.target_pos, geom.user_pos, tx, rx)
+        alpha = geom.alpha
         p = self.layout.power.watts(logits, alpha)
+        w_u, w_t, p = self.layout.beams.decode(beams, alpha, tx, h, scene, p)
         g = comm_gains(h, w_u)
         gamma = comm_sinr_of_gains(g, p[..., Ks:], alpha[..., Ks:], cfg.noise_w)
         p_t = torch.gather(p[..., :Ks], 1, tx[:, None, :]).squeeze(1)
-        rcs = state.clutter_rcs if clutter_rcs is None else clutter_rcs
+        rcs = geom.clutter_rcs if clutter_rcs is None else clutter_rcs
         sig, clut = target_sensing_gains(scene, w_t, cfg.target_rcs_m2, rcs, cfg.kappa2)
         Gamma = sensing_sinr_of_gains(sig, clut, p_t, cfg.noise_w)  # eq. 16
         # every entity's beam from every UAV [B, N, E, M]; a target's row is its transmitter's
@@ -240,48 +364,40 @@ class SlotPhysics:
     # ------------------------------------------------------------------ the slot's reward model
     @property
     def slot_model_size(self) -> int:
-        """Entries of one `slot_model` row: N E (alpha) + N K_c^2 (the users' beam gains) +
-        3 K_s (the targets' signal and clutter gains, the transmitter)."""
-        cfg = self.cfg
-        E = cfg.k_targets + cfg.k_users
-        return cfg.n_uav * E + cfg.n_uav * cfg.k_users**2 + 3 * cfg.k_targets
+        """Entries of one `slot_model` row: the reals of a `SlotGeometry` (3N + 3K_c + 3K_s
+        positions, 3N axes, NM antenna positions, N E association, 2 K_s transmitters and
+        receivers, K_c clutter RCS)."""
+        return sum(SlotGeometry.sizes(self.cfg))
 
-    def slot_model(self, state: SlotState, out: SlotOutcome) -> Tensor:
-        """The slot's reward model [B, `slot_model_size`] from `evaluate`'s outcome: alpha, the
-        users' beam gains, the targets' signal and clutter gains and their transmitters, flat
-        (`slot_model_reward`'s input)."""
-        sig = out.sensing_gains
-        parts = [state.alpha, out.comm_gains, sig, out.clutter_gains]
-        parts.append(state.assoc.serving_target.to(sig.dtype))
-        return torch.cat([x.reshape(state.B, -1) for x in parts], dim=-1)
+    def slot_model(self, state: SlotState, out: SlotOutcome, r: Tensor) -> Tensor:
+        """The slot's reward model [B, `slot_model_size`] float64: the state's `SlotGeometry`,
+        flat (`slot_model_reward`'s input); ``out``: the slot's outcome (its receivers); ``r``:
+        the layout the slot used (what a reading that chose it keeps in the model)."""
+        return state.geometry(out.receiver, r).flat()
 
     def slot_model_reward(self, model: Tensor, action: Tensor, step_db: float = 0.0) -> Tensor:
-        """The slot's se - sensing penalty (`objective`) as a function of the action's power
-        logits, from a stored `slot_model` row (beyond the paper; model.md §10): [...] for model
-        [..., `slot_model_size`] and action [..., size]. With the beams and antennas of the slot
-        fixed, both SINRs are ratios of linear forms in the powers (`comm_sinr_of_gains`,
-        `sensing_sinr_of_gains`), so this is the reward `step` gives for any action that differs
-        from the stored one only in its power logits, and differentiable in them (the other
-        entries do not enter). Any dtype. ``step_db`` > 0 adds the gradient, not the value, of
-        `sensing_step_surrogate`."""
-        cfg = self.cfg
-        N, Ks, Kc = cfg.n_uav, cfg.k_targets, cfg.k_users
-        E = Ks + Kc
-        lead = model.shape[:-1]
-        alpha, g, sig, clut, tx = model.split([N * E, N * Kc * Kc, Ks, Ks, Ks], dim=-1)
-        alpha = alpha.reshape(*lead, N, E)
-        p = self.layout.power.watts(self.layout.split(action.to(model.dtype)).logits, alpha)
-        gamma = comm_sinr_of_gains(
-            g.reshape(*lead, N, Kc, Kc), p[..., Ks:], alpha[..., Ks:], cfg.noise_w
-        )
-        p_t = torch.gather(p[..., :Ks], -2, tx.long().unsqueeze(-2)).squeeze(-2)
-        Gamma = sensing_sinr_of_gains(sig, clut, p_t, cfg.noise_w)
-        se, pen = self.objective(gamma, Gamma)
+        """The slot's se - sensing penalty (`objective`) for any action, from a stored
+        `slot_model` row (beyond the paper; model.md §10): [...] for model [...,
+        `slot_model_size`] and action [..., size] (lead shapes broadcast). The row is the slot's
+        `SlotGeometry`, and the outcome is `evaluate_geometry`'s, the same computation as
+        `step`'s: the reward `step` gives for this action at that slot, differentiable in every
+        entry but the velocity (`ActionLayout.slot_entries`; the velocity moves the next slot,
+        not this one). In the model's dtype. ``step_db`` > 0 adds the gradient, not the value,
+        of `sensing_step_surrogate`."""
+        S = self.slot_model_size
+        lead = torch.broadcast_shapes(model.shape[:-1], action.shape[:-1])
+        model = model.expand(*lead, S).reshape(-1, S)
+        act = action.to(model.dtype).expand(*lead, action.shape[-1]).reshape(model.shape[0], -1)
+        geom = SlotGeometry.unflat(model, self.cfg)
+        parts = self.layout.split(act)
+        r = self.layout.antennas.positions(parts.antennas, geom.r)
+        out = self.evaluate_geometry(geom, r, parts.beams, parts.logits)
+        se, pen = self.objective(out.user_sinr, out.sensing_sinr)
         value = se - pen
         if step_db > 0:
-            s = self.sensing_step_surrogate(Gamma, step_db)
+            s = self.sensing_step_surrogate(out.sensing_sinr, step_db)
             value = value - (s - s.detach())
-        return value
+        return value.reshape(lead)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -111,7 +111,7 @@ class SlotReward:
     """maisac's model of a slot's reward for a learner (`maisac.agent.SlotRewardModel`; SAC's and
     DDPG's ``reward_grad_actor``): ``slot_reward(models, actions)`` [B] from stored
     ``info['slot_model']`` rows [B, S] and actions in [-1, 1]^A [B, A] (the maisac action is its
-    own bounds), differentiable in the actions' power logits (``known``, [A] bool), computed in
+    own bounds), differentiable in every entry but the velocity (``known``, [A] bool), computed in
     float64 and returned in the actions' dtype (`maisac.env.MAISACEnv.slot_model_reward`), with
     the sensing step seen through a logistic of scale ``step_db`` (0: exact)."""
 
@@ -124,7 +124,7 @@ class SlotReward:
             )
         self.env = inner
         self.step_db = float(step_db)
-        self.known = inner.power_entries()
+        self.known = inner.slot_entries()
         self.size = int(inner.slot_model_size)
 
     def __call__(self, models: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:

@@ -14,7 +14,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from maisac.antenna import cos_steering, fa_positions, steering_vector
-from maisac.channel import channel, comm_sinr, distance, los_channel, rate, slnr_beams, split_power
+from maisac.channel import (
+    channel,
+    comm_sinr,
+    distance,
+    los_channel,
+    rate,
+    slnr_beams,
+    split_power,
+    wmmse_beams,
+    wmmse_step,
+)
 from maisac.config import ScenarioConfig
 
 F64 = torch.float64
@@ -415,3 +425,116 @@ def test_channel_is_los_channel_of_the_steering_vector_and_distance():
     d = distance(uav, users).numpy()
     want_abs = np.broadcast_to(np.sqrt(BETA0) / d[..., None], want.shape)
     np.testing.assert_allclose(np.abs(want.numpy()), want_abs, rtol=1e-12)
+
+
+# ------------------------------------------------------------------------- WMMSE (beyond the paper)
+def _wsr(h, v, assoc, weight, noise):
+    """sum_k mu_k log2(1 + gamma_k) of precoders v (eqs. 10-12 through `comm_sinr`)."""
+    p = v.abs().square().sum(-1)
+    live = p > 0
+    w = torch.where(live.unsqueeze(-1), v / torch.sqrt(torch.where(live, p, 1.0)).unsqueeze(-1), 0)
+    gamma = comm_sinr(h, w, p, assoc, noise)
+    return (weight * torch.log2(1 + gamma)).sum(-1)
+
+
+def _random_ibc(rng, N=2, K=4, M=3, snr_scale=1e-5):
+    """A small interfering broadcast channel: h [N, K, M], an association with every UAV
+    serving someone, budgets and weights."""
+    h = torch.as_tensor(crandn(rng, N, K, M) * snr_scale, dtype=C128)
+    alpha = np.zeros((N, K))
+    alpha[np.arange(K) % N, np.arange(K)] = 1
+    return h, t64(alpha), t64(rng.uniform(0.5, 1.5, N)), t64(rng.uniform(0.5, 2.0, K))
+
+
+def test_wmmse_step_for_a_lone_user_is_maximum_ratio_and_the_beams_spend_the_budget():
+    rng = np.random.default_rng(0)
+    h = torch.as_tensor(crandn(rng, 1, 1, 4) * 1e-5, dtype=C128)
+    v0 = torch.as_tensor(crandn(rng, 1, 1, 4), dtype=C128)
+    v = wmmse_step(h, v0, t64([[1.0]]), t64([0.7]), t64([1.3]), NOISE, newton=30)
+    cos = (h.conj() * v).sum(-1).abs() / (torch.linalg.vector_norm(h) * torch.linalg.vector_norm(v))
+    assert cos.item() == pytest.approx(1.0, abs=1e-9)  # v parallel to h: maximum ratio
+    assert v.abs().square().sum().item() <= 0.7 * (1 + 1e-9)  # within the budget
+    w, p = wmmse_beams(h, v0, t64([[1.0]]), t64([0.7]), t64([1.3]), NOISE, iters=3)
+    cos = (h.conj() * w).sum(-1).abs() / torch.linalg.vector_norm(h)
+    assert cos.item() == pytest.approx(1.0, abs=1e-9)
+    assert p.item() == pytest.approx(0.7, rel=1e-12)
+
+
+def test_wmmse_with_orthogonal_channels_leaves_no_interference():
+    """Users of one UAV whose channels are orthogonal (M >= K): every beam ends orthogonal to
+    the other users' channels, so each SINR is its SNR."""
+    M, K = 4, 3
+    q, _ = np.linalg.qr(crandn(np.random.default_rng(1), M, M))
+    h = torch.as_tensor(q[:, :K].T[None] * 1e-5, dtype=C128)  # [1, K, M], orthogonal rows
+    alpha = torch.ones(1, K, dtype=F64)
+    v0 = torch.as_tensor(crandn(np.random.default_rng(2), 1, K, M), dtype=C128)
+    w, p = wmmse_beams(h, v0, alpha, t64([1.0]), torch.ones(K, dtype=F64), NOISE, iters=5)
+    g = torch.einsum("nkm,nlm->kl", h.conj(), w).abs().square()
+    off = g - torch.diag(torch.diagonal(g))
+    assert off.max().item() < 1e-12 * torch.diagonal(g).min().item()
+    assert p.sum().item() == pytest.approx(1.0, rel=1e-12)
+
+
+def test_wmmse_fixed_point_is_a_stationary_point_of_the_weighted_sum_rate():
+    """Iterated to convergence (exact multipliers), the precoders satisfy the KKT conditions of
+    max sum_k mu_k log2(1 + gamma_k) s.t. sum_l |v_{n,l}|^2 <= P_n: the gradient with respect
+    to each UAV's precoders is lam_n >= 0 times them (the constraint active), so its part
+    orthogonal to them vanishes (Shi et al. 2011, Theorem 3)."""
+    rng = np.random.default_rng(3)
+    h, alpha, budget, weight = _random_ibc(rng)
+    v = torch.as_tensor(crandn(rng, *h.shape), dtype=C128) * alpha.unsqueeze(-1)
+    for _ in range(3000):
+        v = wmmse_step(h, v, alpha, budget, weight, NOISE, newton=40)
+    vr = torch.view_as_real(v).clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(_wsr(h, torch.view_as_complex(vr), alpha, weight, NOISE), vr)
+    g = torch.view_as_complex(g) * alpha.unsqueeze(-1)  # served pairs only
+    for n in range(h.shape[0]):
+        gn, vn = g[n].flatten(), v[n].flatten()
+        lam = (vn.conj() * gn).sum().real / vn.abs().square().sum()
+        assert lam.item() > 0  # the budget binds
+        resid = torch.linalg.vector_norm(gn - lam * vn) / torch.linalg.vector_norm(gn)
+        assert resid.item() < 1e-6
+        assert vn.abs().square().sum().item() == pytest.approx(budget[n].item(), rel=1e-8)
+    # and the iterations raised the weighted sum rate above the random start's
+    v0 = torch.as_tensor(crandn(rng, *h.shape), dtype=C128) * alpha.unsqueeze(-1)
+    assert _wsr(h, v, alpha, weight, NOISE) > _wsr(h, v0, alpha, weight, NOISE)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1), N=st.integers(1, 3), K=st.integers(1, 6), M=st.integers(1, 5)
+)
+def test_wmmse_beams_spend_each_budget_with_unit_beams(seed, N, K, M):
+    """Whatever the channels: unit beams on served pairs, zero elsewhere, each serving UAV's
+    powers summing to its budget, finite everywhere (a UAV that serves no one spends nothing)."""
+    rng = np.random.default_rng(seed)
+    h = torch.as_tensor(crandn(rng, N, K, M) * 10 ** rng.uniform(-7, -3), dtype=C128)
+    alpha = t64(random_assoc(rng, N, K))
+    budget = t64(rng.uniform(0.1, 2.0, N))
+    v0 = torch.as_tensor(crandn(rng, N, K, M), dtype=C128)
+    w, p = wmmse_beams(h, v0, alpha, budget, t64(rng.uniform(0.2, 3.0, K)), NOISE, iters=4)
+    assert torch.isfinite(torch.view_as_real(w)).all() and torch.isfinite(p).all()
+    served = alpha.sum(-1) > 0
+    torch.testing.assert_close(p.sum(-1)[served], budget[served], rtol=1e-10, atol=0)
+    assert (p[~served] == 0).all() and (p[alpha == 0] == 0).all()
+    norms = torch.linalg.vector_norm(w, dim=-1)
+    torch.testing.assert_close(norms[p > 0], torch.ones_like(norms[p > 0]), rtol=1e-10, atol=0)
+
+
+def test_wmmse_beams_gradcheck():
+    rng = np.random.default_rng(4)
+    h, alpha, budget, weight = _random_ibc(rng, N=2, K=3, M=2, snr_scale=1.0)
+    v0 = torch.as_tensor(crandn(rng, *h.shape), dtype=C128)
+    noise = 0.1  # channels of order one, so that gradcheck's steps are small against them
+
+    def f(h, budget, weight):
+        w, p = wmmse_beams(h, v0, alpha, budget, weight, noise, iters=2)
+        root = torch.sqrt(torch.where(p > 0, p, 1.0)) * (p > 0)
+        return _wsr(h, w * root.unsqueeze(-1), alpha, torch.ones(3, dtype=F64), noise)
+
+    args = (
+        h.clone().requires_grad_(True),
+        budget.requires_grad_(True),
+        weight.requires_grad_(True),
+    )
+    assert torch.autograd.gradcheck(f, args, eps=1e-6, atol=1e-5, rtol=1e-4)

@@ -184,7 +184,7 @@ def test_smoke_train_and_evaluate_on_the_maisac_environment(tmp_path, capsys):
     from maisac.env import MAISACEnv
     from maisac.evaluation import evaluate
 
-    for name, beams in (("heuristic", "slnr"), ("heuristic_mr", "absolute")):
+    for name, beams in (("heuristic", "wmmse"), ("heuristic_mr", "absolute")):
         env = MAISACEnv(ScenarioConfig.from_dict({**scenario, "beam_action": beams}))
         want = evaluate(env, lambda obs, e: e.heuristic_action(), 2, 10_000)
         assert result[name]["mean_return"] == pytest.approx(want["mean_return"])

@@ -345,7 +345,8 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
 
 
 def test_beam_action_is_validated():
-    assert ScenarioConfig().beam_action == "slnr"  # the reading that learns (docs/model.md)
+    assert ScenarioConfig().beam_action == "wmmse"  # the reading that learns (docs/model.md)
+    assert ScenarioConfig(beam_action="slnr").beam_action == "slnr"
     assert ScenarioConfig(beam_action="absolute").beam_action == "absolute"  # the paper's
     with pytest.raises(ValueError, match="beam_action"):
         ScenarioConfig(beam_action="relative")

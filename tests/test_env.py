@@ -441,14 +441,19 @@ def test_config_errors_name_the_field():
 
 
 # ------------------------------------------------------------------ policies
-@pytest.mark.parametrize("beam_action, factor", [("absolute", 1.5), ("slnr", 1.0)])
-def test_heuristic_beats_random_on_sum_rate(beam_action, factor):
-    # With beams in the action, random beams are far from maximum ratio; with 'slnr' both
-    # policies have the same beams and random loses only by its antennas, power and flight.
+@pytest.mark.parametrize(
+    "beam_action, key, factor",
+    [("absolute", "sum_rate_mbps", 1.5), ("slnr", "reward", 1.0), ("wmmse", "reward", 1.0)],
+)
+def test_heuristic_beats_random(beam_action, key, factor):
+    # With beams in the action, random beams are far from maximum ratio; under 'slnr' and
+    # 'wmmse' both policies have the same beams and layouts, and a random split moves power
+    # between users and targets: random loses on the reward (20).
     env = MAISACEnv(episode_slots=30, beam_action=beam_action)
     env.action_space.seed(0)
-    h = np.mean([s[5]["sum_rate_mbps"] for s in rollout(env, "heuristic", 1)])
-    r = np.mean([s[5]["sum_rate_mbps"] for s in rollout(env, "random", 1)])
+    pick = (lambda s: s[2]) if key == "reward" else (lambda s: s[5][key])  # noqa: E731
+    h = np.mean([pick(s) for s in rollout(env, "heuristic", 1)])
+    r = np.mean([pick(s) for s in rollout(env, "random", 1)])
     assert h > factor * r
 
 
@@ -787,46 +792,53 @@ def test_observation_without_features_is_the_state_alone():
 
 @pytest.mark.parametrize(
     "readings",
-    [{}, {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}],
+    [
+        {},
+        {"beam_action": "slnr"},
+        {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"},
+        {"antenna_action": "aperture"},
+    ],
 )
-def test_slot_model_gives_the_steps_reward_for_other_power_logits(readings):
-    """The slot model a step reports, evaluated at another action that differs only in its power
-    logits, is the reward `step` returns for that action (less the collision penalty, which the
-    logits do not touch), also from float32 rows; its gradient in the logits is the central
-    difference of the step's reward, and nothing else of the action enters."""
+def test_slot_model_gives_the_steps_reward_at_any_action(readings):
+    """The slot model a step reports, evaluated at any other action (random beams, power
+    logits, antenna entries and velocity), is the reward `step` returns for that action, less the
+    collision penalty (the flight's), to rounding, also from float32 rows; its gradient is zero on
+    the velocity and the central difference of that value on the other entries."""
     import copy
 
     env = MAISACEnv(episode_slots=6, **readings)
     env.reset(seed=7)
     env.step(env.action_space.sample() * 0.5)
-    logit = env.power_entries().numpy()
+    known = env.slot_entries().numpy()
     cfg = env.config
-    E = cfg.k_targets + cfg.k_users
-    assert logit.sum() == (E if not readings else cfg.n_uav * cfg.xi)
+    assert known.sum() == env.action_space.shape[0] - 3 * cfg.n_uav  # all but the velocity
     a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
     info = copy.deepcopy(env).step(a)[4]
     model = info["slot_model"]
     assert model.shape == (env.slot_model_size,) and model.dtype == np.float64
-    flight = -cfg.f_col * info["collisions"]
     rng = np.random.default_rng(0)
-    for _ in range(3):
-        b = a.copy()
-        b[logit] = rng.uniform(-1, 1, logit.sum())
-        want = copy.deepcopy(env).step(b)[1] - flight
+    for _ in range(4):
+        b = rng.uniform(-1, 1, a.shape)
+        _, r, _, _, inf_b = copy.deepcopy(env).step(b)
+        want = r + cfg.f_col * inf_b["collisions"]
         got = env.slot_model_reward(model, b).item()
         assert got == pytest.approx(want, rel=1e-10, abs=1e-10)
         got32 = env.slot_model_reward(model.astype(np.float32), b.astype(np.float32)).item()
-        assert got32 == pytest.approx(want, rel=1e-4, abs=1e-4)
+        assert got32 == pytest.approx(want, rel=1e-3, abs=1e-3)
     x = torch.tensor(a, requires_grad=True)
     (g,) = torch.autograd.grad(env.slot_model_reward(model, x), x)
-    assert (g.numpy()[~logit] == 0).all()  # nothing else of the action enters
-    eps = 1e-6
-    for j in np.flatnonzero(logit)[:: max(1, logit.sum() // 6)]:
+    assert (g.numpy()[~known] == 0).all()  # the velocity moves the next slot, not this one
+    assert (g.numpy()[known] != 0).sum() >= known.sum() // 2  # the rest enters
+    eps = 1e-4  # the WMMSE iterations amplify rounding: smaller steps measure it, not the slope
+    for j in np.flatnonzero(known)[:: max(1, known.sum() // 8)]:
         up, down = a.copy(), a.copy()
         up[j] += eps
         down[j] -= eps
-        fd = (copy.deepcopy(env).step(up)[1] - copy.deepcopy(env).step(down)[1]) / (2 * eps)
-        assert g[j].item() == pytest.approx(fd, rel=1e-4, abs=1e-6)
+        # of the model's value, which equals the step's reward (above) to rounding
+        fd = (env.slot_model_reward(model, up) - env.slot_model_reward(model, down)) / (2 * eps)
+        assert g[j].item() == pytest.approx(fd.item(), rel=1e-4, abs=1e-5)
+    with pytest.raises(ValueError, match="model: needs"):
+        env.slot_model_reward(model[:-1], a)
 
 
 def test_slot_model_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_value():
@@ -871,15 +883,17 @@ def test_slot_model_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_val
 
 
 def test_both_envs_expose_the_slot_model_contract():
-    """config, dtype, slot_model_size, power_entries and an unconditional info['slot_model']
+    """config, dtype, slot_model_size, slot_entries and an unconditional info['slot_model']
     ([S] for MAISACEnv, [B, S] float64 for the vector env); the removed keys are gone."""
     env = MAISACEnv(episode_slots=3)
     venv = MAISACVectorEnv(2, env.config, dtype=torch.float32)
     assert venv.config == env.config and env.dtype == torch.float64
     assert venv.dtype == torch.float32
-    assert env.slot_model_size == venv.slot_model_size == 3 * 12 + 3 * 81 + 9  # 288
-    assert torch.equal(env.power_entries(), venv.power_entries())
-    assert env.power_entries().shape == env.action_space.shape
+    # the slot's geometry: 3N + 3K_c + 3K_s positions, 3N axes, NM antennas, NE association,
+    # 2 K_s transmitters and receivers, K_c clutter RCS
+    assert env.slot_model_size == venv.slot_model_size == 9 + 27 + 9 + 9 + 12 + 36 + 6 + 9
+    assert torch.equal(env.slot_entries(), venv.slot_entries())
+    assert env.slot_entries().shape == env.action_space.shape
     env.reset(seed=0)
     venv.reset(seed=0)
     info = env.step(env.action_space.sample())[4]

@@ -127,10 +127,10 @@ def test_a_new_evaluation_size_reevaluates_without_retraining(smoke, capfd):
     assert other.stat().st_mtime_ns == other_mtime
 
 
-def test_a_fixed_array_scheme_is_served_by_its_twins_run(smoke):
-    """fig2 at the defaults (fixed arrays): scheme 2's rows are scheme 1's run and scheme 4's
-    scheme 3's (`serving_run`), so neither trains a run of its own; with moving antennas
-    (a variant) each scheme is its own run."""
+def test_a_fixed_array_scheme_is_served_by_its_twins_run_only_while_arrays_are_fixed(smoke):
+    """fig2 at the defaults (candidate layouts: the MA arrays move): every scheme is its own run;
+    with the arrays fixed (a profile or variant with antenna_action='fixed') scheme 2's rows
+    would be scheme 1's run and scheme 4's scheme 3's (`serving_run`)."""
     from maisac.experiments import PROFILES, Profile, RunSpec, serving_run
 
     out, paths = smoke
@@ -138,23 +138,20 @@ def test_a_fixed_array_scheme_is_served_by_its_twins_run(smoke):
     for fa, ma in (("scheme2", "scheme1"), ("scheme4", "scheme3")):
         for seed in ("0", "1"):
             a, b = rows[(fa, seed)], rows[(ma, seed)]
-            assert a["run_dir"] == b["run_dir"] == f"runs/smoke/sac-{ma}-seed{seed}"
-            assert all(a[k] == b[k] for k in METRICS)
-        assert not (out / "runs" / "smoke" / f"sac-{fa}-seed0").exists()
-    curves = read(paths["fig2"]["curves"])
-    pick = lambda scheme: [r["cumulative_reward"] for r in curves if r["scheme"] == scheme]  # noqa: E731
-    assert pick("scheme2") == pick("scheme1") and pick("scheme4") == pick("scheme3")
+            assert a["run_dir"] == f"runs/smoke/sac-{fa}-seed{seed}"
+            assert b["run_dir"] == f"runs/smoke/sac-{ma}-seed{seed}"
+        assert (out / "runs" / "smoke" / f"sac-{fa}-seed0").exists()
     smoke_prof = PROFILES["smoke"]
-    moving = Profile(
+    fixed = Profile(
         smoke_prof.epochs,
         smoke_prof.eval_episodes,
-        smoke_prof.scenario + (("antenna_action", "positions"),),
+        smoke_prof.scenario + (("antenna_action", "fixed"),),
         smoke_prof.hyperparameters,
     )
     spec = RunSpec("sac", "scheme2", "n_antennas", 6, 1)
-    assert serving_run(spec, smoke_prof) == RunSpec("sac", "scheme1", "n_antennas", 6, 1)
-    assert serving_run(spec, moving) == spec
-    assert serving_run(RunSpec("sac", "proposed"), smoke_prof) == RunSpec("sac", "proposed")
+    assert serving_run(spec, fixed) == RunSpec("sac", "scheme1", "n_antennas", 6, 1)
+    assert serving_run(spec, smoke_prof) == spec
+    assert serving_run(RunSpec("sac", "proposed"), fixed) == RunSpec("sac", "proposed")
 
 
 def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):
@@ -207,7 +204,7 @@ def test_a_variant_runs_in_its_own_folder_with_its_overrides(smoke, tmp_path):
     assert not (tmp_path / "runs" / "smoke").exists()
     # the same policy seed on another action meaning: a different evaluation
     plain = json.loads((out / "runs" / "smoke" / "sac-proposed-seed0" / "eval.json").read_text())
-    assert plain["scenario"]["beam_action"] == "slnr"  # the default
+    assert plain["scenario"]["beam_action"] == "wmmse"  # the default
     assert rec["mean_sum_rate_mbps"] != plain["mean_sum_rate_mbps"]
 
 
@@ -230,7 +227,7 @@ def test_figures_name_their_reading():
     from maisac.experiments import reading_label
 
     assert reading_label(ScenarioConfig().to_dict()) == (
-        "beams slnr, power entity, flight residual x0.1, antennas fixed"
+        "beams wmmse, power entity, flight residual x0.1, antennas candidates"
     )
     literal = ScenarioConfig(
         beam_action="absolute", power_action="slot", flight_action="absolute",
@@ -273,25 +270,26 @@ def test_an_epochs_override_is_honoured(tmp_path):
 
 
 def test_the_legend_says_which_lines_are_one_system(smoke):
-    """fig2 and fig3 at fixed arrays: the fixed-array scheme's line lies under its twin's, and
-    its legend entry says so; a figure whose schemes are their own runs has no such note."""
+    """A fixed-array scheme whose rows its twin's runs served (the arrays fixed) has a legend
+    note saying so; at the defaults (the MA arrays move) each scheme is its own run and no
+    legend entry has one."""
     from maisac.experiments import draw_figure, twin_notes
 
     out, paths = smoke
-    assert twin_notes(read(paths["fig2"]["csv"])) == {
-        "scheme2": "= scheme1 while the arrays are fixed",
-        "scheme4": "= scheme3 while the arrays are fixed",
-    }
+    rows = read(paths["fig2"]["csv"])
+    assert twin_notes(rows) == {}
     labels = {
         fig: [t.get_text() for t in draw_figure(fig, out).axes[0].get_legend().get_texts()]
         for fig in ("fig2", "fig3")
     }
-    assert "scheme2 (= scheme1 while the arrays are fixed)" in labels["fig2"]
-    assert "scheme1" in labels["fig2"] and "proposed" in labels["fig2"]
-    assert "scheme2 (SAC; = scheme1 while the arrays are fixed)" in labels["fig3"]
-    moving = [dict(r, run_dir=r["run_dir"].replace("scheme1", "scheme2"))
-              if r["scheme"] == "scheme2" else r for r in read(paths["fig2"]["csv"])]  # fmt: skip
-    assert "scheme2" not in twin_notes(moving)
+    assert "scheme2" in labels["fig2"] and "scheme1" in labels["fig2"]
+    assert not any("arrays are fixed" in t for t in labels["fig2"] + labels["fig3"])
+    served = [dict(r, run_dir=r["run_dir"].replace("scheme2", "scheme1").replace(
+        "scheme4", "scheme3")) for r in rows]  # fmt: skip
+    assert twin_notes(served) == {
+        "scheme2": "= scheme1 while the arrays are fixed",
+        "scheme4": "= scheme3 while the arrays are fixed",
+    }
 
 
 def test_epoch_axes_have_whole_numbers(smoke):

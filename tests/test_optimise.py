@@ -14,6 +14,7 @@ from maisac.optimise import (
     ma_gain_episode,
     matched_restarts,
     optimise_slot,
+    optimise_slots,
     search_layouts,
     upper_reference,
 )
@@ -123,9 +124,9 @@ def test_ma_gain_episode_flies_one_path_and_checks_its_slots():
 
 
 def test_matched_restarts_counts_the_ma_starts():
-    # (2 + restarts) starts at each of the fixed layout and the 1 + layout_starts searched ones
-    assert matched_restarts(OptimiserSettings(restarts=1, layout_starts=8)) == 3 * 10 - 2
-    assert matched_restarts(OptimiserSettings(restarts=0, layout_starts=0)) == 2
+    # (3 + restarts) starts at each of the fixed layout and the 1 + layout_starts searched ones
+    assert matched_restarts(OptimiserSettings(restarts=1, layout_starts=8)) == 4 * 10 - 3
+    assert matched_restarts(OptimiserSettings(restarts=0, layout_starts=0)) == 3
 
 
 def test_search_layouts_are_feasible_and_never_worse_than_their_start():
@@ -140,7 +141,7 @@ def test_search_layouts_are_feasible_and_never_worse_than_their_start():
     assert (lay >= -cfg.d_off_m - tol).all() and (lay <= cfg.d_off_m + tol).all()  # (17c)
     assert (lay.diff(dim=-1) >= cfg.d_min_m - tol).all()  # (17d)
     # the search from the fixed layout ascends the closed-form objective from it
-    obj, _ = _closed_form(core, 0, torch.cat([core.fa_r.expand(1, cfg.n_uav, 4), lay[:1]]))
+    obj = _closed_form(core, 0, torch.cat([core.fa_r.expand(1, cfg.n_uav, 4), lay[:1]]))[0]
     assert obj[1] >= obj[0] - 1e-12
     assert search_layouts(core, 0, OptimiserSettings(grid=0)).shape[0] == 0
 
@@ -199,3 +200,57 @@ def test_reproduce_optimum_smoke_resumes_and_refuses_mixing(tmp_path):
         reproduce_optimum("smoke", tmp_path, jobs=1, scenario={"k_users": 6})
     with pytest.raises(ValueError, match="n_antennas"):
         reproduce_optimum("smoke", tmp_path / "x", scenario={"n_antennas": 3})
+
+
+# ------------------------------------------------------------------ the batched optimiser
+def _episode_models(cfg, seed, T):
+    """T slots of the heuristic's episode: slot models [T, S] and actions [T, A]."""
+    env = MAISACEnv(cfg)
+    env.reset(seed=seed)
+    models, acts = [], []
+    for _ in range(T):
+        a = env.heuristic_action()
+        models.append(env.step(a)[4]["slot_model"])
+        acts.append(a)
+    return torch.as_tensor(np.stack(models)), torch.as_tensor(np.stack(acts), dtype=torch.float64)
+
+
+BATCH = OptimiserSettings(iters=8, restarts=1, lr=0.05)
+
+
+def test_optimise_slots_batched_is_each_slot_alone_and_never_below_its_starts():
+    """Every slot's rows follow their own Adam path (the loss is a sum over rows), so optimising
+    three slots at once gives each what it gets alone; the result is never below the policy's
+    own action nor the closed form, and the trace never falls."""
+    cfg = ScenarioConfig(episode_slots=6)
+    models, acts = _episode_models(cfg, 3, 3)
+    trace = []
+    best, obj = optimise_slots(cfg, models, acts, BATCH, trace=trace)
+    phys = MAISACEnv(cfg).core.physics
+    torch.testing.assert_close(phys.slot_model_reward(models, best), obj, rtol=1e-10, atol=1e-10)
+    assert (obj >= phys.slot_model_reward(models, acts) - 1e-9).all()
+    for t in range(3):
+        one, o1 = optimise_slots(cfg, models[t : t + 1], acts[t : t + 1], BATCH)
+        assert o1.item() == pytest.approx(obj[t].item(), rel=1e-9, abs=1e-9)
+    values = [v for _, _, v in trace]
+    assert len(values) == BATCH.iters + 1 and values == sorted(values)
+    assert values[-1] > values[0]  # it climbs
+    assert (best[:, :9] == acts[:, :9]).all()  # the velocity is the policy's
+
+
+def test_optimise_slots_with_movable_antennas_is_never_below_the_fixed_array():
+    """On slots whose stored layout is the lambda/2 array, the search with every antenna free
+    (its held starts at the fixed array) ends at least where the search at the fixed array
+    ends."""
+    cfg = ScenarioConfig(episode_slots=6, antenna_action="fixed")
+    models, acts = _episode_models(cfg, 4, 3)
+    _, fa = optimise_slots(cfg, models, acts, BATCH)
+    ma_cfg = cfg.replace(antenna_action="positions")
+    zero = torch.zeros(3, ma_cfg.n_uav * (3 + ma_cfg.n_antennas) + 12, dtype=torch.float64)
+    zero[:, -12:] = acts[:, -12:]
+    best, ma = optimise_slots(ma_cfg, models, zero, BATCH)
+    assert (ma >= fa - 1e-6).all()
+    with pytest.raises(ValueError, match="models"):
+        optimise_slots(cfg, models[:, :-1], acts, BATCH)
+    with pytest.raises(ValueError, match="actions"):
+        optimise_slots(cfg, models, acts[:, :-1], BATCH)

@@ -55,8 +55,8 @@ def test_every_profile_can_be_planned(profile, tmp_path):
 def test_shared_runs_count_once_and_heuristics_cost_their_evaluation(tmp_path):
     runs = plan(["fig2", "fig4"], "quick", [0], tmp_path)
     names = [p.spec.name for p in runs]
-    # fig4's run is fig2's proposed one; schemes 2 and 4 are served by 1's and 3's (fixed arrays)
-    assert len(names) == len(set(names)) == 3
+    # fig4's run is fig2's proposed one; schemes 1-4 are their own runs (the MA arrays move)
+    assert len(names) == len(set(names)) == 5
     assert next(p for p in runs if p.spec.name == "sac-proposed-seed0").figures == ["fig2", "fig4"]
     heur = next(p for p in plan(["fig7"], "quick", [0], tmp_path) if p.spec.algo == "heuristic")
     assert heur.epochs == 0 and heur.seconds_left == RUN_SECONDS["quick"]

@@ -24,6 +24,7 @@ from maisac.readings import (
     ResidualFlight,
     SlnrBeams,
     SlotPower,
+    WmmseBeams,
     slot_beams,
     slot_of,
 )
@@ -88,13 +89,93 @@ def test_beam_readings_sizes_and_decodes():
     alpha[0, torch.tensor([0, 1, 2] * 4), torch.arange(12)] = 1.0
     tx = torch.tensor([[0, 1, 2]])
     h = torch.zeros(1, 3, 9, 4, dtype=torch.complex128)
-    w_u, w_t = AbsoluteBeams(cfg).decode(beams[:1], alpha, tx, h, scene=None)
+    power = torch.rand(1, 3, 12, dtype=f64)
+    w_u, w_t, p = AbsoluteBeams(cfg).decode(beams[:1], alpha, tx, h, scene=None, power=power)
     assert w_u.shape == (1, 3, 9, 4) and w_t.shape == (1, 3, 4)
+    assert p is power  # the power reading's watts, unchanged
     unit = lambda v: v / torch.linalg.vector_norm(v)  # noqa: E731
     for k in range(3):  # target k is UAV k's first entity: slot 0
         torch.testing.assert_close(w_t[0, k], unit(beams[0, k, 0]))
     # user 0 (entity 3) is UAV 0's second entity: slot 1
     torch.testing.assert_close(w_u[0, 0, 0], unit(beams[0, 0, 1]))
+
+
+def _slot_inputs(cfg: ScenarioConfig, seed: int = 0):
+    """A slot of the environment: its physics' inputs to `BeamReading.decode`."""
+    env = MAISACEnv(cfg.replace(episode_slots=4))
+    env.reset(seed=seed)
+    env.step(env.heuristic_action())
+    core = env.core
+    st, ph = core.state, core.physics
+    a_u, a_t = ph.steering(st, st.r)
+    h = ph.user_channels(st, st.r, a_u)
+    geom = st.geometry()
+    from maisac.sensing import bistatic_scene
+
+    scene = bistatic_scene(a_t, a_u, st.uav_pos, st.target_pos, st.user_pos, geom.tx, geom.rx)
+    return st.alpha, geom.tx, h, scene
+
+
+def test_wmmse_beams_reading_keeps_the_targets_watts_and_each_uavs_budget():
+    """'wmmse': the targets' beams and watts are 'slnr''s; each UAV's users share out exactly
+    what the power reading gave them, with WMMSE's beams from the weights of their shares (1 at
+    the equal split: `channel.wmmse_beams` with unit weights); with 0 iterations it is 'slnr'."""
+    from maisac.channel import wmmse_beams
+
+    cfg = ScenarioConfig()
+    alpha, tx, h, scene = _slot_inputs(cfg)
+    Ks = cfg.k_targets
+    logits = torch.linspace(-1, 1, 12, dtype=f64)[None]
+    p = EntityPower(cfg).watts(logits, alpha)
+    w_s, wt_s, p_s = SlnrBeams(cfg).decode(None, alpha, tx, h, scene, p)
+    w_w, wt_w, p_w = WmmseBeams(cfg).decode(None, alpha, tx, h, scene, p)
+    torch.testing.assert_close(wt_w, wt_s, rtol=0, atol=0)
+    torch.testing.assert_close(p_w[..., :Ks], p[..., :Ks], rtol=0, atol=0)
+    torch.testing.assert_close(p_w.sum(-1), p.sum(-1), rtol=1e-12, atol=0)  # P_max each
+    assert (p_w[alpha == 0] == 0).all()
+    assert not torch.allclose(w_w, w_s)  # the iterations moved the users' beams
+    zero = WmmseBeams(cfg.replace(wmmse_iters=0)).decode(None, alpha, tx, h, scene, p)
+    for a, b in zip(zero, (w_s, wt_s, p_s), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    # the equal split: unit weights
+    p_eq = EntityPower(cfg).watts(torch.zeros(1, 12, dtype=f64), alpha)
+    w_e, _, p_e = WmmseBeams(cfg).decode(None, alpha, tx, h, scene, p_eq)
+    a_u = alpha[..., Ks:]
+    v0 = SlnrBeams(cfg).decode(None, alpha, tx, h, scene, p_eq)[0] * p_eq[..., Ks:, None].sqrt()
+    w_ref, p_ref = wmmse_beams(
+        h,
+        v0,
+        a_u,
+        p_eq[..., Ks:].sum(-1) * 1.0,
+        torch.ones(1, 9, dtype=f64),
+        cfg.noise_w,
+        cfg.wmmse_iters,
+    )
+    torch.testing.assert_close(p_e[..., Ks:], p_ref, rtol=1e-12, atol=0)
+    live = p_ref > 0  # a pair the iterations dropped keeps its SLNR beam, at no power
+    torch.testing.assert_close(w_e[live], w_ref[live], rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(w_e[~live], w_s[~live], rtol=0, atol=0)
+
+
+def test_wmmse_reading_outscores_slnr_on_the_heuristics_slots():
+    """What the default reading is for (model.md §10): on the heuristic's own slots, WMMSE's
+    sum of log2(1 + SINR) is far above the SLNR beams' at the same split."""
+    from maisac.scenario import SlotPhysics
+
+    gains = []
+    for seed in range(3):
+        cfg = ScenarioConfig()
+        env = MAISACEnv(cfg.replace(episode_slots=4))
+        env.reset(seed=seed)
+        st = env.core.state
+        zero = torch.zeros(1, 12, dtype=f64)
+        se = {}
+        for name in ("wmmse", "slnr"):
+            ph = SlotPhysics(cfg.replace(beam_action=name))
+            out = ph.evaluate(st, st.r, None, zero)
+            se[name] = ph.objective(out.user_sinr, out.sensing_sinr)[0].item()
+        gains.append(se["wmmse"] / se["slnr"])
+    assert min(gains) > 1.5
 
 
 def test_beam_heuristics():
@@ -188,3 +269,62 @@ def test_the_heuristic_action_is_the_readings_own():
     torch.testing.assert_close(parts.beams, mr.to(torch.complex64).to(torch.complex128))
     assert abs(parts.beams[0, 0, 0]).square().sum().item() == pytest.approx(1.0, rel=1e-6)
     assert math.isclose(float(abs(parts.beams[0, 0, 0, 0])), 0.5, rel_tol=1e-6)
+
+
+def test_candidate_layouts_start_at_the_fixed_array_and_keep_17c_17d():
+    from maisac.readings import CandidateAntennas
+
+    cfg = ScenarioConfig(antenna_action="candidates", n_antennas=6, antenna_candidates=9)
+    fam = CandidateAntennas(cfg).candidates(f64)
+    assert fam.shape == (9, 6)
+    torch.testing.assert_close(fam[0], fa_positions(6, cfg.d_min_m, dtype=f64))
+    assert (fam.abs() <= cfg.d_off_m + 1e-12).all()  # (17c)
+    assert (fam.diff(dim=-1) >= cfg.d_min_m - 1e-12).all()  # (17d)
+    assert fam[-1, -1].item() == pytest.approx(cfg.d_off_m)  # the whole segment
+
+
+def test_candidate_layouts_climb_the_score_uav_by_uav():
+    """Coordinate ascent on a score with a known best: each UAV's spacing is chosen with the
+    others held, so one sweep after the common spacing finds a separable score's best spacing
+    for every UAV; without a score (the slot model) and on FA schemes the held layout stays."""
+    from maisac.readings import CandidateAntennas
+
+    cfg = ScenarioConfig(antenna_action="candidates", antenna_sweeps=1)
+    reading = CandidateAntennas(cfg)
+    fam = reading.candidates(f64)
+    want = torch.tensor([[3, 11, 7], [0, 15, 5]])  # the best candidate of each copy's UAVs
+    target = fam[want]  # [B, N, M]
+
+    def score(r):  # [B, C, N, M] -> [B, C]: separable over UAVs
+        return -(r - target[:, None]).abs().sum((-1, -2))
+
+    held = torch.zeros(2, 3, 4, dtype=f64)
+    ant = torch.zeros(2, 3, 0, dtype=f64)
+    torch.testing.assert_close(reading.positions(ant, held, score), target)
+    torch.testing.assert_close(reading.positions(ant, held), held)  # no score: kept
+    # no pass UAV by UAV: the best common spacing (the score's sum over UAVs is separable: the
+    # common spacing nearest all three targets)
+    common = CandidateAntennas(cfg.replace(antenna_sweeps=0)).positions(ant, held, score)
+    assert (common == common[:, :1]).all()
+    best = torch.stack([score(fam[None, :, None].expand(2, 16, 3, 4))]).squeeze(0).argmax(-1)
+    torch.testing.assert_close(common[:, 0], fam[best])
+    fa = CandidateAntennas(cfg.replace(scheme="scheme2"))
+    torch.testing.assert_close(fa.positions(ant, held, score), held)  # FA: the fixed array
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_candidate_layouts_never_score_below_the_fixed_array(seed):
+    """On the environment's slots, the chosen layout's objective at the equal split (the score)
+    is at least the lambda/2 array's (MA >= FA on that objective), and the step uses it."""
+    env = MAISACEnv(ScenarioConfig(antenna_action="candidates", episode_slots=5))
+    env.reset(seed=seed)
+    core = env.core
+    for _ in range(3):
+        st, ph = core.state, core.physics
+        ant = torch.zeros(1, 3, 0, dtype=f64)
+        r = ph.antenna_positions(st, ant)
+        fa = core.fa_r.expand(1, 3, 4)
+        both = ph.layout_score(st, torch.stack([r, fa], dim=1))  # [1, 2]
+        assert both[0, 0] >= both[0, 1]
+        info = env.step(env.heuristic_action())[4]
+        torch.testing.assert_close(torch.as_tensor(info["antenna_positions"]), r[0])

@@ -906,3 +906,20 @@ def test_both_envs_expose_the_slot_model_contract():
     for name in ("reward_gradient", "reward_grad_step_db", "report_slot_model"):
         with pytest.raises(ValueError, match=name):  # removed switches: unknown config fields
             MAISACEnv(**{name: True})
+
+
+def test_repeat_each_repeats_every_copy_in_a_row():
+    """`SlotState.repeat_each(C)`: row b * C + c is copy b (what `SlotPhysics.layout_score`
+    scores C candidate layouts of every copy on), equal to `expand` of that copy."""
+    env = MAISACVectorEnv(3, episode_slots=4)
+    env.reset(seed=2)
+    state = env.core.state
+    rep = state.repeat_each(2)
+    assert rep.B == 6 and rep.t == state.t
+    for b in range(3):
+        one = state.expand(b, 2)
+        for name in ("uav_pos", "user_pos", "target_pos", "axis", "r", "clutter_rcs"):
+            torch.testing.assert_close(getattr(rep, name)[2 * b : 2 * b + 2], getattr(one, name))
+        torch.testing.assert_close(rep.alpha[2 * b : 2 * b + 2], one.alpha)
+    with pytest.raises(ValueError, match="copies"):
+        state.repeat_each(0)

@@ -343,3 +343,31 @@ def test_the_slot_reward_moves_the_known_entries_toward_its_optimum():
         agent.update(batch)
     a = agent.act(torch.randn(64, 3, generator=g), deterministic=True)
     assert abs(float(a[:, 1].mean()) - 0.6) < 0.1
+
+
+@pytest.mark.parametrize("algo", ["sac", "ddpg"])
+def test_reward_grad_batch_evaluates_the_slot_reward_on_the_first_rows(algo):
+    """reward_grad_batch=n: the slot's reward model is called on the batch's first n rows only
+    (0: all of them), by SAC and DDPG alike; a negative value is refused naming the field."""
+    from maisac.ddpg import DDPG, DDPGConfig
+
+    class Counting(QuadraticSlotReward):
+        def __init__(self):
+            super().__init__()
+            self.rows = []
+
+        def __call__(self, models, actions):
+            self.rows.append(len(models))
+            return super().__call__(models, actions)
+
+    make_cfg, make = (SACConfig, SAC) if algo == "sac" else (DDPGConfig, DDPG)
+    for n, want in ((3, 3), (0, 8), (50, 8)):
+        cfg = make_cfg(hidden=(8,), batch_size=8, reward_grad_actor=True, reward_grad_batch=n)
+        model = Counting()
+        agent = make(3, 2, cfg, seed=0, slot_reward=model)
+        b = tiny_batch(n=4, act_dim=2)
+        batch = Batch(*[torch.cat([x, x]) for x in b[:5]], slot_models=torch.zeros(8, 2))
+        agent.update(batch)
+        assert model.rows == [want]
+    with pytest.raises(ValueError, match="reward_grad_batch"):
+        make_cfg(reward_grad_batch=-1)

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from maisac.env import ENV_ID
-from maisac.runfolder import RunFolderError
+from maisac.runfolder import RunFolderError, fsync_folder
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -78,6 +78,7 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+    fsync_folder(path.parent)
 
 
 def load_checkpoint(path: str | os.PathLike, buffer_rows: bool = True) -> dict[str, Any]:

@@ -44,7 +44,7 @@ from maisac.runfolder import (
     write_text_atomic,
 )
 from maisac.tasks import check_device, check_spaces, make_env
-from maisac.train import RunConfig, train
+from maisac.train import RunConfig, signal_name, stop_on_signals, train
 
 
 def _int_at_least(low: int):
@@ -302,17 +302,23 @@ def _train_command(args: argparse.Namespace) -> int:
         raise ValueError(f"--env: {exc}") from exc
     make_folder(out, "--out")
     command = ["maisac", *sys.argv[1:]] if args.argv is None else ["maisac", *args.argv]
-    result = train(
-        env,
-        cfg,
-        run,
-        algorithm=args.algo,
-        preset=preset,
-        env_spec=env_spec,
-        resume=args.resume,
-        overwrite=args.force,
-        command=command,
-    )
+    with stop_on_signals() as stop:  # SIGINT, SIGTERM: stop after the epoch in progress
+        result = train(
+            env,
+            cfg,
+            run,
+            algorithm=args.algo,
+            preset=preset,
+            env_spec=env_spec,
+            resume=args.resume,
+            overwrite=args.force,
+            command=command,
+            stop=stop,
+        )
+    if result.stopped is not None:
+        line = _stopped_line(out, result.epochs_done, cfg.epochs, result.stopped)
+        print(("\n" if sys.stderr.isatty() else "") + line, file=sys.stderr)
+        return 128 + result.stopped
     if result.metrics:
         last = result.metrics[-1]
     else:
@@ -329,6 +335,21 @@ def _train_command(args: argparse.Namespace) -> int:
     }
     print(to_json(summary, missing=True, indent=2, default=str))
     return 0
+
+
+def _stopped_line(out: str, done: int, epochs: int, signum: int) -> str:
+    """What a run stopped by a signal says: where it stopped and how it goes on."""
+    name = signal_name(signum)
+    if done == 0:
+        return (
+            f"maisac train: stopped by {name} before epoch 1 ended: no checkpoint; start the run "
+            f"in {out} afresh (--force)"
+        )
+    return (
+        f"maisac train: stopped by {name} after epoch {done} of {epochs}: "
+        f"{Path(out) / CHECKPOINT_NAME} holds epoch {done}, as metrics.csv does; "
+        f"'maisac train --out {out} --resume' continues it (exit status {128 + signum})"
+    )
 
 
 def _evaluation_env(args: argparse.Namespace, meta: dict[str, Any], ckpt_path):
@@ -390,7 +411,7 @@ def _write_evaluation(args, results: dict[str, Any], env, agent_act) -> list[str
     print(text)
     if args.json:
         try:
-            write_text_atomic(args.json, text + "\n")
+            write_text_atomic(args.json, text + "\n", fsync=True)  # whole or not at all
         except OSError as exc:
             errors.append(f"--json: cannot write {args.json}: {exc.strerror or exc}")
     return errors
@@ -753,7 +774,13 @@ def _add_train_parser(sub) -> None:
         "reset, then runs K gradient updates. Writes run.json (every setting, versions), "
         "scenario.json, metrics.csv (one row per epoch as it ends), checkpoint.pt "
         "(atomic) and checkpoint.buffer/ (the replay buffer's rows, written where they "
-        "changed) to the output folder.",
+        "changed) to the output folder. SIGINT (Ctrl-C) or SIGTERM: the epoch in progress is "
+        "finished and its checkpoint written, so that --resume trains no epoch again; a second "
+        "signal stops at once (the last checkpoint written stays whole).",
+        epilog="Exit status: 0 done (also when a signal came during the last epoch); 2 bad "
+        "input, a damaged or busy run folder, divergence; 130 stopped by SIGINT, 143 by "
+        "SIGTERM (128 + the signal's number, after the first signal or at once after a "
+        "second).",
     )
     p.add_argument(
         "--env",
@@ -894,9 +921,11 @@ def main(argv: list[str] | None = None) -> int:
             exc = f"{exc.filename}: {exc.strerror}"
         print(f"maisac {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"maisac {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C; in train, a second SIGINT or SIGTERM
+        signum = getattr(exc, "signum", None)  # `maisac.train.Interrupted`'s
+        said = f" ({signal_name(signum)})" if signum is not None else ""
+        print(f"maisac {args.command}: interrupted{said}", file=sys.stderr)
+        return 130 if signum is None else 128 + signum
 
 
 if __name__ == "__main__":

@@ -188,6 +188,14 @@ class MetricsWriter:
         columns = self.columns if self.columns is not None else list(row)
         return ["" if (v := _fmt(row.get(k))) is None else str(v) for k in columns]
 
+    def sync(self) -> None:
+        """Make the rows written so far durable (``os.fsync``): a checkpoint, which is synced,
+        must not reach the disk ahead of the rows of its epochs (`maisac.train`'s checkpoint
+        calls this first)."""
+        if self.path.exists():
+            with open(self.path, "rb") as fh:
+                os.fsync(fh.fileno())
+
     def write(self, row: dict[str, Any]) -> None:
         new = self.columns is None
         if new:

@@ -274,13 +274,16 @@ def run_figures(
 
 
 def _start_tracker(ray):
-    """The `_Tracker` actor, on the driver's node (no CPU), once it is up."""
+    """The `_Tracker` actor, on the driver's node (no CPU), once it is up. The node affinity is
+    hard: a soft one put it on another node about 1 time in 3 on a cluster whose head has no
+    CPUs, and a tracker on a node that is lost takes every attempt count with it (a retried run
+    then counted one attempt); an actor of no resources always fits the driver's node."""
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
     here = ray.get_runtime_context().get_node_id()
     tracker = (
         ray.remote(num_cpus=0)(_Tracker)
-        .options(scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=True))
+        .options(scheduling_strategy=NodeAffinitySchedulingStrategy(here, soft=False))
         .remote()
     )
     try:  # up before the first task reports to it: a call to an actor not yet up waits in

@@ -39,6 +39,7 @@ __all__ = [
     "read_json_file",
     "read_run_json",
     "write_text_atomic",
+    "fsync_folder",
     "make_folder",
     "to_json",
 ]
@@ -134,9 +135,27 @@ def make_folder(path: str | os.PathLike, what: str) -> Path:
     return path
 
 
+def fsync_folder(folder: str | os.PathLike) -> None:
+    """``os.fsync`` a folder, so that a rename into it is durable (where the system allows it:
+    some file systems cannot sync a folder, which is then left as it is)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def write_text_atomic(path: str | os.PathLike, text: str, fsync: bool = False) -> None:
-    """Write ``text`` to ``path`` whole or not at all: a temporary file beside it, then
-    ``os.replace``. A crash leaves the previous file (or none), never half of the new one."""
+    """Write ``text`` to ``path`` whole or not at all: a temporary file beside it (the same
+    folder, so the rename cannot cross file systems), then ``os.replace``. A crash or an error
+    in mid-write leaves the previous file (or none), never half of the new one, and no temporary
+    file. ``fsync``: the temporary file is synced before the rename and the folder after it, so
+    that the new file also survives a power cut whole."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -149,6 +168,8 @@ def write_text_atomic(path: str | os.PathLike, text: str, fsync: bool = False) -
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    if fsync:
+        fsync_folder(path.parent)
 
 
 def _clean(obj: Any, missing: bool | Iterable[str], where: str, key: str | None) -> Any:

@@ -25,6 +25,10 @@ learn, log (metrics row, periodic evaluation, progress) and checkpoint. The chec
 the RNG states it carries live in `maisac.checkpoint`, the metrics (`EpochStats`, metrics.csv,
 the progress line) in `maisac.metrics`, evaluation in `maisac.evaluation`.
 
+Stopping: `train` given a `StopRequest` (``maisac train`` sets one on SIGINT and SIGTERM,
+`stop_on_signals`) ends after the epoch in progress with that epoch's checkpoint, so that
+metrics.csv and the checkpoint agree and a resume trains no epoch twice.
+
 Files in a run folder: ``run.json`` (algorithm, preset, hyperparameters, run settings,
 environment and scenario, versions, command), ``scenario.json`` (maisac only, loadable by
 ``--scenario``), ``metrics.csv`` (one row per epoch, written as it ends), ``checkpoint.pt`` (the
@@ -33,10 +37,14 @@ latest) and ``checkpoint.buffer/`` (its replay buffer's rows, `maisac.checkpoint
 
 from __future__ import annotations
 
+import contextlib
+import os
 import platform
 import shutil
+import signal
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,7 +84,17 @@ from maisac.runfolder import (
 )
 from maisac.tasks import SlotReward, check_device, check_spaces, episode_length
 
-__all__ = ["RunConfig", "TrainResult", "train", "run_updates", "epoch_steps", "epoch_updates"]
+__all__ = [
+    "RunConfig",
+    "TrainResult",
+    "train",
+    "run_updates",
+    "epoch_steps",
+    "epoch_updates",
+    "StopRequest",
+    "Interrupted",
+    "stop_on_signals",
+]
 
 
 # ----------------------------------------------------------------------------- settings
@@ -131,6 +149,83 @@ class TrainResult:
     metrics: list[dict[str, Any]] = field(default_factory=list)
     out_dir: Path | None = None
     epochs_done: int = 0
+    stopped: int | None = None
+    """The signal (`StopRequest`) that stopped the run after epoch ``epochs_done``, before the
+    epochs asked for; None: the run trained every epoch asked for (or had none left)."""
+
+
+# ----------------------------------------------------------------------------- stopping
+class Interrupted(KeyboardInterrupt):
+    """A second SIGINT or SIGTERM while `stop_on_signals` waits for an epoch to end: the run stops
+    at once (``signum``: the signal). The checkpoint on disk stays the last one written whole."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signum}")
+        self.signum = signum
+
+
+@dataclass
+class StopRequest:
+    """Asks `train` to stop: set ``signum`` and the run ends after the epoch in progress, writing
+    that epoch's checkpoint (whatever ``checkpoint_every`` says), so that a resume trains none
+    of the epochs metrics.csv shows again. `stop_on_signals` sets it on SIGINT and SIGTERM."""
+
+    signum: int | None = None
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+
+def signal_name(signum: int) -> str:
+    """``SIGTERM`` for 15 (the number where it has no name)."""
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def _ignored(signum: int) -> bool:
+    return signal.getsignal(signum) is signal.SIG_IGN
+
+
+@contextlib.contextmanager
+def stop_on_signals(
+    signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM), what: str = "maisac train"
+) -> Iterator[StopRequest]:
+    """While the block runs, the first of ``signals`` sets the yielded `StopRequest` (and says so
+    in one line on stderr) instead of stopping the process: `train` given it ends after the
+    epoch in progress with that epoch's checkpoint. A second one raises `Interrupted` at once.
+    The previous handlers come back after the block. Off the main thread (where Python cannot
+    set handlers) the request is never set and the signals do what they did; an ignored signal
+    stays ignored."""
+    request = StopRequest()
+    if threading.current_thread() is not threading.main_thread():
+        yield request
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if request.signum is not None:
+            raise Interrupted(signum)
+        request.signum = signum
+        # os.write, not print: the handler may run in the middle of a print to stderr (and
+        # on a terminal, in the middle of the progress line)
+        line = (
+            f"{what}: {signal_name(signum)}: finishing the epoch in progress, then writing its "
+            "checkpoint (a second signal stops at once)\n"
+        )
+        if os.isatty(2):
+            line = "\n" + line
+        with contextlib.suppress(OSError):
+            os.write(2, line.encode())
+
+    # a signal ignored (a job started in the background without job control ignores SIGINT)
+    # stays ignored
+    previous = {s: signal.signal(s, handler) for s in signals if not _ignored(s)}
+    try:
+        yield request
+    finally:
+        for s, old in previous.items():
+            signal.signal(s, old if old is not None else signal.SIG_DFL)
 
 
 def epoch_steps(cfg: Any, env: gym.Env) -> int:
@@ -209,6 +304,7 @@ def train(
     overwrite: bool = False,
     callback: Callable[[int, dict[str, Any], Any], None] | None = None,
     command: list[str] | None = None,
+    stop: StopRequest | None = None,
 ) -> TrainResult:
     """Train ``algorithm`` on ``env`` by Algorithm 2; returns the agent and the metrics.
 
@@ -229,6 +325,10 @@ def train(
             this call (``hyperparameters.epochs``, ``run``) and the resume.
         overwrite : allow a fresh run in a folder that already holds one
         callback : ``callback(epoch, row, agent)`` after each epoch's metrics and checkpoint
+        stop : once set (`StopRequest`, `stop_on_signals`), the run ends after the epoch in
+            progress, writing that epoch's checkpoint, and returns with ``stopped`` set (a
+            resumed run asked to stop before its first epoch ends at once, its checkpoint as it
+            was)
     Raises
         TrainingDiverged with the epoch and the loss (or reward) that became NaN/inf.
         RunFolderBusy when another process trains in ``run.out_dir`` (`run_folder_lock`).
@@ -240,7 +340,7 @@ def train(
         if resume:
             raise CheckpointError("resume needs an output folder (RunConfig.out_dir)")
         return _train(
-            env, cfg, run, (algorithm, preset), env_spec, resume, overwrite, callback, command
+            env, cfg, run, (algorithm, preset), env_spec, resume, overwrite, callback, command, stop
         )
     out = Path(run.out_dir)
     if resume and not out.is_dir():
@@ -248,7 +348,7 @@ def train(
     make_folder(out, "out_dir")
     with run_folder_lock(out):
         return _train(
-            env, cfg, run, (algorithm, preset), env_spec, resume, overwrite, callback, command
+            env, cfg, run, (algorithm, preset), env_spec, resume, overwrite, callback, command, stop
         )
 
 
@@ -262,14 +362,19 @@ def _train(
     overwrite: bool,
     callback: Callable[[int, dict[str, Any], Any], None] | None,
     command: list[str] | None,
+    stop: StopRequest | None = None,
 ) -> TrainResult:
     """`train`'s body, with the run folder (if any) created and locked: open or resume the run,
-    then per epoch collect, learn, log and checkpoint."""
+    then per epoch collect, learn, log and checkpoint (and stop early when ``stop`` is set)."""
     state = _Run(env, cfg, run, learner, env_spec)
     if not state.open(resume, overwrite, command):  # a resume with nothing left to train
         return TrainResult(state.agent, state.buffer, [], state.out, state.checkpoint_epoch or 0)
     state.start_clock()
     for epoch in range(state.start_epoch, state.cfg.epochs + 1):
+        if stop and state.checkpoint_epoch == epoch - 1:  # asked before this call's first epoch
+            return TrainResult(
+                state.agent, state.buffer, state.metrics, state.out, epoch - 1, stop.signum
+            )
         t0 = time.perf_counter()
         stats = state.collect(epoch)
         t1 = time.perf_counter()
@@ -279,6 +384,11 @@ def _train(
         state.checkpoint(epoch, row)
         if callback is not None:
             callback(epoch, row, state.agent)
+        if stop and epoch < state.cfg.epochs:  # the epoch in progress is done: stop at it
+            state.checkpoint(epoch, row, force=True)
+            return TrainResult(
+                state.agent, state.buffer, state.metrics, state.out, epoch, stop.signum
+            )
     return TrainResult(state.agent, state.buffer, state.metrics, state.out, state.cfg.epochs)
 
 
@@ -429,6 +539,7 @@ class _Run:
             write_text_atomic(
                 out / "scenario.json",
                 to_json(self.env_spec["scenario"], indent=2, sort_keys=True) + "\n",
+                fsync=True,
             )
         self.metrics_writer = MetricsWriter(out / "metrics.csv")
 
@@ -522,14 +633,17 @@ class _Run:
         self.progress.update(epoch, row)
         return row
 
-    def checkpoint(self, epoch: int, row: dict[str, Any]) -> None:
-        """Write checkpoint.pt when due (every ``checkpoint_every`` epochs and after the last)."""
+    def checkpoint(self, epoch: int, row: dict[str, Any], force: bool = False) -> None:
+        """Write checkpoint.pt when due (every ``checkpoint_every`` epochs and after the last), or
+        when ``force``d (a run asked to stop), unless it holds this epoch already. metrics.csv is
+        synced to disk first, so that a checkpoint never outlives the rows it stands for."""
         run = self.run
-        last_epoch = epoch == self.cfg.epochs
-        if self.ckpt_path is None or not (
-            last_epoch or (run.checkpoint_every and epoch % run.checkpoint_every == 0)
-        ):
+        every = run.checkpoint_every
+        due = epoch == self.cfg.epochs or (every and epoch % every == 0)
+        if self.ckpt_path is None or not (due or force) or self.checkpoint_epoch == epoch:
             return
+        if self.metrics_writer is not None:
+            self.metrics_writer.sync()
         buffer_state = self.buffer_files.write(self.buffer)  # the chunks whose rows changed
         save_checkpoint(
             self.ckpt_path,
@@ -571,7 +685,7 @@ def _write_run_json(out: Path, meta: dict, run: RunConfig, command: list[str] | 
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "resumes": [],
     }
-    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n")
+    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n", fsync=True)
 
 
 def _note_resume(
@@ -591,7 +705,7 @@ def _note_resume(
             "command": command,
         }
     )
-    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n")
+    write_text_atomic(out / "run.json", to_json(data, indent=2) + "\n", fsync=True)
 
 
 def _check_scenario_json(out: Path, env_spec: dict[str, Any]) -> None:

@@ -4,9 +4,13 @@ CI installs the ``ray`` extra (``.ci/run``), so these run there; without Ray the
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
+import signal
+import time
+from pathlib import Path
 
 import pytest
 
@@ -23,14 +27,146 @@ def read(path):
         return list(csv.DictReader(fh))
 
 
+def _init_local() -> None:
+    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     """A new local Ray instance of 2 CPUs for this module (never a cluster already running)."""
-    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=100 * 2**20)
+    if not ray.is_initialized():  # (the cluster test may have restarted it)
+        _init_local()
     try:
         yield
     finally:
         ray.shutdown()
+
+
+@pytest.fixture
+def three_nodes():
+    """A Ray cluster on this machine (`ray.cluster_utils.Cluster`): a head of no CPUs (the
+    driver's node) and two worker nodes of one CPU each, so that two runs go one to each; node
+    deaths are noticed within about a second. Yields (cluster, [worker nodes]). The module's
+    local instance, if up, is stopped meanwhile and started again after."""
+    from ray.cluster_utils import Cluster
+
+    was_up = ray.is_initialized()
+    if was_up:
+        ray.shutdown()
+    system = {"health_check_period_ms": 500, "health_check_failure_threshold": 2}
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 0, "include_dashboard": False, "_system_config": system,
+                        "object_store_memory": 100 * 2**20},
+    )  # fmt: skip
+    try:
+        workers = [cluster.add_node(num_cpus=1, object_store_memory=100 * 2**20) for _ in range(2)]
+        ray.init(address=cluster.address)
+        cluster.wait_for_nodes()
+        yield cluster, workers
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+        if was_up:
+            _init_local()
+
+
+def _all_pids() -> list[int]:
+    return [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()]
+
+
+def _parents(pid: int) -> list[int]:
+    """pid's ancestors, nearest first (from /proc)."""
+    out = []
+    while pid > 1:
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            break
+        pid = int(stat.rsplit(")", 1)[1].split()[1])
+        out.append(pid)
+    return out
+
+
+def test_a_node_removed_mid_figure_retries_its_run_from_the_checkpoint(
+    three_nodes, tmp_path, capfd
+):
+    """A three-node cluster runs fig4 (two 30-epoch smoke runs, checkpoints every 5 epochs), one
+    run on each worker node. Once both runs have a checkpoint, the node of a run still training
+    is removed: its raylet killed, and its worker processes with it, as when a machine is lost
+    (left alone, a worker finishes its task without a raylet). Ray retries that run on the other
+    node, which resumes it from its checkpoint (one resume, from after a checkpoint, in
+    run.json), metrics.csv ends with every epoch once, and the figure equals the local
+    backend's."""
+    import threading
+
+    from maisac.ray_backend import _start_tracker
+
+    cluster, workers = three_nodes
+    # the progress tracker lives on the driver's node, never on one that may go (a soft
+    # affinity put it on a worker node 1 time in 3 here, and its loss lost the attempt counts)
+    here = ray.get_runtime_context().get_node_id()
+    for _ in range(4):  # (each costs a worker process's start)
+        tracker = _start_tracker(ray)
+        where = ray._private.state.actors(tracker._actor_id.hex())["Address"]["NodeID"]
+        assert where == here
+        ray.kill(tracker)
+    hp = {"epochs": 30}
+    out = tmp_path / "ray"
+    removed: dict[str, object] = {}
+
+    def remove_a_busy_node():
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline:
+            ckpts = sorted(out.glob("runs/*/*/checkpoint.pt"))
+            if len(ckpts) == 2:
+                break
+            time.sleep(0.05)
+        else:
+            removed["error"] = "no two checkpoints"
+            return
+        raylets = {w.all_processes["raylet"][0].process.pid: w for w in workers}
+        for ckpt in ckpts:
+            run = ckpt.parent
+            if len(read(run / "metrics.csv")) >= hp["epochs"] - 3:
+                continue  # nearly done: its node may be idle by the time it goes
+            pid = json.loads((run / ".maisac.lock").read_text())["pid"]
+            node = next((raylets[p] for p in _parents(pid) if p in raylets), None)
+            if node is not None:
+                removed["run"], removed["epoch"] = run.name, len(read(run / "metrics.csv"))
+                raylet = node.all_processes["raylet"][0].process.pid
+                on_node = [q for q in _all_pids() if raylet in _parents(q)]
+                cluster.remove_node(node, allow_graceful=False)
+                for q in on_node:  # as when the machine goes: its workers go with the raylet
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(q, signal.SIGKILL)
+                return
+        removed["error"] = f"no run in progress on a worker node ({ckpts})"
+
+    watcher = threading.Thread(target=remove_a_busy_node, daemon=True)
+    watcher.start()
+    got = reproduce_on_ray("fig4", "smoke", [0, 1], out, hyperparameters=hp, progress_every=5)
+    watcher.join(timeout=60)
+    assert "run" in removed, removed
+    err = capfd.readouterr().err
+    assert f"{removed['run']}: " in err and "2 attempts" in err, err
+
+    ref = reproduce("fig4", "smoke", [0, 1], tmp_path / "local", jobs=1, hyperparameters=hp)
+    assert read(got["csv"]) == read(ref["csv"])
+    assert read(got["trajectory"]) == read(ref["trajectory"])
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in TIMING} for r in rs]  # noqa: E731
+    for row in read(got["csv"]):
+        run = out / row["run_dir"]
+        rows = read(run / "metrics.csv")
+        assert [int(r["epoch"]) for r in rows] == list(range(1, hp["epochs"] + 1))  # once each
+        ref_rows = read(tmp_path / "local" / row["run_dir"] / "metrics.csv")
+        assert strip(rows) == strip(ref_rows)
+        resumes = json.loads((run / "run.json").read_text())["resumes"]
+        if run.name == removed["run"]:  # from the checkpoint before the node went, not from 0
+            assert [r["from_epoch"] for r in resumes] in ([e] for e in range(6, 31, 5))
+            assert resumes[0]["from_epoch"] <= removed["epoch"] + 5
+        else:
+            assert resumes == []
 
 
 def test_a_figure_on_ray_gives_the_local_backends_numbers(local_ray, tmp_path):

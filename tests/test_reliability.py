@@ -666,3 +666,347 @@ def test_reproduce_reads_an_older_versions_run_and_refuses_a_removed_setting(tmp
         reproduce("fig4", "smoke", [0], tmp_path, jobs=1)
     assert "collect_batched: False was removed" in str(exc.value)
     assert snapshot(run_dir) == before
+
+
+# ----------------------------------------------------------------------------- issue 33
+SIGNAL_EPOCHS = 12
+SIGNAL_RUN = ["train", "--profile", "smoke", "--set", "episode_slots=20", "--quiet"]
+SIGNAL_RUN += ["--epochs", str(SIGNAL_EPOCHS)]  # about 0.4 s an epoch
+
+
+def same_state(a, b, where="") -> list[str]:
+    """Where two checkpoint payloads (nested dicts, lists, tensors) differ; [] if nowhere."""
+    import torch
+
+    if isinstance(a, dict) and isinstance(b, dict):
+        if set(a) != set(b):
+            return [f"{where}: keys {sorted(set(a) ^ set(b))}"]
+        return [d for k in a for d in same_state(a[k], b[k], f"{where}.{k}")]
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        if len(a) != len(b):
+            return [f"{where}: lengths {len(a)}, {len(b)}"]
+        pairs = enumerate(zip(a, b, strict=True))
+        return [d for i, (x, y) in pairs for d in same_state(x, y, f"{where}[{i}]")]
+    if isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor):
+        return [] if torch.equal(a, b) else [where]
+    return [] if a == b else [where]
+
+
+def assert_same_run(folder: Path, reference: Path) -> None:
+    """The two run folders end alike: metrics.csv (its wall-clock columns aside) and every
+    learned value and optimiser and RNG state of the agent in checkpoint.pt."""
+    assert _metric_rows(folder) == _metric_rows(reference)
+    mine = load_checkpoint(folder / CHECKPOINT_NAME, buffer_rows=False)
+    theirs = load_checkpoint(reference / CHECKPOINT_NAME, buffer_rows=False)
+    assert mine["epoch"] == theirs["epoch"]
+    assert same_state(mine["agent"], theirs["agent"]) == []
+
+
+@pytest.fixture(scope="module")
+def straight_run(tmp_path_factory):
+    """An uninterrupted smoke run of SIGNAL_EPOCHS epochs (seed 0), the reference."""
+    out = tmp_path_factory.mktemp("straight") / "run"
+    rc, _, err = run_cli([*SIGNAL_RUN, "--out", out])
+    assert rc == 0, err
+    return out
+
+
+def _train_process(out: Path, *extra: str, wait_for: str = "metrics.csv") -> subprocess.Popen:
+    """`maisac train` of SIGNAL_RUN in a process of its own (SIGINT as in a terminal: see
+    `_reproduce_with_two_workers`), once its first epoch's row is in metrics.csv (``wait_for``
+    checkpoint.pt: once its first checkpoint is written)."""
+    sigint = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)  # noqa: E731
+    cmd = [sys.executable, "-m", "maisac.cli", *SIGNAL_RUN, "--out", str(out), *extra]
+    p = subprocess.Popen(
+        cmd, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True, preexec_fn=sigint,
+    )  # fmt: skip
+    if wait_for == CHECKPOINT_NAME:
+        _wait_for(lambda: (out / CHECKPOINT_NAME).is_file(), "the first checkpoint", p)
+    else:
+        rows = lambda: (out / "metrics.csv").is_file() and len(epochs_of(out)) >= 1  # noqa: E731
+        _wait_for(rows, "the first epoch's row", p)
+    return p
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_to_train_writes_the_epochs_checkpoint_and_the_resume_equals_a_straight_run(
+    tmp_path, straight_run, signum
+):
+    """SIGTERM or SIGINT to `maisac train` after its first epoch (with --checkpoint-every 10 no
+    checkpoint is due before epoch 10): it finishes the epoch in progress, writes its
+    checkpoint, says so and exits 128 + the signal (143, 130). metrics.csv then holds the
+    checkpoint's epochs, a resume to them trains nothing, and a resume to the end equals the
+    uninterrupted run: metrics.csv and the agent's parameters, optimisers and RNG."""
+    out = tmp_path / "S"
+    p = _train_process(out)
+    try:
+        p.send_signal(signum)
+        _, err = p.communicate(timeout=90)
+    finally:
+        _kill_session(p)
+    assert p.returncode == 128 + signum, err
+    assert "Traceback" not in err
+    done = load_checkpoint(out / CHECKPOINT_NAME, buffer_rows=False)["epoch"]
+    assert 1 <= done < SIGNAL_EPOCHS
+    assert epochs_of(out) == list(range(1, done + 1))
+    name = signal.Signals(signum).name
+    assert f"stopped by {name} after epoch {done} of {SIGNAL_EPOCHS}" in err, err
+    assert "--resume" in err and f"exit status {128 + signum}" in err
+
+    before = snapshot(out)
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--epochs", done, "--quiet"])
+    assert rc == 0 and "nothing to train" in err, err
+    assert snapshot(out) == before
+
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--quiet"])
+    assert rc == 0, err
+    assert_same_run(out, straight_run)
+
+
+def test_a_second_signal_stops_train_at_once_and_loses_no_checkpoint(tmp_path, straight_run):
+    """Two SIGTERMs: the second stops `maisac train` at once (exit status 143, "interrupted");
+    the checkpoints it wrote before are whole, and the run resumes to equal the straight one."""
+    out = tmp_path / "T"
+    p = _train_process(out, "--checkpoint-every", "1", wait_for=CHECKPOINT_NAME)
+    try:
+        p.send_signal(signal.SIGTERM)
+        first = p.stderr.readline()  # (a signal sent again before this one is handled is lost)
+        assert "finishing the epoch in progress" in first, first
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=90)
+    finally:
+        _kill_session(p)
+    assert p.returncode == 143, err
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err
+    assert "stopped by" not in err  # it did not wait for the epoch to end
+    done = load_checkpoint(out / CHECKPOINT_NAME, buffer_rows=False)["epoch"]
+    assert 1 <= done < SIGNAL_EPOCHS
+    rc, _, err = run_cli(["train", "--out", out, "--resume", "--quiet"])
+    assert rc == 0, err
+    assert_same_run(out, straight_run)
+
+
+def test_training_diverged_crosses_a_process_boundary_with_its_message():
+    """`TrainingDiverged` (what a reproduce worker raises on a NaN) keeps its message and fields
+    through pickle (every protocol) and through a real spawned worker process of
+    `maisac.pool.task_results`, raised there by the training loop's own check."""
+    import math
+
+    import numpy as np
+
+    from maisac.collect import check_step
+    from maisac.pool import task_results
+
+    detail = "update 2/5; the last good checkpoint is runs/x/checkpoint.pt (epoch 2)"
+    exc = TrainingDiverged(3, "critic_loss", float("inf"), detail)
+    for protocol in range(pickle.HIGHEST_PROTOCOL + 1):
+        again = pickle.loads(pickle.dumps(exc, protocol=protocol))
+        assert type(again) is TrainingDiverged and str(again) == str(exc)
+        fields = (again.epoch, again.name, again.value, again.detail)
+        assert fields == (3, "critic_loss", float("inf"), detail)
+
+    with pytest.raises(TrainingDiverged) as caught:
+        with task_results(check_step, [(float("nan"), np.zeros(3), 7, 12)], jobs=2) as results:
+            list(results)
+    got = caught.value
+    message = "training diverged at epoch 7: reward is nan (not finite); environment step 12"
+    assert str(got) == message
+    assert (got.epoch, got.name, got.detail) == (7, "reward", "environment step 12")
+    assert math.isnan(got.value)
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+@pytest.mark.parametrize("earlier", [False, True], ids=["new", "over an earlier file"])
+def test_evaluate_json_is_written_whole_or_not_at_all(maisac_run, tmp_path, monkeypatch, earlier):
+    """The disk fills in the middle of writing `maisac evaluate --json FILE`: the command
+    prints its results, names --json and FILE, exits 2, and leaves no partial FILE (an earlier
+    FILE keeps its content) and no temporary file beside it."""
+    import maisac.runfolder as runfolder
+
+    report = tmp_path / "report.json"
+    if earlier:
+        report.write_text('{"earlier": true}\n')
+    before = _files(tmp_path)
+
+    class HalfWritten:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.fh.close()
+
+        def write(self, text):
+            self.fh.write(text[: len(text) // 2])
+            self.fh.flush()
+            raise OSError(28, "No space left on device")
+
+        def __getattr__(self, name):
+            return getattr(self.fh, name)
+
+    half_open = lambda *a, **k: HalfWritten(open(*a, **k))  # noqa: E731
+    monkeypatch.setattr(runfolder, "open", half_open, raising=False)
+    rc, out, err = run_cli(["evaluate", maisac_run, "--episodes", "1", "--json", report])
+    assert rc == 2 and f"--json: cannot write {report}: No space left on device" in err, err
+    assert json.loads(out)["sac"]["episodes"] == 1  # the results are printed all the same
+    assert _files(tmp_path) == before
+
+
+def test_evaluate_json_is_synced_in_its_folder_before_it_replaces_the_file(
+    maisac_run, tmp_path, monkeypatch
+):
+    """`--json FILE` goes to a temporary file in FILE's folder, which is synced (os.fsync)
+    before os.replace puts it in FILE's place: a power cut leaves the old FILE or the whole new
+    one."""
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", str(src), str(dst)))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    report = tmp_path / "report.json"
+    rc, out, err = run_cli(["evaluate", maisac_run, "--episodes", "1", "--json", report])
+    assert rc == 0, err
+    moves = [e for e in events if e[0] == "replace" and e[2] == str(report)]
+    assert len(moves) == 1
+    tmp = moves[0][1]
+    assert Path(tmp).parent == tmp_path and Path(tmp) != report
+    assert ("fsync", tmp) in events[: events.index(moves[0])]  # synced before the rename
+    assert json.loads(report.read_text()) == json.loads(out)
+
+
+# a run stopped at epoch 2 (its checkpoint), the torn-write test's starting point, and the same
+# run uninterrupted to epoch 3
+TORN = ["train", "--profile", "smoke", "--eval-every", "0", "--checkpoint-every", "1", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def torn_runs(tmp_path_factory):
+    """(base, ahead, straight): a run checkpointed at epoch 2; the same with epoch 3's row in
+    metrics.csv too (a run stopped between writing that row and its checkpoint); the run done
+    to epoch 3 without a stop."""
+    root = tmp_path_factory.mktemp("torn")
+    for name, epochs in (("base", 2), ("straight", 3)):
+        rc, _, err = run_cli([*TORN, "--epochs", epochs, "--out", root / name])
+        assert rc == 0, err
+    shutil.copytree(root / "base", root / "ahead")
+    row_3 = (root / "straight" / "metrics.csv").read_bytes().splitlines(keepends=True)[-1]
+    with open(root / "ahead" / "metrics.csv", "ab") as fh:
+        fh.write(row_3)
+    return root / "base", root / "ahead", root / "straight"
+
+
+def cut_offsets(data: bytes, at_least: int = 20) -> list[int]:
+    """Lengths to cut ``data`` to (each < len(data)): nothing left, the first byte only, the last
+    one or two bytes gone, the middle, both sides of line ends and field separators (a row or
+    a JSON line in mid-write), then evenly spaced ones up to ``at_least`` offsets."""
+    n = len(data)
+    special = {0, 1, n - 1, n - 2, n // 2}
+    seps = [i for i, b in enumerate(data) if b in b"\n,:"] if b"\0" not in data[:64] else []
+    marks = sorted({j for i in seps for j in (i, i + 1)} - special)
+    step = max(1, len(marks) // 24)
+    chosen = special | set(marks[::step])
+    k = 1
+    while len({c for c in chosen if 0 <= c < n}) < min(at_least, n):
+        chosen |= {n * i // (at_least + k) for i in range(at_least + k)}
+        k += 1
+    return sorted(c for c in chosen if 0 <= c < n)
+
+
+def test_a_torn_write_of_any_run_file_is_refused_by_name_or_resumes_exactly(torn_runs, tmp_path):
+    """Every file a training run writes (found in the folder, not listed: metrics.csv, run.json,
+    scenario.json, checkpoint.pt, each buffer chunk, the lock) cut short at 20 or more places,
+    one at a time, on a copy of a run checkpointed at epoch 2 of 3: `--resume --epochs 3`
+    either refuses with a message naming that file and leaves the folder as it was, or ends
+    equal to the uninterrupted 3-epoch run (metrics.csv without wall-clock columns, the agent's
+    every tensor). The checksummed files (checkpoint.pt, the chunks) are always refused; the
+    lock's content never matters. The tally is docs/reliability.md's."""
+    base, ahead, straight = torn_runs
+    files = sorted(str(p.relative_to(base)) for p in base.rglob("*") if p.is_file())
+    kinds = {f if "/" not in f else f.split("/")[0] + "/chunk" for f in files}
+    assert kinds == {"run.json", "scenario.json", "metrics.csv", CHECKPOINT_NAME, LOCK_NAME,
+                     "checkpoint.buffer/chunk"}, files  # fmt: skip
+    tally: dict[str, dict[str, int]] = {}
+    for folder, name in [*((base, f) for f in files), (ahead, "metrics.csv")]:
+        label = name if folder == base else f"{name} (a row past the checkpoint)"
+        data = (folder / name).read_bytes()
+        offsets = cut_offsets(data)
+        assert len(offsets) >= 20, (label, len(data))
+        counts = tally.setdefault(label, {"refused": 0, "identical": 0})
+        for offset in offsets:
+            run = tmp_path / f"cut-{len(list(tmp_path.iterdir()))}"
+            shutil.copytree(folder, run)
+            (run / name).write_bytes(data[:offset])
+            before = snapshot(run)
+            rc, _, err = run_cli(["train", "--out", run, "--resume", "--epochs", "3", "--quiet"])
+            where = f"{label} cut to {offset} of {len(data)} bytes"
+            if rc == 0:
+                try:
+                    assert_same_run(run, straight)
+                except AssertionError as exc:
+                    raise AssertionError(f"{where}: resumed, but not to the straight run") from exc
+                counts["identical"] += 1
+            else:
+                assert rc == 2 and "Traceback" not in err, (where, err)
+                assert str(run / name) in err, (where, err)
+                assert snapshot(run) == before, where
+                counts["refused"] += 1
+            shutil.rmtree(run)
+    print("\ntorn writes:", json.dumps(tally, indent=1))
+    chunks = [f for f in files if f.startswith("checkpoint.buffer/")]
+    for name in (CHECKPOINT_NAME, *chunks):
+        assert tally[name]["identical"] == 0, name
+    assert tally[LOCK_NAME]["refused"] == 0
+
+
+def test_a_checkpoint_is_synced_after_the_metrics_rows_it_stands_for(tmp_path, monkeypatch):
+    """Durability: before each checkpoint.pt is renamed into place, metrics.csv has been synced
+    since its last row was written; run.json and scenario.json are synced, and so is the folder
+    after each checkpoint's rename. (A power cut can then lose the checkpoint but never keep a
+    checkpoint whose epochs' rows are gone.)"""
+    from maisac.metrics import MetricsWriter
+
+    events = []
+    real_fsync, real_replace, real_write = os.fsync, os.replace, MetricsWriter.write
+
+    def fsync(fd):
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        return real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", str(dst)))
+        return real_replace(src, dst)
+
+    def write(self, row):
+        events.append(("row", str(self.path)))
+        return real_write(self, row)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    monkeypatch.setattr(MetricsWriter, "write", write)
+    out = tmp_path / "run"
+    rc, _, err = run_cli([*TORN, "--epochs", "3", "--out", out])
+    assert rc == 0, err
+    metrics, ckpt = str(out / "metrics.csv"), str(out / CHECKPOINT_NAME)
+    renames = [i for i, e in enumerate(events) if e == ("replace", ckpt)]
+    assert len(renames) == 3  # one checkpoint an epoch
+    for i in renames:
+        last_row = max(j for j in range(i) if events[j] == ("row", metrics))
+        assert ("fsync", metrics) in events[last_row:i], "checkpoint before its row was synced"
+        assert events[i + 1] == ("fsync", str(out)), "the folder not synced after the rename"
+    for name in ("run.json", "scenario.json"):
+        move = events.index(("replace", str(out / name)))
+        assert events[move - 1][0] == "fsync" and events[move + 1] == ("fsync", str(out)), name

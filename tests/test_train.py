@@ -335,6 +335,50 @@ def test_resume_may_extend_the_number_of_epochs(tmp_path):
     assert torch.equal(params(longer), params(full))
 
 
+def test_a_stop_request_ends_the_run_at_its_epoch_with_that_epochs_checkpoint(tmp_path):
+    """`StopRequest` set in the middle of epoch 2 of 5 (as `stop_on_signals` does on SIGTERM)
+    with checkpoint_every=0 (only the last is due): the run finishes epoch 2 and ends with its
+    checkpoint and metrics rows 1-2, and the resume ends equal to an uninterrupted run. A stop
+    asked before a resume's first epoch trains nothing and leaves the checkpoint as it was."""
+    from maisac.train import StopRequest
+
+    stop = StopRequest()
+
+    class AskAt(gym.Wrapper):
+        k = 0
+
+        def step(self, action):
+            self.k += 1
+            if self.k == 8 + 4:  # epoch 2, step 4
+                stop.signum = signal.SIGTERM
+            return self.env.step(action)
+
+    run = RunConfig(seed=5, out_dir=str(tmp_path / "s"), checkpoint_every=0)
+    cfg = SACConfig(**SMALL)
+    stopped = train(AskAt(pendulum()), cfg, run, stop=stop)
+    assert (stopped.stopped, stopped.epochs_done) == (signal.SIGTERM, 2)
+    assert load_checkpoint(tmp_path / "s" / "checkpoint.pt")["epoch"] == 2
+    with open(tmp_path / "s" / "metrics.csv", newline="") as fh:
+        assert [r["epoch"] for r in csv.DictReader(fh)] == ["1", "2"]
+
+    again = StopRequest(signal.SIGINT)  # set before the resume's first epoch
+    before = (tmp_path / "s" / "checkpoint.pt").read_bytes()
+    nothing = train(pendulum(), cfg, run, resume=True, stop=again)
+    assert (nothing.stopped, nothing.epochs_done, nothing.metrics) == (signal.SIGINT, 2, [])
+    assert (tmp_path / "s" / "checkpoint.pt").read_bytes() == before
+
+    resumed = train(pendulum(), cfg, run, resume=True)
+    full = train(pendulum(), cfg, RunConfig(seed=5))
+    assert resumed.stopped is None and torch.equal(params(resumed), params(full))
+    with open(tmp_path / "s" / "metrics.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["epoch"] for r in rows] == ["1", "2", "3", "4", "5"]
+    for r, f in zip(rows, full.metrics, strict=True):
+        assert float(r["cumulative_reward"]) == f["cumulative_reward"]
+        loss = f["critic_loss"]  # NaN before learning starts: an empty field
+        assert r["critic_loss"] == ("" if math.isnan(loss) else repr(loss))
+
+
 # ----------------------------------------------------------------------------- bad checkpoints
 @pytest.fixture
 def finished_run(tmp_path):

@@ -1,8 +1,12 @@
-"""Seconds per slot of the per-slot optimiser (`maisac.optimise.optimise_slot`) at its defaults.
+"""Seconds per slot of the per-slot optimisers, and the objective each reaches.
 
-For M in --antennas: the MA search (scheme1, free beams, antenna positions) and the FA solve
-(scheme2) on the same slots of the heuristic's flight, and the `own` search of the default
-reading (the power split only), with the objective each reaches.
+For M in --antennas, on the same slots of the heuristic's flight: `maisac.optimise.optimise_slot`
+(one slot at a time: a line search over antenna positions, then Adam through the physics) for
+the MA search (scheme1, free beams, antenna positions), the FA solve (scheme2) and the `own`
+search of the default reading (the power logits through the WMMSE beams); then
+`maisac.optimise.optimise_slots` (every slot at once through its slot model) for the default
+reading's own search and its full search (`full_search`: WMMSE beams x 20, logits and antenna
+positions free), with its objective against time.
 
     python benchmarks/bench_optimise.py --antennas 4 --slots 3
 """
@@ -13,11 +17,12 @@ import argparse
 import os
 import time
 
+import numpy as np
 import torch
 
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
-from maisac.optimise import OptimiserSettings, optimise_slot
+from maisac.optimise import OptimiserSettings, full_search, optimise_slot, optimise_slots
 
 
 def main() -> None:
@@ -50,6 +55,32 @@ def main() -> None:
             print(
                 f"M={M} {name:<22} {sum(times) / len(times):6.2f} s per slot, "
                 f"objective {sum(objs) / len(objs):7.2f} bit/s/Hz ({len(times)} slots)"
+            )
+        cfg = ScenarioConfig(n_antennas=M)
+        env = MAISACEnv(cfg)
+        env.reset(seed=args.seed)
+        models, acts = [], []
+        for t in range(10 * (args.slots - 1) + 1):
+            a = env.heuristic_action()
+            info = env.step(a)[4]
+            if t % 10 == 0:
+                models.append(info["slot_model"])
+                acts.append(a)
+        models = torch.as_tensor(np.stack(models))
+        acts = torch.as_tensor(np.stack(acts), dtype=torch.float64)
+        batch = OptimiserSettings(iters=100, lr=0.05)
+        for name, search in (("own", cfg), ("full", full_search(cfg))):
+            trace: list = []
+            t0 = time.perf_counter()
+            _, obj = optimise_slots(search, models, acts, batch, trace=trace)
+            sec = (time.perf_counter() - t0) / len(models)
+            marks = (0, 10, 25, 50, 100)
+            n = len(models)
+            curve = ", ".join(f"{s / n:.2f} s: {o:.2f}" for i, s, o in trace if i in marks)
+            print(
+                f"M={M} optimise_slots {name:<5} ({len(models)} slots at once, 100 steps) "
+                f"{sec:6.2f} s per slot, objective {float(obj.mean()):7.2f}; per slot against "
+                f"time: {curve}"
             )
 
 

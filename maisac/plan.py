@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "quick": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "paper": {"sac": 5.30, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
+    "quick30": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "quick": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "paper": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -64,7 +64,13 @@ core beside the other, took 5.6 and 6.0 s per epoch over their last 100 epochs: 
 lower bound there. SAC re-measured on the idle machine with the slot model of its task defaults
 (`maisac.sac.SACConfig.reward_grad_source`): 5.30 s (it was 3.97 before, on the loaded machine,
 with the critics' gradient alone); DDPG on the idle machine with the slot model that the task's
-settings now give it: 3.46 s (2.66 before, loaded, without it)."""
+settings now give it: 3.46 s (2.66 before, loaded, without it). SAC re-measured 2026-12-22
+under the WMMSE beams and candidate layouts (every step now runs the WMMSE iterations and
+scores 16 layouts, and the slot model recomputes the beams): the `quick` runs of seeds 0-2,
+three runs on the two cores, 35.4 s an epoch of four episodes (epochs 24-100, collection and
+updates), less 3 x `EPISODE_SECONDS`. DDPG, PPO and CMA-ES were not re-measured under these
+readings: their entries are of the SLNR reading and fixed arrays, whose steps cost about a
+third of today's, so they underestimate."""
 
 EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,

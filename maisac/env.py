@@ -324,7 +324,8 @@ class MAISACEnv(_CoreFront, gym.Env):
     ## Action Space (eq. 19)
 
     ``Box(-1, 1, (A,), float32)``, laid out by `ActionLayout`. At the defaults (N = 3 UAVs,
-    K_s = 3 targets, K_c = 9 users; readings 'wmmse', 'entity', 'fixed', 'residual') A = 21:
+    K_s = 3 targets, K_c = 9 users; readings 'wmmse', 'entity', 'candidates', 'residual')
+    A = 21:
 
     | index | part | meaning |
     |---|---|---|
@@ -345,7 +346,8 @@ class MAISACEnv(_CoreFront, gym.Env):
     |---|---|---|
     | ``flight_action``: 'residual' | 3 per UAV | v = h + s a |
     | 'absolute' (the paper's) | 3 per UAV | v = a |
-    | ``antenna_action``: 'fixed' | 0 | the lambda/2 layout |
+    | ``antenna_action``: 'candidates' | 0 | the best of 16 uniform layouts, each slot |
+    | 'fixed' | 0 | the lambda/2 layout |
     | 'aperture' | 1 per UAV | a uniform array's spacing (`aperture_positions`) |
     | 'positions' (the paper's) | M per UAV | each antenna's place (`ma_positions`, 17c-d) |
     | ``beam_action``: 'wmmse' | 0 | WMMSE user beams and power, clutter-aware target beams |

@@ -274,7 +274,7 @@ class PowerReading(ABC):
         return torch.zeros(B, *self.shape, dtype=dtype)
 
     def encode(self, watts: Tensor, alpha: Tensor) -> Tensor:
-        """Logits in [-1, 1] [B, *shape] whose split comes nearest to ``watts`` [B, N, E]
+        """Logits [B, *shape], each in [-1, 1], whose split comes nearest to ``watts`` [B, N, E]
         (> 0 where served) in log ratio: log p minus its mean over the UAV's served entities,
         clamped to [-1, 1] (a softmax of bounded logits spans ratios up to e^2 only)."""
         served = alpha.bool()

@@ -159,9 +159,13 @@ class SlotState:
         on which `SlotPhysics.evaluate` scores ``copies`` actions of each slot at once."""
         if copies < 1:
             raise ValueError(f"copies: must be >= 1, got {copies}")
+        return self._map(lambda x: x.repeat_interleave(copies, dim=0))
+
+    def _map(self, fn) -> SlotState:
+        """The state with ``fn`` applied to every tensor, the association's included."""
 
         def rep(x):
-            return x.repeat_interleave(copies, dim=0) if isinstance(x, Tensor) else x
+            return fn(x) if isinstance(x, Tensor) else x
 
         assoc = AssocResult(**{f: rep(v) for f, v in vars(self.assoc).items()})
         tensors = {f.name: rep(getattr(self, f.name)) for f in fields(self) if f.name != "assoc"}
@@ -174,13 +178,7 @@ class SlotState:
             raise ValueError(f"b: must be in [0, {self.B}), got {b}")
         if copies < 1:
             raise ValueError(f"copies: must be >= 1, got {copies}")
-
-        def rep(x):
-            return x[b : b + 1].expand(copies, *x.shape[1:]) if isinstance(x, Tensor) else x
-
-        assoc = AssocResult(**{f: rep(v) for f, v in vars(self.assoc).items()})
-        tensors = {f.name: rep(getattr(self, f.name)) for f in fields(self) if f.name != "assoc"}
-        return replace(self, **tensors, assoc=assoc)
+        return self._map(lambda x: x[b : b + 1].expand(copies, *x.shape[1:]))
 
 
 class SlotOutcome(NamedTuple):

@@ -176,22 +176,36 @@ def slnr_beams(h: Tensor, power: Tensor, noise: float) -> Tensor:
     channels. The result does not depend on the scale of h (the solve runs on h divided by its
     largest entry per UAV) and is differentiable in h.
 
+    Where every beam of a UAV assumes the same power (``power`` of shape [..., N, 1]), one solve
+    a UAV gives them all: with C_n = sum_j h_{n,j} h_{n,j}^H + (sigma^2 / p_n) I, A_{n,k} = C_n -
+    h_{n,k} h_{n,k}^H and, by the Sherman-Morrison formula, A_{n,k}^{-1} h_{n,k} = C_n^{-1}
+    h_{n,k} / (1 - h_{n,k}^H C_n^{-1} h_{n,k}), a positive multiple of C_n^{-1} h_{n,k} (A_{n,k}
+    is positive definite), so w_{n,k} is C_n^{-1} h_{n,k} normalised: the same beams as K solves.
+
     Inputs
         h : [..., N, K, M], complex, channels (eq. 7)
-        power : [..., N, K], watts the beam is assumed to carry (> 0)
+        power : [..., N, K], watts the beam is assumed to carry (> 0), or [..., N, 1]: one power
+            for every beam of a UAV (one solve a UAV)
         noise : float, watts, sigma_c^2
     Returns
         w : [..., N, K, M], complex, unit norm
     """
     M = h.shape[-1]
-    scale = h.abs().amax(dim=(-1, -2), keepdim=True).clamp_min(torch.finfo(h.real.dtype).tiny)
+    tiny = torch.finfo(h.real.dtype).tiny
+    # the beams do not depend on the scale, so it carries no gradient
+    scale = _abs2(h).amax(dim=(-1, -2), keepdim=True).clamp_min(tiny).sqrt().detach()
     hs = h / scale  # [..., N, K, M]
-    outer = hs.unsqueeze(-1) * hs.conj().unsqueeze(-2)  # h_{n,k} h_{n,k}^H  [..., N, K, M, M]
-    gram = outer.sum(-3, keepdim=True)  # sum over every user j
     reg = noise / (power * scale.squeeze(-1).square())  # sigma^2 / p in the scaled units
     eye = torch.eye(M, dtype=h.dtype, device=h.device)
-    A = gram - outer + reg[..., None, None] * eye
-    v = torch.linalg.solve(A, hs.unsqueeze(-1)).squeeze(-1)
+    if power.shape[-1] == 1:
+        gram = torch.einsum("...km,...kl->...ml", hs, hs.conj())  # sum_j h_j h_j^H [..., N, M, M]
+        C = gram + reg[..., None] * eye
+        v = torch.linalg.solve(C, hs.transpose(-1, -2)).transpose(-1, -2)
+    else:
+        outer = hs.unsqueeze(-1) * hs.conj().unsqueeze(-2)  # h_{n,k} h_{n,k}^H [..., N, K, M, M]
+        gram = outer.sum(-3, keepdim=True)  # sum over every user j
+        A = gram - outer + reg.expand(hs.shape[:-1])[..., None, None] * eye
+        v = torch.linalg.solve(A, hs.unsqueeze(-1)).squeeze(-1)
     return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
 
 
@@ -275,17 +289,22 @@ def wmmse_step(
         v : [..., N, K, M], complex, the next precoders (zero where UAV n does not serve k)
     """
     tiny = torch.finfo(h.real.dtype).tiny
-    scale = h.abs().amax(dim=(-1, -2, -3), keepdim=True).clamp_min(tiny)
+    # scale-free, so the scale carries no gradient
+    scale = _abs2(h).amax(dim=(-1, -2, -3), keepdim=True).clamp_min(tiny).sqrt().detach()
     hs = h / scale
     ns = noise / scale.squeeze(-1).squeeze(-1).square()  # [..., 1]
     a = assoc.to(h.real.dtype)
-    c = torch.einsum("...nkm,...nlm->...kl", hs.conj(), v * a.unsqueeze(-1))  # [..., K, K]
+    N, K, M = h.shape[-3:]
+    # c_{k,l} = sum_{n,m} conj(hs_{n,k,m}) v_{n,l,m}: one matmul over the (n, m) pairs
+    hk = hs.transpose(-3, -2).reshape(*h.shape[:-3], K, N * M)  # [..., K, N M]
+    vk = (v * a.unsqueeze(-1)).transpose(-3, -2).reshape(*h.shape[:-3], K, N * M)
+    c = hk.conj() @ vk.transpose(-1, -2)  # [..., K, K]
     T = _abs2(c).sum(-1) + ns
     ckk = torch.diagonal(c, dim1=-2, dim2=-1)
     g = ckk.conj() / T
     u = T / (T - _abs2(ckk)).clamp_min(tiny * T)  # 1 / e_k = 1 + gamma_k
     coef = weight * u * _abs2(g)  # [..., K]
-    A = torch.einsum("...k,...nkm,...nkl->...nml", coef.to(h.dtype), hs, hs.conj())
+    A = (hs * coef.unsqueeze(-2).unsqueeze(-1)).transpose(-1, -2) @ hs.conj()  # [..., N, M, M]
     b = (weight * u * g.conj()).unsqueeze(-2).unsqueeze(-1) * hs  # [..., N, K, M]
     served = a.sum(-1) > 0
     safe = torch.where(served, budget, torch.ones_like(budget))

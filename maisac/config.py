@@ -145,7 +145,7 @@ _INT_FIELDS = {
     "antenna_sweeps",
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
-_OPTIONAL_INT_FIELDS = {"max_load"}
+_OPTIONAL_INT_FIELDS = {"max_load", "antenna_score_iters"}
 _STR_FIELDS = set(CHOICES)
 
 
@@ -197,6 +197,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "episode_slots": (1, 1_000_000, "", "slots"),
     "recluster_slots": (1, 1_000_000, "", "slots"),
     "max_load": (1, 10_000, "", "entities per UAV"),
+    "antenna_score_iters": (0, 1000, "", "0 scores the layouts with the SLNR beams"),
     "hdbscan_min_cluster_size": (2, 10_000, "", "HDBSCAN needs at least 2"),
     "hdbscan_min_samples": (1, 10_000, "", "entities"),
     "hdbscan_epsilon_frac": (0.0, 1.0, "", "a fraction of the area side"),
@@ -332,6 +333,12 @@ class ScenarioConfig:
     each UAV's spacing chosen with the others held. 0 (the default): the common spacing only,
     1.29x the fixed array's objective on the heuristic's slots, against 1.39x with one pass at
     three times the cost (model.md §10)."""
+    antenna_score_iters: int | None = None
+    """Weighted-MMSE iterations of the beams with which ``antenna_action='candidates'`` scores
+    its layouts (`maisac.scenario.SlotPhysics.layout_score`); the slot then plays its layout
+    with the beam reading's own beams. None: `wmmse_iters` (the score's beams are the slot's,
+    and the observation's equal-split SINRs come from the score). Fewer iterations make the
+    choice cheaper (model.md §10)."""
     observation_features: str = "sinr"
     """What the observation holds beyond the state (18), one of `OBSERVATION_FEATURES`. 'sinr'
     (the default, beyond the paper): also every entity's SINR at the zero action's power split

@@ -80,6 +80,7 @@ class ScenarioCore:
         self.state: SlotState | None = None
         self._ready = False
         self._layout: Tensor | None = None  # `slot_layout`'s, for the current slot
+        self._layout_sinr: Tensor | None = None  # its equal-split SINRs (`choose_layout`)
 
     # ------------------------------------------------------------------ reset and slots
     def reset(self, rngs: list[np.random.Generator]) -> None:
@@ -98,7 +99,7 @@ class ScenarioCore:
     ) -> None:
         """Make slot ``t`` the current state at these positions: the slot's attitude and
         compensated axis (eq. 5), association and guidance (Algorithm 1) and clutter RCS."""
-        self._layout = None
+        self._layout = self._layout_sinr = None
         att = self.draw.attitude[:, self.t]  # [B, N, 3] roll, pitch, yaw
         R = rotation_matrix(att[..., 0], att[..., 1], att[..., 2])
         self.state = SlotState(
@@ -121,7 +122,7 @@ class ScenarioCore:
         if self.layout.antennas.per_uav:
             return self.physics.antenna_positions(self.state, ant)
         if self._layout is None:
-            self._layout = self.physics.antenna_positions(self.state, ant)
+            self._layout, self._layout_sinr = self.physics.choose_layout(self.state, ant)
         return self._layout.clone()
 
     def observation(self) -> np.ndarray:
@@ -130,7 +131,9 @@ class ScenarioCore:
         if self.cfg.observation_features == "sinr":
             heur = self.heuristic_action()
             r = self.slot_layout(self.layout.split(heur.to(self.dtype)).antennas)
-            sinr = equal_power_sinr_db(self.physics, self.state, heur, r)
+            sinr = self._layout_sinr  # the layout score's, where it chose the layout
+            if sinr is None or self.layout.antennas.per_uav:
+                sinr = equal_power_sinr_db(self.physics, self.state, heur, r)
         return observe(self.physics, self.state, sinr)
 
     # ------------------------------------------------------------------ one slot

@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 
 from maisac.config import ScenarioConfig
-from maisac.scenario import SlotPhysics, SlotState
+from maisac.scenario import SlotPhysics, SlotState, equal_split_sinr_db
 
 __all__ = ["observation_parts", "observe", "equal_power_sinr_db"]
 
@@ -58,8 +58,7 @@ def equal_power_sinr_db(
     mean_rcs = torch.full((state.B, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=physics.dtype)
     r = state.r if r is None else r
     out = physics.evaluate(state, r, beams, logits, clutter_rcs=mean_rcs)
-    sinr = torch.cat([out.sensing_sinr / cfg.gamma_thr, out.user_sinr], dim=-1)
-    return 10.0 * torch.log10(sinr)
+    return equal_split_sinr_db(cfg, out)
 
 
 def observe(physics: SlotPhysics, state: SlotState, sinr_db: Tensor | None = None) -> np.ndarray:

@@ -86,6 +86,12 @@ class BeamReading(ABC):
     cfg: ScenarioConfig
 
     @property
+    def closed_form_iters(self) -> int | None:
+        """The weighted-MMSE iterations of the reading's closed-form user beams (0: the SLNR
+        beams), None where the action holds the beams."""
+        return None
+
+    @property
     @abstractmethod
     def per_slot(self) -> int:
         """Beam reals per service slot."""
@@ -141,8 +147,7 @@ class SlnrBeams(BeamReading):
     def decode(self, beams, alpha, tx, h, scene, power):
         cfg = self.cfg
         p_eq = cfg.p_max_w / alpha.sum(-1).clamp_min(1)  # [B, N], equal split
-        p_u = p_eq.unsqueeze(-1).expand(*h.shape[:-1])
-        w_users = slnr_beams(h, p_u, cfg.noise_w)
+        w_users = slnr_beams(h, p_eq.unsqueeze(-1), cfg.noise_w)  # one solve a UAV
         p_t = torch.gather(p_eq, 1, tx)
         w_t = clutter_aware_beam(
             scene, p_t, cfg.target_rcs_m2, cfg.clutter_rcs_mean_m2, cfg.kappa2, cfg.noise_w
@@ -151,6 +156,10 @@ class SlnrBeams(BeamReading):
 
     def heuristic(self, mr_beams: Callable[[], Tensor]) -> None:
         return None
+
+    @property
+    def closed_form_iters(self) -> int | None:
+        return 0
 
 
 class WmmseBeams(SlnrBeams):
@@ -163,6 +172,10 @@ class WmmseBeams(SlnrBeams):
     logits steer the precoder (a user's logit raises its weight) and set the targets' power.
     With ``wmmse_iters=0`` it is 'slnr' exactly. The iterations run in float64 whatever the
     physics' dtype."""
+
+    @property
+    def closed_form_iters(self) -> int | None:
+        return self.cfg.wmmse_iters
 
     def decode(self, beams, alpha, tx, h, scene, power):
         cfg = self.cfg

@@ -206,6 +206,15 @@ class SlotOutcome(NamedTuple):
     """[B, K_s] the targets' clutter gains (`target_sensing_gains`)"""
 
 
+def equal_split_sinr_db(cfg: ScenarioConfig, out: SlotOutcome) -> Tensor:
+    """Every entity's SINR of a slot's outcome in dB, targets first as Gamma_s / Gamma_thr,
+    then users as gamma_k (eqs. 11, 16; -inf for an unserved user): [B, K_s + K_c]. The
+    observation's part under ``observation_features='sinr'`` when ``out`` is the outcome at the
+    equal split (`maisac.observation.equal_power_sinr_db`)."""
+    sinr = torch.cat([out.sensing_sinr / cfg.gamma_thr, out.user_sinr], dim=-1)
+    return 10.0 * torch.log10(sinr)
+
+
 class SlotPhysics:
     """The physics of one slot under a config's action readings (`ActionLayout.of`)."""
 
@@ -238,9 +247,45 @@ class SlotPhysics:
         """Antenna positions [B, N, M] for the action's antenna entries
         (`AntennaReading.positions`, with `layout_score` for a reading that chooses among
         candidate layouts; fixed-array schemes keep their layout)."""
-        return self.layout.antennas.positions(
-            ant, state.r, score=lambda r: self.layout_score(state, r)
-        )
+        return self.choose_layout(state, ant)[0]
+
+    def choose_layout(self, state: SlotState, ant: Tensor) -> tuple[Tensor, Tensor | None]:
+        """`antenna_positions`, and where the layout was chosen by `layout_score` with this
+        reading's own beams, the equal-split SINRs of the chosen layout that the score computed
+        (`equal_split_sinr_db` [B, K_s + K_c]; what `maisac.observation.equal_power_sinr_db`
+        computes for the observation, so the step need not compute it twice); else None."""
+        scored: list[tuple[Tensor, Tensor]] = []  # each score call's candidates and SINRs
+
+        def score(r: Tensor) -> Tensor:
+            value, sinr_db = self._score_layouts(state, r)
+            scored.append((r, sinr_db))
+            return value
+
+        r = self.layout.antennas.positions(ant, state.r, score=score)
+        if not scored or not self._scores_own_beams:
+            return r, None
+        cands, sinr_db = scored[-1]  # the chosen layout is one of the last call's candidates
+        hit = (cands == r.unsqueeze(1)).flatten(2).all(-1)  # [B, C]
+        if not bool(hit.any(-1).all()):
+            return r, None
+        return r, sinr_db[torch.arange(r.shape[0]), hit.int().argmax(-1)]
+
+    @property
+    def _scores_own_beams(self) -> bool:
+        """Whether `layout_score` scores with this reading's own beams."""
+        own = self.layout.beams.closed_form_iters
+        iters = self.cfg.antenna_score_iters
+        return own is not None and (iters is None or iters == own)
+
+    def _scorer(self) -> SlotPhysics:
+        """The physics `layout_score` scores with when not this reading's own beams: the
+        closed-form 'wmmse' reading with `antenna_score_iters` iterations."""
+        if self._closed_form is None:
+            cfg = self.cfg
+            iters = cfg.wmmse_iters if cfg.antenna_score_iters is None else cfg.antenna_score_iters
+            score_cfg = cfg.replace(beam_action="wmmse", wmmse_iters=iters)
+            self._closed_form = SlotPhysics(score_cfg, self.dtype)
+        return self._closed_form
 
     def layout_score(self, state: SlotState, r: Tensor) -> Tensor:
         """The slot's objective (se - sensing penalty, `objective`) of C candidate layouts r
@@ -248,20 +293,22 @@ class SlotPhysics:
         beams and the users' clutter at its mean RCS (what the transmitters know before the
         slot): [B, C]. What `readings.CandidateAntennas` maximises. A beam reading that leaves
         the beams to the action ('absolute') is scored with the default reading's closed-form
-        beams ('wmmse') instead: the layout is chosen before the action's beams are known."""
+        beams ('wmmse') instead: the layout is chosen before the action's beams are known; with
+        ``antenna_score_iters`` set, the 'wmmse' beams of that many iterations."""
+        return self._score_layouts(state, r)[0]
+
+    def _score_layouts(self, state: SlotState, r: Tensor) -> tuple[Tensor, Tensor]:
+        """`layout_score` [B, C] and the candidates' `equal_split_sinr_db` [B, C, K_s + K_c]."""
         cfg = self.cfg
         B, C = r.shape[:2]
-        scorer = self
-        if self.layout.beams.per_slot:
-            if self._closed_form is None:
-                self._closed_form = SlotPhysics(cfg.replace(beam_action="wmmse"), self.dtype)
-            scorer = self._closed_form
+        scorer = self if self._scores_own_beams else self._scorer()
         view = state.repeat_each(C)
         zero = scorer.layout.power.zero(B * C, self.dtype)
         rcs = torch.full((B * C, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=self.dtype)
         out = scorer.evaluate(view, r.reshape(B * C, *r.shape[2:]), None, zero, clutter_rcs=rcs)
         se, pen = scorer.objective(out.user_sinr, out.sensing_sinr)
-        return (se - pen).reshape(B, C)
+        sinr_db = equal_split_sinr_db(cfg, out)
+        return (se - pen).reshape(B, C), sinr_db.reshape(B, C, -1)
 
     def evaluate(
         self,

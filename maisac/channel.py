@@ -7,6 +7,7 @@ power and antenna positions. Letters: ``N`` UAVs, ``K`` ground entities, ``M`` a
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -288,16 +289,43 @@ def wmmse_step(
     Returns
         v : [..., N, K, M], complex, the next precoders (zero where UAV n does not serve k)
     """
-    tiny = torch.finfo(h.real.dtype).tiny
-    # scale-free, so the scale carries no gradient
-    scale = _abs2(h).amax(dim=(-1, -2, -3), keepdim=True).clamp_min(tiny).sqrt().detach()
-    hs = h / scale
-    ns = noise / scale.squeeze(-1).squeeze(-1).square()  # [..., 1]
-    a = assoc.to(h.real.dtype)
-    N, K, M = h.shape[-3:]
+    return _wmmse_scaled_step(_WmmseSetup.of(h, assoc, budget, noise), v, weight, newton)
+
+
+class _WmmseSetup(NamedTuple):
+    """What every `wmmse_step` of one channel computes the same: the channels divided by their
+    largest entry per batch element, the noise in those units, the association as reals and
+    each UAV's budget (1 where it serves no one)."""
+
+    hs: Tensor
+    hk: Tensor
+    """hs with the users first: [..., K, N M], the rows of c = hk^* vk^T"""
+    ns: Tensor
+    a: Tensor
+    safe: Tensor
+
+    @classmethod
+    def of(cls, h: Tensor, assoc: Tensor, budget: Tensor, noise: float) -> _WmmseSetup:
+        tiny = torch.finfo(h.real.dtype).tiny
+        # scale-free, so the scale carries no gradient
+        scale = _abs2(h).amax(dim=(-1, -2, -3), keepdim=True).clamp_min(tiny).sqrt().detach()
+        hs = h / scale
+        ns = noise / scale.squeeze(-1).squeeze(-1).square()  # [..., 1]
+        N, K, M = h.shape[-3:]
+        hk = hs.transpose(-3, -2).reshape(*h.shape[:-3], K, N * M)
+        a = assoc.to(h.real.dtype)
+        served = a.sum(-1) > 0
+        safe = torch.where(served, budget, torch.ones_like(budget))
+        return cls(hs, hk, ns, a, safe)
+
+
+def _wmmse_scaled_step(setup: _WmmseSetup, v: Tensor, weight: Tensor, newton: int) -> Tensor:
+    """`wmmse_step` on a prepared channel (`_WmmseSetup`): the iteration itself."""
+    hs, hk, ns, a = setup.hs, setup.hk, setup.ns, setup.a
+    tiny = torch.finfo(hs.real.dtype).tiny
+    N, K, M = hs.shape[-3:]
     # c_{k,l} = sum_{n,m} conj(hs_{n,k,m}) v_{n,l,m}: one matmul over the (n, m) pairs
-    hk = hs.transpose(-3, -2).reshape(*h.shape[:-3], K, N * M)  # [..., K, N M]
-    vk = (v * a.unsqueeze(-1)).transpose(-3, -2).reshape(*h.shape[:-3], K, N * M)
+    vk = (v * a.unsqueeze(-1)).transpose(-3, -2).reshape(*hs.shape[:-3], K, N * M)
     c = hk.conj() @ vk.transpose(-1, -2)  # [..., K, K]
     T = _abs2(c).sum(-1) + ns
     ckk = torch.diagonal(c, dim1=-2, dim2=-1)
@@ -306,9 +334,7 @@ def wmmse_step(
     coef = weight * u * _abs2(g)  # [..., K]
     A = (hs * coef.unsqueeze(-2).unsqueeze(-1)).transpose(-1, -2) @ hs.conj()  # [..., N, M, M]
     b = (weight * u * g.conj()).unsqueeze(-2).unsqueeze(-1) * hs  # [..., N, K, M]
-    served = a.sum(-1) > 0
-    safe = torch.where(served, budget, torch.ones_like(budget))
-    x = _power_multiplier_solve(A, b, a, safe, newton)
+    x = _power_multiplier_solve(A, b, a, setup.safe, newton)
     return x * a.unsqueeze(-1)
 
 
@@ -328,8 +354,9 @@ def wmmse_beams(
     zero where it does not serve k). Inputs as `wmmse_step`; differentiable in h, v0, budget and
     weight."""
     v = v0 * assoc.to(v0.real.dtype).unsqueeze(-1)
+    setup = _WmmseSetup.of(h, assoc, budget, noise)  # the same for every iteration
     for _ in range(iters):
-        v = wmmse_step(h, v, assoc, budget, weight, noise, newton)
+        v = _wmmse_scaled_step(setup, v, weight, newton)
     # each UAV's precoders first brought to unit total power by a constant (detached) factor:
     # the same beams and split, but a direction's gradient, 1 / |v|, stays finite where the
     # iterations left a UAV's precoders tiny; then safe denominators (1 where a UAV spends

@@ -122,7 +122,13 @@ class ScenarioCore:
         if self.layout.antennas.per_uav:
             return self.physics.antenna_positions(self.state, ant)
         if self._layout is None:
-            self._layout, self._layout_sinr = self.physics.choose_layout(self.state, ant)
+            # no gradient reaches a layout chosen from the slot alone: the choice runs in
+            # inference mode (a fifth less torch overhead at small batches), and its results
+            # leave it as ordinary tensors (clones), which later autograd may read
+            with torch.inference_mode():
+                r, sinr = self.physics.choose_layout(self.state, ant)
+            self._layout = r.clone()
+            self._layout_sinr = None if sinr is None else sinr.clone()
         return self._layout.clone()
 
     def observation(self) -> np.ndarray:
@@ -143,6 +149,8 @@ class ScenarioCore:
         with torch.no_grad():
             parts = self.layout.split(action.to(self.dtype))
             r = self.slot_layout(parts.antennas)
+        # the outcome is read as numbers only (reward, info): computed in inference mode
+        with torch.inference_mode():
             out = self.physics.evaluate(self.state, r, parts.beams, parts.logits)
             se, sense_pen = self.physics.objective(out.user_sinr, out.sensing_sinr)
         return parts, r, out, se, sense_pen

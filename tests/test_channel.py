@@ -397,6 +397,26 @@ def test_slnr_beams_batched_equals_looped_and_scale_free():
     torch.testing.assert_close(slnr_beams(1e3 * h, p, NOISE), slnr_beams(h, p, NOISE * 1e-6))
 
 
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), K=st.integers(1, 9), M=st.integers(1, 6))
+def test_slnr_beams_one_power_a_uav_is_one_solve_with_the_same_beams(seed, K, M):
+    """power [..., N, 1] (one solve a UAV, Sherman-Morrison) gives the beams, and their
+    gradient, of the K solves at that power for every beam."""
+    rng = np.random.default_rng(seed)
+    h = torch.as_tensor(crandn(rng, 2, 3, K, M) * rng.uniform(1e-6, 1e-3, size=(2, 3, K, 1)))
+    p = t64(rng.uniform(0.05, 1.0, size=(2, 3, 1)))
+    h1 = h.clone().requires_grad_(True)
+    h2 = h.clone().requires_grad_(True)
+    w_one = slnr_beams(h1, p, NOISE)
+    w_each = slnr_beams(h2, p.expand(2, 3, K), NOISE)
+    # the K solves exclude each user's own channel, so they are the worse conditioned of the two
+    torch.testing.assert_close(w_one, w_each, rtol=1e-6, atol=1e-8)
+    probe = torch.as_tensor(crandn(rng, 2, 3, K, M))
+    (g1,) = torch.autograd.grad((w_one * probe).real.sum(), h1)
+    (g2,) = torch.autograd.grad((w_each * probe).real.sum(), h2)
+    torch.testing.assert_close(g1, g2, rtol=1e-5, atol=1e-5 * float(g2.abs().max()))
+
+
 def test_slnr_beams_gradcheck_and_float32():
     rng = np.random.default_rng(3)
     uav, users, axis, r, *_ = _small_scene(rng, N=2, K=3, M=3)
@@ -407,6 +427,12 @@ def test_slnr_beams_gradcheck_and_float32():
         return slnr_beams(channel(uav, users, r, axis, LAMBDA, BETA0), p, noise)
 
     assert torch.autograd.gradcheck(f, (r.clone().requires_grad_(),))
+    p_uav = t64(np.full((2, 1), 0.3))  # one power a UAV: the one-solve form
+
+    def f_uav(r):
+        return slnr_beams(channel(uav, users, r, axis, LAMBDA, BETA0), p_uav, noise)
+
+    assert torch.autograd.gradcheck(f_uav, (r.clone().requires_grad_(),))
     # float32 at the real magnitudes (|h| ~ 1e-4, noise 1e-14 W): finite and unit norm
     h32 = channel(uav, users, r, axis, LAMBDA, BETA0).to(torch.complex64)
     w32 = slnr_beams(h32, p.float(), NOISE)

@@ -779,6 +779,32 @@ def test_equal_power_sinr_part_is_what_the_heuristic_then_gets(readings):
     torch.testing.assert_close(equal_power_sinr_db(core.physics, other, heur), x, rtol=0, atol=0)
 
 
+@pytest.mark.parametrize(
+    "readings", [{}, {"antenna_sweeps": 1}, {"antenna_score_iters": 1}, {"beam_action": "slnr"}]
+)
+def test_the_layout_scores_sinrs_are_the_observations_own(readings):
+    """Where the layout score used the slot's own beams, the observation takes the chosen
+    layout's equal-split SINRs from it (`SlotPhysics.choose_layout`); they are what
+    `equal_power_sinr_db` computes, exactly, at random actions. With the score's beams not the
+    slot's (``antenna_score_iters`` != ``wmmse_iters``) they are computed apart."""
+    env = MAISACVectorEnv(3, ScenarioConfig(episode_slots=5, **readings))
+    core = env.core
+    env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    shared = readings.get("antenna_score_iters") is None
+    for _ in range(4):
+        obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        heur = core.heuristic_action()
+        r = core.slot_layout(core.layout.split(heur.to(core.dtype)).antennas)
+        want = equal_power_sinr_db(core.physics, core.state, heur, r)
+        assert (core._layout_sinr is not None) == shared
+        E = core.cfg.k_targets + core.cfg.k_users
+        got = torch.as_tensor(obs[:, -E:], dtype=torch.float64) * 20.0
+        torch.testing.assert_close(got, want.clamp(-20, 20), rtol=0, atol=2e-5)
+        if shared:
+            torch.testing.assert_close(core._layout_sinr, want, rtol=0, atol=1e-12)
+
+
 def test_observation_without_features_is_the_state_alone():
     a = MAISACEnv(episode_slots=4)
     b = MAISACEnv(episode_slots=4, observation_features="none")
@@ -788,6 +814,9 @@ def test_observation_without_features_is_the_state_alone():
     assert oa.size == ob.size + a.config.k_targets + a.config.k_users
     with pytest.raises(ValueError, match="observation_features"):
         MAISACEnv(observation_features="sinrs")
+
+
+SPACE_SEED = 0
 
 
 @pytest.mark.parametrize(
@@ -808,6 +837,7 @@ def test_slot_model_gives_the_steps_reward_at_any_action(readings):
 
     env = MAISACEnv(episode_slots=6, **readings)
     env.reset(seed=7)
+    env.action_space.seed(SPACE_SEED)  # the actions drawn below, the same every run
     env.step(env.action_space.sample() * 0.5)
     known = env.slot_entries().numpy()
     cfg = env.config
@@ -829,14 +859,21 @@ def test_slot_model_gives_the_steps_reward_at_any_action(readings):
     (g,) = torch.autograd.grad(env.slot_model_reward(model, x), x)
     assert (g.numpy()[~known] == 0).all()  # the velocity moves the next slot, not this one
     assert (g.numpy()[known] != 0).sum() >= known.sum() // 2  # the rest enters
-    eps = 1e-4  # the WMMSE iterations amplify rounding: smaller steps measure it, not the slope
-    for j in np.flatnonzero(known)[:: max(1, known.sum() // 8)]:
+
+    def central(j, eps):  # of the model's value, which equals the step's reward (above)
         up, down = a.copy(), a.copy()
         up[j] += eps
         down[j] -= eps
-        # of the model's value, which equals the step's reward (above) to rounding
-        fd = (env.slot_model_reward(model, up) - env.slot_model_reward(model, down)) / (2 * eps)
-        assert g[j].item() == pytest.approx(fd.item(), rel=1e-4, abs=1e-5)
+        return (env.slot_model_reward(model, up) - env.slot_model_reward(model, down)) / (2 * eps)
+
+    eps = 2e-4  # the WMMSE iterations amplify rounding: smaller steps measure it, not the slope
+    scale = float(g.abs().max())
+    for j in np.flatnonzero(known)[:: max(1, known.sum() // 8)]:
+        # Richardson's extrapolation of two central differences cancels their eps^2 term (the
+        # reward oscillates fast in the antenna entries); to 1e-4 of the gradient's largest
+        # entry, the order of the differences' rounding on the small entries
+        fd = (4 * central(j, eps / 2) - central(j, eps)) / 3
+        assert g[j].item() == pytest.approx(fd.item(), rel=1e-4, abs=1e-4 * scale)
     with pytest.raises(ValueError, match="model: needs"):
         env.slot_model_reward(model[:-1], a)
 
@@ -849,6 +886,7 @@ def test_slot_model_step_db_adds_the_gradient_of_a_logistic_step_and_not_its_val
 
     env = MAISACEnv(episode_slots=6)
     env.reset(seed=5)
+    env.action_space.seed(SPACE_SEED)
     env.step(env.action_space.sample() * 0.5)
     a = np.asarray(env.action_space.sample() * 0.8, dtype=np.float64)
     cfg = env.config

@@ -328,3 +328,26 @@ def test_candidate_layouts_never_score_below_the_fixed_array(seed):
         assert both[0, 0] >= both[0, 1]
         info = env.step(env.heuristic_action())[4]
         torch.testing.assert_close(torch.as_tensor(info["antenna_positions"]), r[0])
+
+
+def test_the_layout_score_with_fewer_iterations_is_that_readings_objective():
+    """``antenna_score_iters=k`` scores the candidates by the objective of the 'wmmse' reading
+    with k iterations (0: the SLNR beams), and the slot then plays its own reading's beams;
+    None scores with the slot's own beams."""
+    env = MAISACEnv(ScenarioConfig(episode_slots=5))
+    env.reset(seed=2)
+    st = env.core.state
+    fam = env.core.layout.antennas.candidates(f64)
+    cands = fam[None, :, None].expand(1, fam.shape[0], 3, fam.shape[1])
+    base = ScenarioConfig()
+    from maisac.scenario import SlotPhysics
+
+    own = SlotPhysics(base).layout_score(st, cands)
+    for k in (0, 1, 5):
+        cheap = SlotPhysics(base.replace(antenna_score_iters=k)).layout_score(st, cands)
+        ref = SlotPhysics(base.replace(wmmse_iters=k)).layout_score(st, cands)
+        torch.testing.assert_close(cheap, ref, rtol=0, atol=0)
+    torch.testing.assert_close(SlotPhysics(base.replace(antenna_score_iters=5)).layout_score(
+        st, cands), own, rtol=0, atol=0)  # fmt: skip
+    assert not torch.allclose(SlotPhysics(base.replace(antenna_score_iters=0)).layout_score(
+        st, cands), own)  # fmt: skip

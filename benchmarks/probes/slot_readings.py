@@ -34,7 +34,9 @@ READINGS = {
     "wmmse x5, candidates 16 scored with slnr": dict(antenna_score_iters=0),
     "wmmse x5, candidates 16 scored with wmmse x1": dict(antenna_score_iters=1),
     "wmmse x5, candidates 16 scored with wmmse x2": dict(antenna_score_iters=2),
-    "wmmse x5, candidates 8 scored with wmmse x1": dict(antenna_candidates=8, antenna_score_iters=1),
+    "wmmse x5, candidates 8 scored with wmmse x1": dict(
+        antenna_candidates=8, antenna_score_iters=1
+    ),
 }
 
 

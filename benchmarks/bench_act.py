@@ -45,12 +45,13 @@ def _time_batch(cfg: ScenarioConfig, actor, B: int, reps: int) -> None:
         with torch.no_grad():
             actor.deterministic(obs)
 
+    # in inference mode, as the environment computes them (`ScenarioCore.slot_layout`, `_slot`)
     def layout():
-        with torch.no_grad():
+        with torch.inference_mode():
             return core.physics.antenna_positions(core.state, parts.antennas)
 
     def decisions():
-        with torch.no_grad():
+        with torch.inference_mode():
             core.physics.evaluate(core.state, layout(), parts.beams, parts.logits)
 
     t_pol, t_dec, t_lay = _ms(policy, reps), _ms(decisions, reps), _ms(layout, reps)

@@ -10,11 +10,17 @@ per-round ratios, because this machine's 2 cores are shared and their speed drif
 (`benchmarks/results/bench_sac*.json` from before 2026-12-22 also hold the removed variants:
 two separate critics, ``fp32``, and bfloat16 autocast, ``bf16`` and ``bf16-fused``.)
 
-Sizes: ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the default scenario's
-385 / 183), ``pendulum`` (3 / 1, on Pendulum-v1 for SB3).
+Sizes: ``current`` (the default environment's own observation and action, read from
+``MAISACEnv()`` when the benchmark runs, so the yardstick follows the defaults; ours is timed
+twice, plain and ``ours+slot``: with the default preset's slot-model loss, the slot's reward
+evaluated through the environment's model on 64 rows a batch, over a buffer of real
+transitions), ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the scenario's
+385 / 183 before the WMMSE beams and candidate layouts), ``pendulum`` (3 / 1, on Pendulum-v1 for
+SB3).
 
     python benchmarks/bench_sac.py                       # everything, ~10 min on 2 busy cores
     python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
+    python benchmarks/bench_sac.py --sizes current --threads 1 --rounds 5
 
 Stable-Baselines3 is a benchmark-only extra: pip install stable-baselines3 -c constraints.txt
 """
@@ -33,9 +39,12 @@ import numpy as np
 import torch
 
 from maisac.buffers import ReplayBuffer
+from maisac.env import MAISACEnv, MAISACVectorEnv
 from maisac.sac import SAC, SACConfig
+from maisac.tasks import SlotReward
 
-SIZES = {"default": (300, 80), "maisac": (385, 183), "pendulum": (3, 1)}
+SIZES = {"current": None, "default": (300, 80), "maisac": (385, 183), "pendulum": (3, 1)}
+"""obs / act sizes; ``current``: the default environment's, read when the benchmark runs."""
 BATCH, FILL = 256, 5000
 OURS = dict(hidden=(256, 256), lr=1e-4, batch_size=BATCH, autotune_alpha=True)
 """Our SAC's settings here, SB3's below: given, not taken from the defaults, so that the two
@@ -72,6 +81,33 @@ class Ours:
             self.agent.update(self.buffer.sample(BATCH, self.agent.generator))
 
 
+def current_sizes() -> tuple[int, int]:
+    """The default environment's observation and action sizes."""
+    env = MAISACEnv()
+    return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+
+
+class OursSlot(Ours):
+    """Ours with the default preset's slot-model loss (``reward_grad_actor``, 1 dB, 64 rows),
+    over FILL real transitions of the default environment at random actions (their slot
+    models are the slots' geometry, which the loss evaluates)."""
+
+    def __init__(self, obs_dim, act_dim):
+        preset = dict(reward_grad_actor=True, reward_grad_step_db=1.0, reward_grad_batch=64)
+        env = MAISACEnv()
+        slot = SlotReward(env, step_db=1.0)
+        self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS, **preset), seed=0, slot_reward=slot)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, FILL, slot_model=slot.size)
+        vec = MAISACVectorEnv(100, env.config)
+        rng = np.random.default_rng(0)
+        obs, _ = vec.reset(seed=0)
+        while self.buffer.size < FILL:
+            a = rng.uniform(-1, 1, (100, act_dim)).astype(np.float32)
+            nxt, r, term, _, info = vec.step(a)
+            self.buffer.add(obs, a, r, nxt, term, info["slot_model"])
+            obs = nxt
+
+
 class SB3:
     def __init__(self, obs_dim, act_dim, size):
         from stable_baselines3 import SAC as SB3SAC
@@ -106,8 +142,10 @@ class SB3:
 def bench(sizes, threads, n_updates, rounds, with_sb3):
     results = []
     for size in sizes:
-        obs_dim, act_dim = SIZES[size]
+        obs_dim, act_dim = SIZES[size] or current_sizes()
         learners = {"ours": Ours(obs_dim, act_dim)}
+        if size == "current":
+            learners["ours+slot"] = OursSlot(obs_dim, act_dim)
         if with_sb3:
             learners["sb3"] = SB3(obs_dim, act_dim, size)
         for t in threads:

@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "quick": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "paper": {"sac": 35.2, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
+    "quick30": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "quick": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
+    "paper": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -68,9 +68,13 @@ settings now give it: 3.46 s (2.66 before, loaded, without it). SAC re-measured 
 under the WMMSE beams and candidate layouts (every step now runs the WMMSE iterations and
 scores 16 layouts, and the slot model recomputes the beams): the `quick` runs of seeds 0-2,
 three runs on the two cores, 35.4 s an epoch of four episodes (epochs 24-100, collection and
-updates), less 3 x `EPISODE_SECONDS`. DDPG, PPO and CMA-ES were not re-measured under these
-readings: their entries are of the SLNR reading and fixed arrays, whose steps cost about a
-third of today's, so they underestimate."""
+updates), less 3 x `EPISODE_SECONDS`; again after the first speed-ups of the same day (the
+SLNR beams one solve a UAV, the observation's SINRs from the layout score): the `quick` runs of
+seeds 0 and 1, two runs on the two cores (one core each), 18.4 and 18.7 s an epoch over all
+100 epochs, less 3 x `EPISODE_SECONDS`; and after all of them, seed 0 alone on the idle
+machine: 14.9 s (the table's 14.7 with the further episodes apart). DDPG, PPO and CMA-ES were
+not re-measured under these readings: their entries are of the SLNR reading and fixed arrays,
+whose steps cost about a third of today's, so they underestimate."""
 
 EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,
@@ -85,10 +89,12 @@ once (`maisac.collect.Collector`): `benchmarks/epoch_cost.py --profile quick --a
 at once against 10.71 s one by one (2.68 s an episode), so 0.12 s a further episode there,
 scaled to one core by that run's 2.68 s an episode against 1.55 on one idle core."""
 
-RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 8.0, "quick": 8.0, "paper": 8.0}
+RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 55.0, "quick": 55.0, "paper": 55.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the
 final evaluation (1 episode at smoke, 100 at quick and paper, played at once: 3.4 s measured by
-benchmarks/epoch_cost.py) and the trajectory episode of fig4's runs."""
+benchmarks/epoch_cost.py under the SLNR reading and fixed arrays; 47.6 s a 100-episode
+evaluation under the WMMSE beams and candidate layouts, the `quick` run of seed 0 of
+2026-12-22, one core) and the trajectory episode of fig4's runs."""
 
 
 @dataclass

@@ -8,7 +8,7 @@ name     epochs   what it is for
 ======== ======== ============================================================================
 smoke    2        seconds: 5-slot episodes, 16x16 networks; checks the plumbing (tests, CI)
 quick30  30       the ``reproduce`` figures of docs/results.md: minutes a SAC run on one core
-quick    100      the training runs of docs/results.md: about 20 minutes a SAC run on one core
+quick    100      the training runs of docs/results.md: about 25 minutes of SAC training on one core
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 
@@ -72,13 +72,14 @@ PROFILES: dict[str, Profile] = {
         summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
     # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
-    # episodes, four at once an epoch), about 20 minutes of SAC on one core (28 measured with
-    # three runs on two cores); CMA-ES 10 generations of 10.
+    # episodes, four at once an epoch), 25 minutes of SAC training on one idle core under the
+    # WMMSE beams and candidate layouts, and 6 more for its 11 evaluations of 100 episodes
+    # (2026-12-22); CMA-ES 10 generations of 10.
     "quick": Profile(
         epochs=100,
         eval_episodes=100,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (docs/results.md's training runs): ~20 min",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): ~31 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

@@ -26,10 +26,12 @@ def test_a_fresh_folder_plans_every_run_at_the_table_cost(tmp_path):
     by_algo = {p.spec.algo: p for p in runs}
     # SAC and DDPG play maisac's four episodes an epoch; PPO and CMA-ES one
     per_epoch = EPOCH_SECONDS["paper"]["sac"] + 3 * EPISODE_SECONDS["paper"]
-    assert by_algo["sac"].seconds_left == pytest.approx(1200 * per_epoch + 8.0)
+    assert by_algo["sac"].seconds_left == pytest.approx(1200 * per_epoch + RUN_SECONDS["paper"])
     per_epoch = EPOCH_SECONDS["paper"]["ddpg"] + 3 * EPISODE_SECONDS["paper"]
-    assert by_algo["ddpg"].seconds_left == pytest.approx(1200 * per_epoch + 8.0)
-    assert by_algo["ppo"].seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["ppo"] + 8.0)
+    assert by_algo["ddpg"].seconds_left == pytest.approx(1200 * per_epoch + RUN_SECONDS["paper"])
+    assert by_algo["ppo"].seconds_left == pytest.approx(
+        1200 * EPOCH_SECONDS["paper"]["ppo"] + RUN_SECONDS["paper"]
+    )
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
@@ -37,7 +39,9 @@ def test_one_episode_an_epoch_plans_at_the_table_cost_alone(tmp_path):
     """``--hp episodes_per_epoch=1`` (Algorithm 2's one episode) costs EPOCH_SECONDS itself."""
     runs = plan(["fig5"], "paper", [0], tmp_path, hyperparameters={"episodes_per_epoch": 1})
     sac = next(p for p in runs if p.spec.algo == "sac")
-    assert sac.seconds_left == pytest.approx(1200 * EPOCH_SECONDS["paper"]["sac"] + 8.0)
+    assert sac.seconds_left == pytest.approx(
+        1200 * EPOCH_SECONDS["paper"]["sac"] + RUN_SECONDS["paper"]
+    )
 
 
 @pytest.mark.parametrize("profile", sorted(PROFILES))

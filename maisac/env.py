@@ -138,7 +138,7 @@ class ScenarioCore:
             heur = self.heuristic_action()
             r = self.slot_layout(self.layout.split(heur.to(self.dtype)).antennas)
             sinr = self._layout_sinr  # the layout score's, where it chose the layout
-            if sinr is None or self.layout.antennas.per_uav:
+            if sinr is None:
                 sinr = equal_power_sinr_db(self.physics, self.state, heur, r)
         return observe(self.physics, self.state, sinr)
 

@@ -409,8 +409,12 @@ def test_slnr_beams_one_power_a_uav_is_one_solve_with_the_same_beams(seed, K, M)
     h2 = h.clone().requires_grad_(True)
     w_one = slnr_beams(h1, p, NOISE)
     w_each = slnr_beams(h2, p.expand(2, 3, K), NOISE)
-    # the K solves exclude each user's own channel, so they are the worse conditioned of the two
-    torch.testing.assert_close(w_one, w_each, rtol=1e-6, atol=1e-8)
+    # unit-norm beams that may differ by the rounding the K solves' matrices amplify:
+    # A_k = noise / p I + H^H H - h_k h_k^H (SNRs up to 1e8 here give cond(A_k) up to ~1e12)
+    c = h.mH @ h + NOISE / p[..., None] * torch.eye(M, dtype=h.dtype)
+    a_k = c[..., None, :, :] - h[..., :, None].conj() * h[..., None, :]
+    cond = float(torch.linalg.cond(a_k).max())
+    torch.testing.assert_close(w_one, w_each, rtol=0, atol=1e-9 + 10 * cond * 2.2e-16)
     probe = torch.as_tensor(crandn(rng, 2, 3, K, M))
     (g1,) = torch.autograd.grad((w_one * probe).real.sum(), h1)
     (g2,) = torch.autograd.grad((w_each * probe).real.sum(), h2)

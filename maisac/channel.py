@@ -113,7 +113,7 @@ def comm_gains(h: Tensor, w: Tensor) -> Tensor:
 
     Inputs: h, w [..., N, K, M] complex (as `comm_sinr`). Returns g [..., N, K, K], real.
     """
-    return torch.einsum("...nkm,...nlm->...nkl", h.conj(), w).abs().square()
+    return _abs2(h.conj() @ w.transpose(-1, -2))
 
 
 def comm_sinr_of_gains(g: Tensor, power: Tensor, assoc: Tensor, noise: float) -> Tensor:
@@ -199,7 +199,7 @@ def slnr_beams(h: Tensor, power: Tensor, noise: float) -> Tensor:
     reg = noise / (power * scale.squeeze(-1).square())  # sigma^2 / p in the scaled units
     eye = torch.eye(M, dtype=h.dtype, device=h.device)
     if power.shape[-1] == 1:
-        gram = torch.einsum("...km,...kl->...ml", hs, hs.conj())  # sum_j h_j h_j^H [..., N, M, M]
+        gram = hs.transpose(-1, -2) @ hs.conj()  # sum_j h_j h_j^H [..., N, M, M]
         C = gram + reg[..., None] * eye
         v = torch.linalg.solve(C, hs.transpose(-1, -2)).transpose(-1, -2)
     else:
@@ -207,13 +207,27 @@ def slnr_beams(h: Tensor, power: Tensor, noise: float) -> Tensor:
         gram = outer.sum(-3, keepdim=True)  # sum over every user j
         A = gram - outer + reg.expand(hs.shape[:-1])[..., None, None] * eye
         v = torch.linalg.solve(A, hs.unsqueeze(-1)).squeeze(-1)
-    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    return _unit(v)
 
 
 def _abs2(z: Tensor) -> Tensor:
-    """|z|^2 as re^2 + im^2: the same value as ``z.abs().square()``, whose gradient at z = 0 is
-    not 0 * inf (the WMMSE iterations reach exact zeros)."""
-    return z.real.square() + z.imag.square()
+    """|z|^2 elementwise, as the real part of z z^*: the value of ``z.abs().square()`` without
+    its square root, whose gradient at z = 0 is 0 * inf (the WMMSE iterations reach exact
+    zeros)."""
+    return (z * z.conj()).real
+
+
+def _sum_abs2(z: Tensor, dim: tuple[int, ...]) -> Tensor:
+    """sum over the (negative) dimensions ``dim`` of |z|^2: `_abs2` summed, in one reduction
+    over the real view (re and im together), several times faster than `_abs2` then a sum."""
+    assert all(d < 0 for d in dim), dim
+    return torch.view_as_real(z.resolve_conj()).square().sum((-1, *(d - 1 for d in dim)))
+
+
+def _unit(v: Tensor) -> Tensor:
+    """v / ||v|| along the last dimension (complex v [..., M]): `_sum_abs2`'s reduction, much
+    faster than the complex ``torch.linalg.vector_norm`` on this CPU at the batched sizes."""
+    return v * _sum_abs2(v, (-1,)).rsqrt().unsqueeze(-1)
 
 
 def _power_multiplier_solve(A: Tensor, b: Tensor, served: Tensor, budget: Tensor, newton: int):
@@ -242,8 +256,8 @@ def _power_multiplier_solve(A: Tensor, b: Tensor, served: Tensor, budget: Tensor
         L = torch.linalg.cholesky_ex(A + (lam[..., None, None] + ridge) * eye).L
         X = torch.cholesky_solve(B, L)
         Q = torch.linalg.solve_triangular(L, X, upper=False)
-        P = _abs2(X).sum((-1, -2)).clamp_min(torch.finfo(budget.dtype).tiny)
-        S = _abs2(Q).sum((-1, -2)).clamp_min(torch.finfo(budget.dtype).tiny)
+        P = _sum_abs2(X, (-1, -2)).clamp_min(info.tiny)
+        S = _sum_abs2(Q, (-1, -2)).clamp_min(info.tiny)
         lam = (lam + (P / S) * (torch.sqrt(P / budget) - 1.0)).clamp_min(0.0)
     L = torch.linalg.cholesky_ex(A + (lam[..., None, None] + ridge) * eye).L
     return torch.cholesky_solve(B, L).transpose(-1, -2)
@@ -327,7 +341,7 @@ def _wmmse_scaled_step(setup: _WmmseSetup, v: Tensor, weight: Tensor, newton: in
     # c_{k,l} = sum_{n,m} conj(hs_{n,k,m}) v_{n,l,m}: one matmul over the (n, m) pairs
     vk = (v * a.unsqueeze(-1)).transpose(-3, -2).reshape(*hs.shape[:-3], K, N * M)
     c = hk.conj() @ vk.transpose(-1, -2)  # [..., K, K]
-    T = _abs2(c).sum(-1) + ns
+    T = _sum_abs2(c, (-1,)) + ns
     ckk = torch.diagonal(c, dim1=-2, dim2=-1)
     g = ckk.conj() / T
     u = T / (T - _abs2(ckk)).clamp_min(tiny * T)  # 1 / e_k = 1 + gamma_k
@@ -361,9 +375,9 @@ def wmmse_beams(
     # the same beams and split, but a direction's gradient, 1 / |v|, stays finite where the
     # iterations left a UAV's precoders tiny; then safe denominators (1 where a UAV spends
     # nothing, a pair carries nothing), so that no gradient of an unselected branch is 0 * inf
-    raw = _abs2(v).sum((-1, -2), keepdim=True).detach()
+    raw = _sum_abs2(v, (-1, -2)).detach()[..., None, None]
     v = v * torch.where(raw > 0, raw, 1.0).rsqrt()
-    p = _abs2(v).sum(-1)  # [..., N, K]
+    p = _sum_abs2(v, (-1,))  # [..., N, K]
     spent = p.sum(-1, keepdim=True)
     some = spent > 0
     f = torch.where(some, budget.unsqueeze(-1) / torch.where(some, spent, 1.0), 0.0)

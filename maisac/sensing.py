@@ -14,7 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from maisac.channel import distance
+from maisac.channel import _abs2, _unit, distance
 
 __all__ = [
     "bistatic_gain",
@@ -77,7 +77,7 @@ def receive_beam(a_rx: Tensor) -> Tensor:
     Returns
         u : [..., M], complex, unit norm
     """
-    return a_rx / torch.linalg.vector_norm(a_rx, dim=-1, keepdim=True)
+    return _unit(a_rx)
 
 
 def clutter_mask(tx_pos: Tensor, rx_pos: Tensor, target_pos: Tensor, user_pos: Tensor) -> Tensor:
@@ -137,9 +137,9 @@ def sensing_gains(
 
     Inputs as `sensing_sinr`. Returns (signal gain, clutter gain), each [...], real.
     """
-    uH = u.conj()
-    sig = torch.einsum("...i,...ij,...j->...", uH, H_t, w).abs().square()
-    clut = torch.einsum("...i,...cij,...j->...c", uH, H_c, w).abs().square()
+    uH = u.conj().unsqueeze(-2)  # [..., 1, M]
+    sig = _abs2((uH @ H_t @ w.unsqueeze(-1)).squeeze(-1).squeeze(-1))
+    clut = _abs2((uH.unsqueeze(-3) @ H_c @ w[..., None, :, None]).squeeze(-1).squeeze(-1))
     return sig, (clut * mask.to(clut.dtype)).sum(-1)
 
 
@@ -152,14 +152,11 @@ def sensing_sinr_of_gains(sig: Tensor, clut: Tensor, power: Tensor, noise: float
 
 
 def _gather_uav(x: Tensor, idx: Tensor, tail: int) -> Tensor:
-    """Pick one UAV per item: x [..., S, N, *tail], idx [..., S] long -> [..., S, *tail]."""
-    lead = torch.broadcast_shapes(x.shape[: x.dim() - 2 - tail], idx.shape[:-1])
-    x = x.expand(*lead, *x.shape[x.dim() - 2 - tail :])
-    idx = idx.expand(*lead, idx.shape[-1])
-    index = idx.reshape(*idx.shape, 1, *([1] * tail)).expand(
-        *idx.shape, 1, *x.shape[x.dim() - tail :]
-    )
-    return torch.gather(x, x.dim() - 1 - tail, index).squeeze(x.dim() - 1 - tail)
+    """Pick one UAV per item: x [..., S, N, *tail], idx [..., S] long -> [..., S, *tail] (the
+    leading dimensions broadcast)."""
+    dim = x.dim() - 1 - tail
+    index = idx.reshape(*idx.shape, 1, *([1] * tail))
+    return torch.take_along_dim(x, index, dim).squeeze(dim)
 
 
 class BistaticScene(NamedTuple):
@@ -328,15 +325,15 @@ def clutter_aware_beam(
     g_t2 = bistatic_gain(scene.d_tx_t, scene.d_rx_t, target_rcs, kappa2).square()  # [..., K_s]
     g_c2 = bistatic_gain(scene.d_tx_c, scene.d_rx_c, clutter_rcs_mean, kappa2).square()
     u = receive_beam(scene.a_rx_t)
-    rx_gain = torch.einsum("...m,...cm->...c", u.conj(), scene.a_rx_c).abs().square()
+    rx_gain = _abs2((scene.a_rx_c @ u.conj().unsqueeze(-1)).squeeze(-1))  # |u^H a_{j,c}|^2
     weight = g_c2 * rx_gain * scene.mask.to(g_c2.dtype) / (M * g_t2).unsqueeze(-1)
     a_c = scene.a_tx_c
-    D = torch.einsum("...c,...cm,...cl->...ml", weight.to(a_c.dtype), a_c, a_c.conj())
+    D = (a_c * weight.to(a_c.dtype).unsqueeze(-1)).transpose(-1, -2) @ a_c.conj()
     reg = noise / (power * M * g_t2)
     eye = torch.eye(M, dtype=D.dtype, device=D.device)
     D = D + reg[..., None, None] * eye
     v = torch.linalg.solve(D, scene.a_tx_t.unsqueeze(-1)).squeeze(-1)
-    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    return _unit(v)
 
 
 def select_receiver(

@@ -264,7 +264,7 @@ def _train_run_config(args, saved, profile, out: str) -> RunConfig:
     defaults = {
         "checkpoint_every": 10,
         "threads": 1,
-        "eval_every": 10,
+        "eval_every": profile.eval_every if args.env == MAISAC_ENV_ID else 10,
         "eval_episodes": profile.eval_episodes if args.env == MAISAC_ENV_ID else 10,
     }
     chosen = {
@@ -751,7 +751,8 @@ def _add_train_run_options(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="evaluate the deterministic policy every N epochs and after the last, on "
         "--eval-episodes episodes seeded 10000+i (the eval_* columns of metrics.csv; it draws "
-        "no training randomness); 0: never (default: 10; on --resume the run's own)",
+        "no training randomness); 0: never (default: the profile's, 10, or 20 for quick on "
+        "maisac; on --resume the run's own)",
     )
     p.add_argument(
         "--eval-episodes",

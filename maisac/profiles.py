@@ -37,6 +37,9 @@ class Profile:
     ``maisac train --eval-episodes`` on the maisac environment (other tasks: 10)."""
     scenario: tuple[tuple[str, Any], ...] = ()
     """Scenario overrides (e.g. shorter episodes for smoke)."""
+    eval_every: int = 10
+    """The default of ``maisac train --eval-every``: epochs between the periodic evaluations
+    (the eval_* columns of metrics.csv, a curve only: no checkpoint is chosen by them)."""
     hyperparameters: tuple[tuple[str, Any], ...] = ()
     """Hyperparameter overrides, applied where the learner's config has the field."""
     summary: str = ""
@@ -72,14 +75,16 @@ PROFILES: dict[str, Profile] = {
         summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
     # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
-    # episodes, four at once an epoch), 25 minutes of SAC training on one idle core under the
-    # WMMSE beams and candidate layouts, and 6 more for its 11 evaluations of 100 episodes
-    # (2026-12-22); CMA-ES 10 generations of 10.
+    # episodes, four at once an epoch), about 25 minutes of SAC training on one core under the
+    # WMMSE beams and candidate layouts; the curve evaluated every 20 epochs (5 evaluations of
+    # 100 episodes, ~35 s each, instead of every 10's 10), which keeps the whole command within
+    # 30 minutes; CMA-ES 10 generations of 10.
     "quick": Profile(
         epochs=100,
         eval_episodes=100,
+        eval_every=20,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (docs/results.md's training runs): ~31 min",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): ~30 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

@@ -312,3 +312,20 @@ def test_train_applies_the_tasks_preset_records_it_and_takes_none(tmp_path, caps
     assert "--preset: must be one of ['maisac'] or none" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path / "m"), "--resume", "--preset", "none"]) == 2
     assert "trained with preset 'maisac'" in capsys.readouterr().err
+
+
+def test_the_periodic_evaluation_follows_the_profile_unless_given():
+    """`maisac train`'s --eval-every default is the profile's (quick: every 20 epochs, the
+    others 10); given, it wins; other tasks keep 10."""
+    import maisac.cli as cli
+
+    def run_of(argv):
+        args = build_parser().parse_args(["train", *argv])
+        _, profile, _, _ = cli._train_defaults(args, None)
+        return cli._train_run_config(args, None, profile, "out")
+
+    assert run_of(["--profile", "quick"]).eval_every == PROFILES["quick"].eval_every == 20
+    assert run_of([]).eval_every == 20  # quick is the default profile
+    assert run_of(["--profile", "quick30"]).eval_every == 10
+    assert run_of(["--profile", "quick", "--eval-every", "5"]).eval_every == 5
+    assert run_of(["--env", "Pendulum-v1", "--profile", "quick"]).eval_every == 10

@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "quick": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.69},
-    "paper": {"sac": 14.7, "ddpg": 3.46, "ppo": 0.76, "cmaes": 0.64},
+    "quick30": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 3.1},
+    "quick": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 3.1},
+    "paper": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 2.9},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -72,9 +72,11 @@ updates), less 3 x `EPISODE_SECONDS`; again after the first speed-ups of the sam
 SLNR beams one solve a UAV, the observation's SINRs from the layout score): the `quick` runs of
 seeds 0 and 1, two runs on the two cores (one core each), 18.4 and 18.7 s an epoch over all
 100 epochs, less 3 x `EPISODE_SECONDS`; and after all of them, seed 0 alone on the idle
-machine: 14.9 s (the table's 14.7 with the further episodes apart). DDPG, PPO and CMA-ES were
-not re-measured under these readings: their entries are of the SLNR reading and fixed arrays,
-whose steps cost about a third of today's, so they underestimate."""
+machine: 14.9 s (the table's 14.7 with the further episodes apart). DDPG, PPO and CMA-ES
+re-measured 2026-12-22 under these readings: fig5's `quick30` runs of seeds 0-2 (metrics.csv's
+`wall_time_s` over 30 epochs), each on one core beside a SAC run on the other: DDPG 12.9-13.5 s
+an epoch of four episodes (13.0 with the further episodes apart), PPO 3.0-3.7 s, CMA-ES
+3.1-3.3 s an episode (the paper's population of 40: scaled by the old table's 0.64 / 0.69)."""
 
 EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,

@@ -220,7 +220,8 @@ def _abs2(z: Tensor) -> Tensor:
 def _sum_abs2(z: Tensor, dim: tuple[int, ...]) -> Tensor:
     """sum over the (negative) dimensions ``dim`` of |z|^2: `_abs2` summed, in one reduction
     over the real view (re and im together), several times faster than `_abs2` then a sum."""
-    assert all(d < 0 for d in dim), dim
+    if not all(d < 0 for d in dim):
+        raise ValueError(f"dim: needs negative dimensions (the real view adds one), got {dim}")
     return torch.view_as_real(z.resolve_conj()).square().sum((-1, *(d - 1 for d in dim)))
 
 

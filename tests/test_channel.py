@@ -568,3 +568,25 @@ def test_wmmse_beams_gradcheck():
         weight.requires_grad_(True),
     )
     assert torch.autograd.gradcheck(f, args, eps=1e-6, atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("dims", [(-1,), (-1, -2), (-2,), (-1, -3)])
+def test_the_squared_magnitude_sums_are_the_plain_ones(dims):
+    """`_sum_abs2` (one reduction over the real view) equals |z|^2 summed over ``dims``, on a
+    conjugate view and a transposed (non-contiguous) tensor too; `_abs2` equals |z|^2 with a
+    zero, not NaN, gradient at z = 0; `_unit` gives v / ||v||."""
+    from maisac.channel import _abs2, _sum_abs2, _unit
+
+    g = torch.Generator().manual_seed(0)
+    z = torch.randn(2, 3, 4, 5, dtype=torch.complex128, generator=g)
+    for x in (z, z.conj(), z.transpose(-1, -2)):
+        want = x.abs().square().sum(dims)
+        torch.testing.assert_close(_sum_abs2(x, dims), want, rtol=1e-13, atol=0)
+        torch.testing.assert_close(_abs2(x), x.abs().square(), rtol=1e-13, atol=0)
+    zero = torch.zeros(3, dtype=torch.complex128, requires_grad=True)
+    _abs2(zero).sum().backward()
+    assert torch.equal(zero.grad, torch.zeros_like(zero.grad))
+    v = z[..., 0, :]
+    torch.testing.assert_close(_unit(v), v / torch.linalg.vector_norm(v, dim=-1, keepdim=True))
+    with pytest.raises(ValueError, match="dim"):
+        _sum_abs2(z, (1,))

@@ -8,7 +8,7 @@ name     epochs   what it is for
 ======== ======== ============================================================================
 smoke    2        seconds: 5-slot episodes, 16x16 networks; checks the plumbing (tests, CI)
 quick30  30       the ``reproduce`` figures of docs/results.md: minutes a SAC run on one core
-quick    100      the training runs of docs/results.md: about 25 minutes of SAC training on one core
+quick    100      the training runs of docs/results.md: about 22 minutes of SAC training on one core
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 
@@ -75,16 +75,16 @@ PROFILES: dict[str, Profile] = {
         summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
     # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
-    # episodes, four at once an epoch), about 25 minutes of SAC training on one core under the
+    # episodes, four at once an epoch), 22 minutes of SAC training on one idle core under the
     # WMMSE beams and candidate layouts; the curve evaluated every 20 epochs (5 evaluations of
-    # 100 episodes, ~35 s each, instead of every 10's 10), which keeps the whole command within
-    # 30 minutes; CMA-ES 10 generations of 10.
+    # 100 episodes, ~40 s each, instead of every 10's 10): 25.9 minutes for the whole command
+    # (32.5 beside another run, docs/results.md); CMA-ES 10 generations of 10.
     "quick": Profile(
         epochs=100,
         eval_episodes=100,
         eval_every=20,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (docs/results.md's training runs): ~30 min",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): ~26 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

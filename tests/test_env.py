@@ -674,13 +674,15 @@ def test_slot_beams_puts_each_served_entity_in_its_slot():
 
 def test_an_expanded_slot_state_evaluates_like_the_copy_it_repeats():
     """`SlotState.expand` repeats one copy's slot for many candidate actions (the optimiser's):
-    frozen, expanded views of the same tensors, scored like the copy itself; another reading of
-    the same slot is another `SlotPhysics`."""
+    frozen, expanded views of the same tensors, scored like the copy itself (to rounding: a
+    batched matmul over another batch shape may round its last bit differently); another
+    reading of the same slot is another `SlotPhysics`."""
     env = MAISACVectorEnv(2, episode_slots=6, beam_action="absolute", antenna_action="positions")
     env.reset(seed=3)
     env.step(env.heuristic_action())  # a slot after one flight step
     core = env.core
     state, physics = core.state, core.physics
+    env.action_space.seed(0)
     act = torch.as_tensor(env.action_space.sample(), dtype=torch.float64)
     _, ant, beams, logits = core.layout.split(act)
     r = physics.antenna_positions(state, ant)
@@ -691,7 +693,7 @@ def test_an_expanded_slot_state_evaluates_like_the_copy_it_repeats():
     rep = lambda x: x[1:2].expand(3, *x.shape[1:])  # noqa: E731
     out = physics.evaluate(view, rep(r), rep(beams), rep(logits))
     for k in ("user_sinr", "sensing_sinr", "power", "beams", "comm_gains"):
-        torch.testing.assert_close(getattr(out, k), rep(getattr(full, k)), rtol=0, atol=0)
+        torch.testing.assert_close(getattr(out, k), rep(getattr(full, k)), rtol=1e-13, atol=0)
     # another reading of the same slot: SLNR beams need no beams in the action
     slnr = SlotPhysics(core.cfg.replace(beam_action="slnr"))
     assert slnr.layout.beams.per_slot == 0

@@ -417,6 +417,22 @@ class HDBSCANAssociator:
     def reset(self) -> None:
         """Forget the clustering; the next `step` re-clusters whatever its ``t``."""
         self._state: dict[str, torch.Tensor] | None = None
+        self._hold = False
+
+    def held(self, copies: int) -> HDBSCANAssociator:
+        """An associator that keeps this one's clustering, each environment repeated ``copies``
+        times in a row (row b * copies + c is environment b), and never re-clusters: its `step`
+        runs the per-slot association (steps 2-3) and guidance at the positions it is given. A
+        planner's imagined slots hold the clustering within their horizon this way
+        (`maisac.planner`)."""
+        if copies < 1:
+            raise ValueError(f"copies: must be >= 1, got {copies}")
+        if self._state is None:
+            raise ValueError("held: no clustering to hold yet (step() has not run since reset())")
+        out = HDBSCANAssociator(self.cfg)
+        out._state = {k: v.repeat_interleave(copies, dim=0) for k, v in self._state.items()}
+        out._hold = True
+        return out
 
     def step(
         self, t: int, uav_pos: torch.Tensor, user_pos: torch.Tensor, target_pos: torch.Tensor
@@ -442,7 +458,7 @@ class HDBSCANAssociator:
         result : AssocResult
         """
         uav_pos, user_pos, target_pos = _check_inputs(uav_pos, user_pos, target_pos, self.cfg.xi)
-        reclustered = self._state is None or t % self.cfg.recluster_slots == 0
+        reclustered = self._state is None or (t % self.cfg.recluster_slots == 0 and not self._hold)
         if reclustered:
             self.recluster(uav_pos, user_pos, target_pos)
         else:
@@ -560,6 +576,13 @@ class NearestAssociator:
 
     def reset(self) -> None:
         """Nothing to forget: the association depends on the current slot only."""
+
+    def held(self, copies: int) -> NearestAssociator:
+        """The same association for ``copies`` repeats of each environment (it holds nothing);
+        the interface of `HDBSCANAssociator.held`."""
+        if copies < 1:
+            raise ValueError(f"copies: must be >= 1, got {copies}")
+        return NearestAssociator(self.cfg)
 
     def step(
         self, t: int, uav_pos: torch.Tensor, user_pos: torch.Tensor, target_pos: torch.Tensor

@@ -188,6 +188,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "antenna_candidates": (2, 1024, "", "the lambda/2 array and at least one other spacing"),
     "antenna_sweeps": (0, 100, "", "passes over the UAVs"),
     "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
+    "flight_model_weight": (0.0, 10.0, "", "a weight on the next slot's reward"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
     "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
@@ -313,6 +314,14 @@ class ScenarioConfig:
     (0.25, the default until 2026-12-17: 1 m); 1 lets it override the heuristic's command
     entirely. SAC's learned correction earned no more than a random one of the same size, so
     the smaller one bounds what its critic's error costs (model.md §10)."""
+    flight_model_weight: float = 0.0
+    """w, the weight of the flight's one-step model in the slot's reward model (beyond the
+    paper; model.md §10): above 0, each transition's ``info['slot_model']`` also holds the next
+    slot's geometry and the flight map's offset, and `SlotPhysics.slot_model_reward` adds w
+    times the next slot's se - sensing penalty at the heuristic's slot decisions, with the UAVs
+    where the action's velocity flies them (the next slot's association held), so that a
+    learner's policy loss sees the exact gradient of the flight's first consequence. 0 (the
+    default): off, the model is the slot's geometry alone."""
     antenna_action: str = "candidates"
     """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`.
     'candidates' (the default, beyond the paper): no entries; each slot the MA arrays take the
@@ -446,6 +455,14 @@ class ScenarioConfig:
                 bracket = "(" if name in _OPEN_LOW else "["
                 need(False, name, f"must be in {bracket}{low:g}, {high:g}]{unit} ({why})")
         need(self.z_max_m >= self.z_min_m, "z_max_m", f"must be >= z_min_m = {self.z_min_m}")
+        need(
+            self.flight_model_weight == 0
+            or (not self.fixed_trajectory and self.beam_action in ("wmmse", "slnr")),
+            "flight_model_weight",
+            "must be 0 on the fixed circle (no flight to model) and under beam_action="
+            f"'absolute' (the next slot's beams are the policy's); got scheme {self.scheme!r}, "
+            f"beam_action {self.beam_action!r}",
+        )
         need(
             2 * self.circle_radius_m <= self.area_m,
             "circle_radius_m",

@@ -12,6 +12,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -50,6 +51,17 @@ __all__ = [
 ]
 
 ENV_ID = "maisac/MAISAC-v0"
+
+IMAGINED_FIELDS = (
+    "beam_action",
+    "wmmse_iters",
+    "antenna_action",
+    "antenna_candidates",
+    "antenna_sweeps",
+    "antenna_score_iters",
+)
+"""The config fields in which a core's imagined copies (`ScenarioCore.imagine`) may differ from
+it: how the imagined slots' beams and antenna positions are chosen, nothing of the scenario."""
 
 
 class ScenarioCore:
@@ -114,6 +126,67 @@ class ScenarioCore:
             t=self.t,
         )
 
+    def imagine(
+        self, copies: int, config: ScenarioConfig | None = None, knows_draws: bool = True
+    ) -> ScenarioCore:
+        """B * ``copies`` copies of the current slot that a planner may step forward without
+        touching this core (row b * copies + c is copy b; `maisac.planner`).
+
+        With ``knows_draws`` each copy knows its episode's future: the draws (the ground
+        entities' motion, the attitudes, the clutter RCS) are repeated, not redrawn, and none of
+        them depends on the flight. Without it the copies know only what the current slot
+        shows: every later slot's attitude is zero (the draws' mean), its clutter RCS the mean,
+        and the ground entities keep their current velocity through the redraws. The clustering
+        is held (`HDBSCANAssociator.held`): the per-slot association and guidance follow the
+        imagined UAVs, but no slot re-clusters. ``config`` (default: this core's) may differ
+        from this core's in `IMAGINED_FIELDS` only, e.g. a cheaper antenna reading to score
+        imagined slots with."""
+        if not self._ready:
+            raise RuntimeError("reset() must be called before imagine()")
+        config = self.cfg if config is None else config
+        changed = [
+            f.name
+            for f in dataclasses.fields(ScenarioConfig)
+            if f.name not in IMAGINED_FIELDS
+            and getattr(config, f.name) != getattr(self.cfg, f.name)
+        ]
+        if changed:
+            raise ValueError(
+                f"config: an imagined core may change {', '.join(IMAGINED_FIELDS)} only, "
+                f"not {', '.join(changed)}"
+            )
+        out = ScenarioCore(config, self.B * copies, self.dtype)
+        d = self.draw if knows_draws else self._nominal_draw()
+        out.draw = EpisodeDraw(
+            **{
+                f.name: getattr(d, f.name).repeat_interleave(copies, dim=0)
+                for f in dataclasses.fields(EpisodeDraw)
+            }
+        )
+        out.t = self.t
+        out.associator = self.associator.held(copies)
+        out.state = self.state.repeat_each(copies)
+        out._ready = True
+        return out
+
+    def _nominal_draw(self) -> EpisodeDraw:
+        """The episode's draws with every slot after the current one at what the current slot
+        shows (`imagine` without ``knows_draws``): zero attitude, the mean clutter RCS, and
+        each ground entity's current velocity in every later redraw."""
+        d, t, cfg = self.draw, self.t, self.cfg
+        attitude = d.attitude.clone()
+        attitude[:, t + 1 :] = 0.0
+        rcs = d.clutter_rcs.clone()
+        rcs[:, t + 1 :] = cfg.clutter_rcs_mean_m2
+        v = self.state.ground_vel  # [B, K_s + K_c, 2]
+        speed, heading = d.speed.clone(), d.heading.clone()
+        later = t // cfg.user_resample_slots + 1
+        speed[:, later:] = torch.linalg.vector_norm(v, dim=-1).unsqueeze(1)
+        heading[:, later:] = torch.atan2(v[..., 1], v[..., 0]).unsqueeze(1)
+        return dataclasses.replace(
+            d, attitude=attitude, clutter_rcs=rcs, speed=speed, heading=heading
+        )
+
     def slot_layout(self, ant: Tensor) -> Tensor:
         """The antenna positions [B, N, M] the slot uses for the antenna entries ``ant``
         (`SlotPhysics.antenna_positions`). A reading without entries (fixed arrays, candidate
@@ -172,19 +245,75 @@ class ScenarioCore:
             z_max=cfg.z_max_m,
         )
 
-    def step(self, action: Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def collisions(self, new: Tensor) -> Tensor:
+        """[B] long: the UAV pairs closer than D_0 at the positions ``new`` [B, N, 3] (17h;
+        each costs f_col in reward (20))."""
+        n = self.cfg.n_uav
+        d_uav = distance(new, new)
+        iu = torch.triu_indices(n, n, 1)
+        return (d_uav[:, iu[0], iu[1]] < self.cfg.d0_m).sum(-1)
+
+    def check_flight(self, new: Tensor) -> Tensor:
+        """``new`` [B, N, 3], positions to fly to from the current ones, as the physics dtype;
+        a ValueError naming ``uav_next`` where they leave the flight box (17e-17g) or lie more
+        than V from the current positions (17i)."""
+        cfg, pos = self.cfg, self.state.uav_pos
+        new = torch.as_tensor(new, dtype=self.dtype)
+        if new.shape != pos.shape:
+            raise ValueError(
+                f"uav_next: must have shape {tuple(pos.shape)}, got {tuple(new.shape)}"
+            )
+        if not bool(torch.isfinite(new).all()):
+            raise ValueError("uav_next: must be finite")
+        tol = 1e-9 * max(cfg.area_m, cfg.z_max_m, 1.0)
+        lo = torch.tensor([0.0, 0.0, cfg.z_min_m], dtype=self.dtype) - tol
+        hi = torch.tensor([cfg.area_m, cfg.area_m, cfg.z_max_m], dtype=self.dtype) + tol
+        if bool(((new < lo) | (new > hi)).any()):
+            raise ValueError("uav_next: leaves the flight box [0, A]^2 x [z_min, z_max] (17e-17g)")
+        step = torch.linalg.vector_norm(new - pos, dim=-1)
+        if bool((step > cfg.v_max_m * (1 + 1e-9) + tol).any()):
+            raise ValueError(
+                f"uav_next: a UAV moves {float(step.max()):.6g} m, more than V = {cfg.v_max_m} m "
+                "in one slot (17i)"
+            )
+        return new
+
+    def advance(self, new: Tensor, r: Tensor) -> bool:
+        """Leave the current slot with the UAVs at ``new`` and the arrays at ``r``: ground motion
+        (and the draw's new ground velocities every T_resample slots), then the next slot's
+        association (`enter_slot`). Returns whether the episode is over (after its last slot
+        the state is the final observation's: attitude T was drawn for it)."""
+        cfg, state = self.cfg, self.state
+        self.t += 1
+        targets, users, ground_vel = move_ground(cfg, state)
+        if self.t % cfg.user_resample_slots == 0 and self.t < cfg.episode_slots:
+            ground_vel = ground_velocity(cfg, self.draw, self.t)
+        self.enter_slot(new, users, targets, ground_vel, r)
+        return self.t >= cfg.episode_slots
+
+    def step(
+        self, action: Tensor, uav_next: Tensor | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply one action [B, size] (already validated and clipped): reward (20) of this slot,
         then flight, ground motion and the next slot's association. Returns obs, reward,
-        truncated, info (arrays with a leading B axis)."""
+        truncated, info (arrays with a leading B axis).
+
+        ``uav_next`` [B, N, 3], where given, is where the UAVs fly instead of the flight
+        reading's map of the action's velocity (which is then unused): any flight that keeps
+        (17e-17g) and (17i), checked by `check_flight` (a planner's, `maisac.planner`)."""
         if not self._ready:
             raise RuntimeError("reset() must be called before step()")
         cfg, state = self.cfg, self.state
         parts, r, out, se, sense_pen = self._slot(action)
-        new = self._fly(parts.velocity)
-        d_uav = distance(new, new)
-        iu = torch.triu_indices(cfg.n_uav, cfg.n_uav, 1)
-        collisions = (d_uav[:, iu[0], iu[1]] < cfg.d0_m).sum(-1)
+        new = self._fly(parts.velocity) if uav_next is None else self.check_flight(uav_next)
+        collisions = self.collisions(new)
         reward = se - sense_pen - cfg.f_col * collisions
+        model = self.physics.slot_model(state, out, r)
+        offset = None
+        if cfg.flight_model_weight > 0:  # the flight map's offset at this slot
+            g = cfg.guidance_gain if cfg.guided else 0.0
+            off = self.layout.flight.offset(self.heuristic_velocity, self.B, self.dtype)
+            offset = cfg.v_max_m * (g * state.assoc.guidance + off)
         info = {
             "sum_rate_mbps": (out.user_rate.sum(-1) / 1e6).numpy(),
             "spectral_efficiency": se.numpy(),
@@ -199,18 +328,18 @@ class ScenarioCore:
             "power_per_uav": out.power.sum(-1).numpy(),
             "antenna_positions": r.numpy(),
             "slot": np.full(self.B, self.t),
-            "slot_model": self.physics.slot_model(state, out, r).double().numpy(),
         }
-        # Ground motion and the next slot.
-        self.t += 1
-        targets, users, ground_vel = move_ground(cfg, state)
-        if self.t % cfg.user_resample_slots == 0 and self.t < cfg.episode_slots:
-            ground_vel = ground_velocity(cfg, self.draw, self.t)
-        truncated = self.t >= cfg.episode_slots
-        # After the last slot this gives the final observation (attitude T was drawn for it).
-        self.enter_slot(new, users, targets, ground_vel, r)
+        truncated = self.advance(new, r)
         self._ready = not truncated
-        return self.observation(), reward.numpy(), np.full(self.B, truncated), info
+        obs = self.observation()
+        if offset is not None:  # the flight's one-step model: the next slot as it came
+            heur = self.heuristic_action()
+            r_next = self.slot_layout(self.layout.split(heur.to(self.dtype)).antennas)
+            live = torch.full((self.B, 1), 0.0 if truncated else 1.0, dtype=torch.float64)
+            nxt = self.state.geometry(r=r_next).flat()
+            model = torch.cat([model, nxt, offset.reshape(self.B, -1).double(), live], dim=-1)
+        info["slot_model"] = model.double().numpy()
+        return obs, reward.numpy(), np.full(self.B, truncated), info
 
     # ------------------------------------------------------------------ the heuristic
     def heuristic_action(self) -> Tensor:
@@ -454,9 +583,19 @@ class MAISACEnv(_CoreFront, gym.Env):
         self.core.reset([self.np_random])
         return self.core.observation()[0], {}
 
-    def step(self, action):
+    def step(self, action, uav_next=None):
+        """Gymnasium's step; ``uav_next`` [N, 3] (optional, beyond the API) flies the UAVs there
+        instead of the action's velocity (`ScenarioCore.step`; a planner's flight)."""
         a = _check_action(action, self.core.layout.size, None)
-        obs, reward, truncated, info = self.core.step(a)
+        if uav_next is not None:
+            uav_next = torch.as_tensor(uav_next, dtype=self.core.dtype)
+            if uav_next.shape != (self.config.n_uav, 3):
+                raise ValueError(
+                    f"uav_next: must have shape ({self.config.n_uav}, 3), got "
+                    f"{tuple(uav_next.shape)}"
+                )
+            uav_next = uav_next.unsqueeze(0)
+        obs, reward, truncated, info = self.core.step(a, uav_next=uav_next)
         info = {k: v[0] for k, v in info.items()}
         return obs[0], float(reward[0]), False, bool(truncated[0]), info
 

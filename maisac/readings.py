@@ -489,12 +489,28 @@ class FlightReading(ABC):
     def heuristic(self, heuristic: Callable[[], Tensor], B: int, dtype: torch.dtype) -> Tensor:
         """The entries [B, N, 3] under which the UAVs fly the heuristic's command."""
 
+    @property
+    @abstractmethod
+    def scale(self) -> float:
+        """s in command = offset + s a (`offset`): the command is affine in the entries."""
+
+    @abstractmethod
+    def offset(self, heuristic: Callable[[], Tensor], B: int, dtype: torch.dtype) -> Tensor:
+        """[B, N, 3], the command at the zero entries: command(a) = offset + `scale` a."""
+
 
 class AbsoluteFlight(FlightReading):
     """``flight_action='absolute'`` (the paper's action): v = a."""
 
     def command(self, vel, heuristic):
         return vel
+
+    @property
+    def scale(self) -> float:
+        return 1.0
+
+    def offset(self, heuristic, B, dtype):
+        return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype)
 
     def heuristic(self, heuristic, B, dtype):
         return heuristic()
@@ -507,6 +523,13 @@ class ResidualFlight(FlightReading):
 
     def command(self, vel, heuristic):
         return heuristic() + self.cfg.flight_residual_scale * vel
+
+    @property
+    def scale(self) -> float:
+        return self.cfg.flight_residual_scale
+
+    def offset(self, heuristic, B, dtype):
+        return heuristic().to(dtype)
 
     def heuristic(self, heuristic, B, dtype):
         return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype)

@@ -244,6 +244,7 @@ def record_episode(
     max_slots: int | None = None,
     spawn: bool = False,
     application_id: str = "maisac",
+    flight: Callable[[Any], Any] | None = None,
 ) -> dict[str, Any]:
     """Run one episode of ``env`` under ``policy`` and log it to the Rerun file ``path``.
 
@@ -258,6 +259,10 @@ def record_episode(
         max_slots : stop after this many slots (None: the whole episode, ``episode_slots``).
         spawn : also start a Rerun viewer and stream the recording to it (needs a display).
         application_id : Rerun application id of the recording.
+        flight : None (the action's velocity flies the UAVs), or a callable of the environment's
+            `maisac.env.ScenarioCore` giving the positions [1, N, 3] to fly to each slot (e.g. a
+            `maisac.planner.FlightPlanner`'s ``plan``; the episode is then stepped through the
+            unwrapped environment's ``step(action, uav_next=...)``).
     Returns
         summary : dict with ``slots`` (slots logged), ``mean_sum_rate_mbps``,
             ``sensing_satisfaction`` (fraction of (slot, target) pairs with Gamma >= Gamma_thr,
@@ -286,7 +291,7 @@ def record_episode(
     cfg = base.config
     T = cfg.episode_slots if max_slots is None else min(max_slots, cfg.episode_slots)
     try:
-        summary = _record(env, base, act, p, tmp, T, seed, spawn, application_id)
+        summary = _record(env, base, act, p, tmp, T, seed, spawn, application_id, flight)
     except BaseException:
         tmp.unlink(missing_ok=True)  # a failed recording leaves no file behind
         raise
@@ -294,7 +299,7 @@ def record_episode(
     return summary
 
 
-def _record(env, base, act, p, tmp, T, seed, spawn, application_id) -> dict[str, Any]:
+def _record(env, base, act, p, tmp, T, seed, spawn, application_id, flight) -> dict[str, Any]:
     """`record_episode`'s episode, logged to the file ``tmp`` (renamed to ``p`` after)."""
     cfg = base.config
     rec = rr.RecordingStream(application_id)
@@ -331,7 +336,10 @@ def _record(env, base, act, p, tmp, T, seed, spawn, application_id) -> dict[str,
                     f"takes {env.action_space.shape}"
                 )
             w, serving_t = _slot_beams(base, action)  # before step: it moves the association on
-            obs, reward, _, truncated, info = env.step(action)
+            if flight is None:
+                obs, reward, _, truncated, info = env.step(action)
+            else:
+                obs, reward, _, truncated, info = base.step(action, uav_next=flight(core)[0])
             r = info["antenna_positions"]
             gain = _beam_gains(w, serving_t, cos_all, r, cfg.wavelength_m)
             serving = serving_t.numpy()

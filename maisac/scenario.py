@@ -27,7 +27,7 @@ from maisac.antenna import cos_steering, fa_positions, steering_vector
 from maisac.assoc import AssocResult
 from maisac.channel import channel, comm_gains, comm_sinr_of_gains, distance, los_channel, rate
 from maisac.config import ScenarioConfig
-from maisac.flight import circle_positions
+from maisac.flight import circle_positions, fly
 from maisac.readings import ActionLayout, slot_beams
 from maisac.sensing import (
     bistatic_scene,
@@ -408,11 +408,51 @@ class SlotPhysics:
 
     # ------------------------------------------------------------------ the slot's reward model
     @property
-    def slot_model_size(self) -> int:
-        """Entries of one `slot_model` row: the reals of a `SlotGeometry` (3N + 3K_c + 3K_s
-        positions, 3N axes, NM antenna positions, N E association, 2 K_s transmitters and
-        receivers, K_c clutter RCS)."""
+    def geometry_size(self) -> int:
+        """The reals of one `SlotGeometry` row (3N + 3K_c + 3K_s positions, 3N axes, NM antenna
+        positions, N E association, 2 K_s transmitters and receivers, K_c clutter RCS)."""
         return sum(SlotGeometry.sizes(self.cfg))
+
+    @property
+    def slot_model_size(self) -> int:
+        """Entries of one `slot_model` row: the slot's `SlotGeometry` (`geometry_size`), and
+        with ``flight_model_weight`` > 0 the flight's one-step model after it: the next slot's
+        geometry, the flight map's offset V (g F + offset) [3N] and whether the next slot is
+        played (1, or 0 after the episode's last slot)."""
+        G = self.geometry_size
+        return G + (G + 3 * self.cfg.n_uav + 1 if self.cfg.flight_model_weight > 0 else 0)
+
+    def flight_reward(
+        self, here: SlotGeometry, nxt: SlotGeometry, offset: Tensor, vel: Tensor, step_db: float
+    ) -> Tensor:
+        """The flight's one-step model (beyond the paper; model.md §10): the next slot's se -
+        sensing penalty [B] at the heuristic's slot decisions (equal power, the beam reading's
+        beams, the layout ``nxt.r``), with the UAVs flown from ``here``'s positions by the
+        velocity entries ``vel`` [B, N, 3]: displacement clip_norm(offset + V s vel, V), then
+        clipped to the flight box (`maisac.flight.fly`, the step's map, with s the flight
+        reading's `scale` and ``offset`` [B, N, 3] = V (g F + the reading's offset)). The rest
+        of the next slot (the ground, its attitude and clutter, the association, each target's
+        transmitter and receiver) is held as it came. Differentiable in ``vel``."""
+        cfg = self.cfg
+        pos = fly(
+            here.uav_pos,
+            offset / cfg.v_max_m + self.layout.flight.scale * vel,
+            torch.zeros_like(vel),
+            v_max=cfg.v_max_m,
+            guidance_gain=0.0,
+            area=cfg.area_m,
+            z_min=cfg.z_min_m,
+            z_max=cfg.z_max_m,
+        )
+        geom = nxt._replace(uav_pos=pos)
+        logits = self.layout.power.zero(pos.shape[0], pos.dtype)
+        out = self.evaluate_geometry(geom, geom.r, None, logits)
+        se, pen = self.objective(out.user_sinr, out.sensing_sinr)
+        value = se - pen
+        if step_db > 0:
+            s = self.sensing_step_surrogate(out.sensing_sinr, step_db)
+            value = value - (s - s.detach())
+        return value
 
     def slot_model(self, state: SlotState, out: SlotOutcome, r: Tensor) -> Tensor:
         """The slot's reward model [B, `slot_model_size`] float64: the state's `SlotGeometry`,
@@ -427,13 +467,16 @@ class SlotPhysics:
         `SlotGeometry`, and the outcome is `evaluate_geometry`'s, the same computation as
         `step`'s: the reward `step` gives for this action at that slot, differentiable in every
         entry but the velocity (`ActionLayout.slot_entries`; the velocity moves the next slot,
-        not this one). In the model's dtype. ``step_db`` > 0 adds the gradient, not the value,
+        not this one). With ``flight_model_weight`` w > 0 the row also holds the flight's
+        one-step model, and the value adds w times `flight_reward` at the action's velocity
+        (0 after the episode's last slot), differentiable in the velocity. In the model's
+        dtype. ``step_db`` > 0 adds the gradient, not the value,
         of `sensing_step_surrogate`."""
-        S = self.slot_model_size
+        S, G, N = self.slot_model_size, self.geometry_size, self.cfg.n_uav
         lead = torch.broadcast_shapes(model.shape[:-1], action.shape[:-1])
         model = model.expand(*lead, S).reshape(-1, S)
         act = action.to(model.dtype).expand(*lead, action.shape[-1]).reshape(model.shape[0], -1)
-        geom = SlotGeometry.unflat(model, self.cfg)
+        geom = SlotGeometry.unflat(model[:, :G], self.cfg)
         parts = self.layout.split(act)
         r = self.layout.antennas.positions(parts.antennas, geom.r)
         out = self.evaluate_geometry(geom, r, parts.beams, parts.logits)
@@ -442,6 +485,12 @@ class SlotPhysics:
         if step_db > 0:
             s = self.sensing_step_surrogate(out.sensing_sinr, step_db)
             value = value - (s - s.detach())
+        if S > G:  # the flight's one-step model
+            nxt = SlotGeometry.unflat(model[:, G : 2 * G], self.cfg)
+            offset = model[:, 2 * G : 2 * G + 3 * N].reshape(-1, N, 3)
+            live = model[:, -1]
+            nxt_value = self.flight_reward(geom, nxt, offset, parts.velocity, step_db)
+            value = value + self.cfg.flight_model_weight * live * nxt_value
         return value.reshape(lead)
 
 

@@ -546,6 +546,39 @@ def test_reclusters_every_tc_slots_and_after_reset():
     assert a.step(5, uav, users, targets).reclustered
 
 
+@pytest.mark.parametrize("scheme", ["proposed", "scheme1"])
+def test_held_associator_keeps_the_clustering_and_associates_each_repeat(scheme):
+    """`held(c)`: every environment repeated c times in a row, no slot re-clusters, and each
+    repeat's per-slot association is the one the original gives at the same positions."""
+    cfg = make_cfg(recluster_slots=2, scheme=scheme)
+    rng = np.random.default_rng(7)
+    uav, users, targets = random_batch(rng, 2, 3, 12, 3, "hotspots")
+    a = make_associator(cfg)
+    a.step(0, uav, users, targets)
+    h = a.held(3)
+    for t in (1, 2, 3, 4):
+        uav = uav + torch.as_tensor(rng.uniform(-4, 4, uav.shape))
+        users = users + ground(rng.uniform(-30, 30, (2, 12, 2)))
+        rep = [x.repeat_interleave(3, dim=0) for x in (uav, users, targets)]
+        res = h.step(t, *rep)
+        assert not res.reclustered
+        if scheme == "proposed":  # the original's association under its clustering of t = 0
+            want = a._associate(uav, users, False)
+        else:
+            want = a.step(t, uav, users, targets)
+        for name in AssocResult.__dataclass_fields__:
+            if name == "reclustered":
+                continue
+            got = getattr(res, name)
+            torch.testing.assert_close(
+                got, getattr(want, name).repeat_interleave(3, dim=0), equal_nan=True
+            )
+    with pytest.raises(ValueError, match="copies"):
+        a.held(0)
+    with pytest.raises(ValueError, match="no clustering"):
+        make_associator(make_cfg()).held(2)
+
+
 def test_follows_input_dtype():
     cfg = make_cfg()
     uav, users, targets = random_batch(np.random.default_rng(7), 2, 3, 9, 3, "hotspots")

@@ -22,7 +22,7 @@ from maisac.channel import channel, comm_sinr, split_power
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.env import ENV_ID, ActionLayout, MAISACEnv, MAISACVectorEnv
 from maisac.observation import equal_power_sinr_db
-from maisac.scenario import SlotOutcome, SlotPhysics
+from maisac.scenario import SlotOutcome, SlotPhysics, ground_velocity
 from maisac.sensing import select_receiver, target_sensing_sinr
 
 SMALL = dict(episode_slots=12, recluster_slots=4)
@@ -963,3 +963,162 @@ def test_repeat_each_repeats_every_copy_in_a_row():
         torch.testing.assert_close(rep.alpha[2 * b : 2 * b + 2], one.alpha)
     with pytest.raises(ValueError, match="copies"):
         state.repeat_each(0)
+
+
+# ---------------------------------------------------------------------------- imagined copies
+@pytest.mark.parametrize("scheme", ["proposed", "scheme1"])
+def test_imagined_copies_step_like_the_core_until_it_reclusters(scheme):
+    """`ScenarioCore.imagine(c)`: each copy repeated c times steps as the core does (the same
+    draws, the same per-slot association) for as long as the core does not re-cluster; the
+    core itself is untouched."""
+    cfg = ScenarioConfig(scheme=scheme, episode_slots=8, recluster_slots=4)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=11)
+    env.step(env.heuristic_action())  # slot 1
+    core = env.core
+    before = core.state.uav_pos.clone()
+    img = core.imagine(3)
+    assert img.B == 6 and img.t == core.t
+    for _ in range(2):  # slots 1, 2 -> 3: no re-clustering before slot 4
+        a_img, a = img.heuristic_action(), core.heuristic_action()
+        torch.testing.assert_close(a_img, a.repeat_interleave(3, dim=0), rtol=1e-12, atol=1e-12)
+        _, r_img, _, i_img = img.step(a_img)
+        torch.testing.assert_close(core.state.uav_pos, before)  # untouched so far
+        _, r, _, info = core.step(a)
+        before = core.state.uav_pos.clone()
+        np.testing.assert_allclose(r_img, np.repeat(r, 3), rtol=1e-12)
+        np.testing.assert_array_equal(i_img["serving_user"], np.repeat(info["serving_user"], 3, 0))
+
+
+def test_an_imagined_core_may_change_the_readings_only():
+    env = MAISACVectorEnv(1, ScenarioConfig(episode_slots=4))
+    env.reset(seed=0)
+    img = env.core.imagine(2, env.config.replace(antenna_action="fixed"))
+    assert img.cfg.antenna_action == "fixed"
+    with pytest.raises(ValueError, match="k_users"):
+        env.core.imagine(2, env.config.replace(k_users=5))
+    with pytest.raises(RuntimeError, match="reset"):
+        MAISACVectorEnv(1, ScenarioConfig(episode_slots=4)).core.imagine(2)
+
+
+def test_uav_next_flies_the_given_positions_and_refuses_a_broken_flight():
+    cfg = ScenarioConfig(episode_slots=4)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=2)
+    core = env.core
+    pos = core.state.uav_pos.clone()
+    step = torch.zeros_like(pos)
+    step[..., 0] = cfg.v_max_m  # exactly V along x, inside the box for these seeds
+    new = (pos + step).clamp(max=cfg.area_m)
+    core.step(core.heuristic_action(), uav_next=new)
+    torch.testing.assert_close(core.state.uav_pos, new)
+    pos = core.state.uav_pos.clone()
+    far = pos.clone()
+    far[0, 0, 1] += 1.01 * cfg.v_max_m if far[0, 0, 1] < cfg.area_m / 2 else -1.01 * cfg.v_max_m
+    with pytest.raises(ValueError, match="uav_next.*17i"):
+        core.step(core.heuristic_action(), uav_next=far)
+    out = pos.clone()
+    out[1, 1, 2] = cfg.z_max_m + 1.0
+    with pytest.raises(ValueError, match="uav_next.*box"):
+        core.step(core.heuristic_action(), uav_next=out)
+    with pytest.raises(ValueError, match="uav_next.*shape"):
+        core.step(core.heuristic_action(), uav_next=pos[:1])
+
+
+def test_imagined_copies_without_the_draws_see_only_the_current_slot():
+    """``knows_draws=False``: later attitudes zero, the clutter at its mean, the ground entities
+    at their current velocities through the redraws; the current slot and the core untouched."""
+    cfg = ScenarioConfig(episode_slots=30, user_resample_slots=5)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=4)
+    for _ in range(3):
+        env.step(env.heuristic_action())
+    core = env.core
+    img = core.imagine(2, knows_draws=False)
+    d, t = img.draw, core.t
+    assert torch.equal(
+        d.attitude[:, : t + 1], core.draw.attitude.repeat_interleave(2, 0)[:, : t + 1]
+    )
+    assert bool((d.attitude[:, t + 1 :] == 0).all())
+    assert bool((d.clutter_rcs[:, t + 1 :] == cfg.clutter_rcs_mean_m2).all())
+    assert not bool((core.draw.attitude[:, t + 1 :] == 0).all())  # the core keeps its draws
+    v = core.state.ground_vel.repeat_interleave(2, 0)
+    for slot in (5, 10, 25):
+        torch.testing.assert_close(ground_velocity(cfg, d, slot), v)
+    torch.testing.assert_close(img.state.uav_pos, core.state.uav_pos.repeat_interleave(2, 0))
+    known = core.imagine(2)
+    torch.testing.assert_close(known.draw.attitude, core.draw.attitude.repeat_interleave(2, 0))
+
+
+# ---------------------------------------------------------------------------- the flight's model
+@pytest.mark.parametrize(
+    "readings",
+    [
+        dict(flight_residual_scale=1.0),
+        dict(flight_action="absolute"),
+        dict(scheme="scheme1"),
+        dict(antenna_action="fixed", beam_action="slnr"),
+    ],
+)
+def test_the_flight_model_is_the_next_slots_reward_where_the_action_flies(readings):
+    """flight_model_weight w: the model's reward at the action taken is the slot's own plus w
+    times the next slot's se - penalty under the heuristic's slot decisions (the environment's
+    own next step, to rounding), and 0 after the episode's last slot."""
+    import copy
+
+    cfg = ScenarioConfig(episode_slots=4, recluster_slots=3, flight_model_weight=0.5, **readings)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=7)
+    env.action_space.seed(1)
+    own = SlotPhysics(cfg.replace(flight_model_weight=0.0))
+    G = own.slot_model_size
+    assert env.slot_model_size == 2 * G + 3 * cfg.n_uav + 1
+    for t in range(cfg.episode_slots):
+        a = env.action_space.sample()
+        _, reward, _, _, info = env.step(a)
+        model = torch.as_tensor(info["slot_model"])
+        act = torch.as_tensor(a, dtype=torch.float64)
+        value = env.slot_model_reward(model, act).numpy()
+        mine = own.slot_model_reward(model[:, :G], act).numpy()
+        np.testing.assert_allclose(mine - cfg.f_col * info["collisions"], reward, rtol=1e-12)
+        if t == cfg.episode_slots - 1:
+            assert bool((model[:, -1] == 0).all())
+            np.testing.assert_allclose(value, mine, rtol=1e-12)
+            break
+        nxt = copy.deepcopy(env)
+        _, _, _, _, info1 = nxt.step(nxt.heuristic_action())
+        want = info1["spectral_efficiency"] - info1["sensing_penalty"]
+        np.testing.assert_allclose((value - mine) / 0.5, want, rtol=1e-12, atol=1e-12)
+
+
+def test_the_flight_model_is_differentiable_in_the_velocity():
+    cfg = ScenarioConfig(episode_slots=4, flight_model_weight=1.0, flight_residual_scale=0.5)
+    env = MAISACVectorEnv(1, cfg)
+    env.reset(seed=2)
+    _, _, _, _, info = env.step(env.heuristic_action())
+    model = torch.as_tensor(info["slot_model"])
+    vel = env.core.layout.split(torch.zeros(1, env.core.layout.size)).velocity
+    lay = env.core.layout
+
+    def f(v):
+        act = lay.join(
+            v,
+            lay.split(torch.zeros(1, lay.size, dtype=v.dtype)).antennas,
+            None,
+            lay.power.zero(1, v.dtype),
+        )
+        return env.slot_model_reward(model, act)
+
+    v = (
+        0.3
+        * torch.randn(vel.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    ).requires_grad_()
+    assert torch.autograd.gradcheck(f, (v,), eps=1e-6, atol=1e-5, rtol=1e-4)
+    assert float(torch.autograd.grad(f(v).sum(), v)[0].abs().sum()) > 0
+
+
+def test_the_flight_model_refuses_the_circle_and_free_beams():
+    with pytest.raises(ValueError, match="flight_model_weight"):
+        ScenarioConfig(scheme="scheme3", flight_model_weight=1.0)
+    with pytest.raises(ValueError, match="flight_model_weight"):
+        ScenarioConfig(beam_action="absolute", flight_model_weight=1.0)

@@ -188,6 +188,44 @@ def test_callable_policy(tmp_path):
     assert np.isfinite(summary["mean_sum_rate_mbps"])
 
 
+def test_a_flight_callable_flies_the_uavs_and_the_recording_shows_it(tmp_path):
+    """``flight``: the UAVs go where it says (here: a planner's flight, checked against the
+    same planner stepping the environment directly), and the scene logs those positions."""
+    from maisac.planner import FlightPlanner, PlannerSettings
+
+    cfg = dict(episode_slots=4, antenna_action="fixed")
+
+    def planned():
+        planner = FlightPlanner(PlannerSettings(horizon=2, population=8, iterations=2, elites=2))
+
+        def flight(core):
+            if core.t == 0:
+                planner.reset(core, [SEED])
+            return planner.plan(core)
+
+        return flight
+
+    path = tmp_path / "planned.rrd"
+    summary = record_episode(MAISACEnv(**cfg), "heuristic", path, seed=SEED, flight=planned())
+    env = MAISACEnv(**cfg)
+    env.reset(seed=SEED)
+    flight, uavs = planned(), []
+    for _ in range(4):
+        uavs.append(env.core.state.uav_pos[0].numpy().copy())
+        env.step(env.heuristic_action(), uav_next=flight(env.core)[0])
+    _, series = read_rrd(path)
+    for t in range(4):
+        got = np.array(series["/world/uavs"][t]["Points3D:positions"])
+        np.testing.assert_allclose(got, uavs[t], rtol=1e-6)
+    assert summary["slots"] == 4
+    heur, path_h = MAISACEnv(**cfg), []
+    heur.reset(seed=SEED)
+    for _ in range(4):
+        path_h.append(heur.core.state.uav_pos[0].numpy().copy())
+        heur.step(heur.heuristic_action())
+    assert not np.allclose(path_h, uavs)  # not the heuristic's flight
+
+
 @pytest.mark.parametrize(
     ("policy", "path", "match"),
     [

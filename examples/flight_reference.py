@@ -7,6 +7,8 @@ each flight with the heuristic's slot decisions and prints return, sum rate and 
 - ``heuristic``: the proposed scheme's heuristic flight (toward the clusters);
 - ``scheme1``: scheme 1's own heuristic flight (nearest association, toward the served users);
 - ``circle``: scheme 3, the fixed circle;
+- ``ascent``: the proposed scheme's heuristic under ``flight_action='ascent'`` (the guidance
+  command plus a step up the flight's one-step model, computed each slot);
 - ``planner H=h``: the proposed scheme with the planner's flight (`maisac.planner`), horizon h,
   its imagined slots seeing what the current slot shows; with ``--knows-draws`` the rows are
   ``oracle H=h``: the imagined slots know the episode's future draws (attitudes, clutter,
@@ -111,7 +113,8 @@ def main() -> None:
             csv.writer(f).writerow(COLUMNS)
 
     kind = "oracle" if args.knows_draws else "planner"
-    flights = ["heuristic", "scheme1", "circle"] + [f"{kind} H={h}" for h in args.horizons]
+    flights = ["heuristic", "scheme1", "circle", "ascent"]
+    flights += [f"{kind} H={h}" for h in args.horizons]
     for s in args.seeds:
         seed = 10_000 + args.episodes * s
         for name in flights:
@@ -125,6 +128,9 @@ def main() -> None:
                 rec, settings = _heuristic(cfg, args.episodes, seed), {}
             elif name == "circle":
                 cfg = ScenarioConfig(scheme="scheme3", **over)
+                rec, settings = _heuristic(cfg, args.episodes, seed), {}
+            elif name == "ascent":
+                cfg = ScenarioConfig(flight_action="ascent", **over)
                 rec, settings = _heuristic(cfg, args.episodes, seed), {}
             else:
                 h = int(name.split("=")[1])

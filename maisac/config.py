@@ -43,8 +43,11 @@ BEAM_ACTIONS = ("wmmse", "slnr", "absolute")
 ANTENNA_ACTIONS = ("fixed", "candidates", "positions", "aperture")
 """Meanings of the action's antenna entries (`ScenarioConfig.antenna_action`)."""
 
-FLIGHT_ACTIONS = ("absolute", "residual")
+FLIGHT_ACTIONS = ("absolute", "residual", "ascent")
 """Meanings of the action's velocity entries (`ScenarioConfig.flight_action`)."""
+
+FLIGHT_MODEL_MODES = ("add", "replace")
+"""How the flight's one-step model meets the critics (`ScenarioConfig.flight_model_mode`)."""
 
 POWER_ACTIONS = ("entity", "slot")
 """Where the action's power logits live (`ScenarioConfig.power_action`)."""
@@ -62,6 +65,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "flight_action": FLIGHT_ACTIONS,
     "antenna_action": ANTENNA_ACTIONS,
     "observation_features": OBSERVATION_FEATURES,
+    "flight_model_mode": FLIGHT_MODEL_MODES,
 }
 """The string fields and the values each may take (checked once, in `ScenarioConfig`)."""
 
@@ -143,6 +147,7 @@ _INT_FIELDS = {
     "wmmse_iters",
     "antenna_candidates",
     "antenna_sweeps",
+    "flight_ascent_steps",
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load", "antenna_score_iters"}
@@ -189,6 +194,8 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "antenna_sweeps": (0, 100, "", "passes over the UAVs"),
     "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
     "flight_model_weight": (0.0, 10.0, "", "a weight on the next slot's reward"),
+    "flight_ascent_steps": (1, 1000, "", "Adam steps a slot"),
+    "flight_ascent_lr": (0.0, 10.0, "", "a step in units of the command"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
     "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
@@ -209,7 +216,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
 }
 _OPEN_LOW = {
     "z_min_m", "z_max_m", "v_max_m", "circle_height_m", "d_off_m", "d_min_m", "target_rcs_m2",
-    "flight_residual_scale", "sensing_ratio_cap",
+    "flight_residual_scale", "sensing_ratio_cap", "flight_ascent_lr",
 }  # fmt: skip
 
 
@@ -307,13 +314,21 @@ class ScenarioConfig:
     default, beyond the paper): a corrects the heuristic's own command h
     (`ScenarioCore.heuristic_velocity`): displacement = clip_norm(V (g F_n + h + s a), V) with
     s = `flight_residual_scale`, so a zero action flies as the heuristic does. 'absolute' (the
-    paper's action): displacement = clip_norm(V (g F_n + a), V). See model.md §7, §10."""
+    paper's action): displacement = clip_norm(V (g F_n + a), V). 'ascent' (beyond the paper,
+    measured): displacement = clip_norm(V (g F_n + h + u* + s a), V), where u* in [-1, 1]^3 per
+    UAV is what `flight_ascent_steps` Adam steps find on the flight's one-step model (the next
+    slot's reward as the current slot shows it: `ScenarioCore.ascent_velocity`), so that a zero
+    action flies a computed flight. See model.md §7, §10."""
     flight_residual_scale: float = 0.1
     """s, the weight of the action's correction under ``flight_action='residual'``: at 0.1 (the
     default) a full correction moves a UAV up to 0.4 m per slot away from the heuristic's 4 m
     (0.25, the default until 2026-12-17: 1 m); 1 lets it override the heuristic's command
     entirely. SAC's learned correction earned no more than a random one of the same size, so
     the smaller one bounds what its critic's error costs (model.md §10)."""
+    flight_ascent_steps: int = 10
+    """Adam steps of ``flight_action='ascent'`` (`maisac.env.ScenarioCore.ascent_velocity`)."""
+    flight_ascent_lr: float = 0.2
+    """Adam's learning rate of ``flight_action='ascent'``, on the pre-tanh command."""
     flight_model_weight: float = 0.0
     """w, the weight of the flight's one-step model in the slot's reward model (beyond the
     paper; model.md §10): above 0, each transition's ``info['slot_model']`` also holds the next
@@ -322,6 +337,12 @@ class ScenarioConfig:
     where the action's velocity flies them (the next slot's association held), so that a
     learner's policy loss sees the exact gradient of the flight's first consequence. 0 (the
     default): off, the model is the slot's geometry alone."""
+    flight_model_mode: str = "add"
+    """Under ``flight_model_weight`` > 0, one of `FLIGHT_MODEL_MODES`: 'add' (the critics'
+    gradient still drives the velocity entries, and the flight's one-step model adds its own)
+    or 'replace' (the model alone, as on the slot's entries: `MAISACEnv.slot_entries` then
+    holds the velocity too, and the flight learned is the myopic one that maximises the next
+    slot)."""
     antenna_action: str = "candidates"
     """What the action's antenna entries mean (MA schemes), one of `ANTENNA_ACTIONS`.
     'candidates' (the default, beyond the paper): no entries; each slot the MA arrays take the
@@ -456,12 +477,23 @@ class ScenarioConfig:
                 need(False, name, f"must be in {bracket}{low:g}, {high:g}]{unit} ({why})")
         need(self.z_max_m >= self.z_min_m, "z_max_m", f"must be >= z_min_m = {self.z_min_m}")
         need(
-            self.flight_model_weight == 0
-            or (not self.fixed_trajectory and self.beam_action in ("wmmse", "slnr")),
-            "flight_model_weight",
-            "must be 0 on the fixed circle (no flight to model) and under beam_action="
-            f"'absolute' (the next slot's beams are the policy's); got scheme {self.scheme!r}, "
+            self.flight_action != "ascent" or self.beam_action in ("wmmse", "slnr"),
+            "flight_action",
+            "'ascent' needs beams computed from the slot (beam_action 'wmmse' or 'slnr'), got "
             f"beam_action {self.beam_action!r}",
+        )
+        need(
+            self.flight_model_weight == 0
+            or (
+                not self.fixed_trajectory
+                and self.beam_action in ("wmmse", "slnr")
+                and self.flight_action != "ascent"
+            ),
+            "flight_model_weight",
+            "must be 0 on the fixed circle (no flight to model), under beam_action="
+            "'absolute' (the next slot's beams are the policy's) and under flight_action="
+            f"'ascent' (which computes its own); got scheme {self.scheme!r}, beam_action "
+            f"{self.beam_action!r}, flight_action {self.flight_action!r}",
         )
         need(
             2 * self.circle_radius_m <= self.area_m,

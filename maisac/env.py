@@ -236,7 +236,7 @@ class ScenarioCore:
             return circle(cfg, self.t + 1, self.B, self.dtype)
         return fly(
             self.state.uav_pos,
-            self.layout.flight.command(vel, self.heuristic_velocity),
+            self.layout.flight.command(vel, self.heuristic_velocity, self.ascent_velocity),
             self.state.assoc.guidance,
             v_max=cfg.v_max_m,
             guidance_gain=cfg.guidance_gain if cfg.guided else 0.0,
@@ -244,6 +244,57 @@ class ScenarioCore:
             z_min=cfg.z_min_m,
             z_max=cfg.z_max_m,
         )
+
+    def ascent_velocity(self) -> Tensor:
+        """u* [B, N, 3] in [-1, 1] of ``flight_action='ascent'`` (beyond the paper; model.md
+        §10): the velocity added to the heuristic's command that `flight_ascent_steps` Adam steps
+        (learning rate `flight_ascent_lr`, on atanh u from 0) find best on the flight's one-step
+        model, `SlotPhysics.flight_reward` at the sensing step's 1 dB stand-in: the next slot's
+        se - sensing penalty at the heuristic's slot decisions, the next slot seen as the current
+        one shows it (an imagined copy without the draws, `imagine`, whose association is the
+        one at the heuristic's next positions, held; the arrays hold the current slot's layout).
+        The best iterate is kept (u = 0, the heuristic's flight, among them)."""
+        cfg, state = self.cfg, self.state
+        h = self.heuristic_velocity()
+        g = cfg.guidance_gain if cfg.guided else 0.0
+        offset = cfg.v_max_m * (g * state.assoc.guidance + h)
+        with torch.no_grad():
+            img = self.imagine(1, knows_draws=False)
+            heur = fly(
+                state.uav_pos,
+                h,
+                state.assoc.guidance,
+                v_max=cfg.v_max_m,
+                guidance_gain=g,
+                area=cfg.area_m,
+                z_min=cfg.z_min_m,
+                z_max=cfg.z_max_m,
+            )
+            img.advance(heur, state.r)
+            nxt = img.state.geometry(
+                r=self.slot_layout(
+                    self.layout.split(
+                        torch.zeros(self.B, self.layout.size, dtype=self.dtype)
+                    ).antennas
+                )
+            )
+        here = state.geometry()
+        z = torch.zeros_like(h, requires_grad=True)
+        opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr)
+        best = torch.zeros_like(h)
+        best_val = torch.full((self.B,), -torch.inf, dtype=h.dtype)
+        for i in range(cfg.flight_ascent_steps + 1):
+            u = torch.tanh(z)
+            val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
+            better = val.detach() > best_val
+            best_val = torch.where(better, val.detach(), best_val)
+            best = torch.where(better.view(-1, 1, 1), u.detach(), best)
+            if i == cfg.flight_ascent_steps:
+                break
+            opt.zero_grad()
+            (-val.sum()).backward()
+            opt.step()
+        return best
 
     def collisions(self, new: Tensor) -> Tensor:
         """[B] long: the UAV pairs closer than D_0 at the positions ``new`` [B, N, 3] (17h;
@@ -440,8 +491,14 @@ class _CoreFront:
         return self.core.physics.slot_model_reward(model, torch.as_tensor(action), step_db)
 
     def slot_entries(self) -> Tensor:
-        """[A] bool: the action entries `slot_model_reward` depends on (all but the velocity;
-        `ActionLayout.slot_entries`)."""
+        """[A] bool: the action entries on which a learner's policy loss follows
+        `slot_model_reward` in place of the critics' gradient: all but the velocity
+        (`ActionLayout.slot_entries`), and the velocity too where the flight's one-step model
+        replaces the critics there (``flight_model_weight`` > 0, ``flight_model_mode``
+        'replace')."""
+        cfg = self.config
+        if cfg.flight_model_weight > 0 and cfg.flight_model_mode == "replace":
+            return torch.ones(self.core.layout.size, dtype=torch.bool)
         return self.core.layout.slot_entries()
 
     def power_entries(self) -> Tensor:

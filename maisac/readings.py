@@ -481,9 +481,15 @@ class FlightReading(ABC):
     cfg: ScenarioConfig
 
     @abstractmethod
-    def command(self, vel: Tensor, heuristic: Callable[[], Tensor]) -> Tensor:
+    def command(
+        self,
+        vel: Tensor,
+        heuristic: Callable[[], Tensor],
+        ascent: Callable[[], Tensor] | None = None,
+    ) -> Tensor:
         """The velocity command v [B, N, 3] for the entries ``vel``, given the heuristic's own
-        command (`ScenarioCore.heuristic_velocity`, called only if needed)."""
+        command (`ScenarioCore.heuristic_velocity`) and the one-step model's ascent
+        (`ScenarioCore.ascent_velocity`), each called only if needed."""
 
     @abstractmethod
     def heuristic(self, heuristic: Callable[[], Tensor], B: int, dtype: torch.dtype) -> Tensor:
@@ -502,7 +508,7 @@ class FlightReading(ABC):
 class AbsoluteFlight(FlightReading):
     """``flight_action='absolute'`` (the paper's action): v = a."""
 
-    def command(self, vel, heuristic):
+    def command(self, vel, heuristic, ascent=None):
         return vel
 
     @property
@@ -521,7 +527,7 @@ class ResidualFlight(FlightReading):
     command h corrected by the action, weighted by s = ``flight_residual_scale``; a zero action
     flies as the heuristic does."""
 
-    def command(self, vel, heuristic):
+    def command(self, vel, heuristic, ascent=None):
         return heuristic() + self.cfg.flight_residual_scale * vel
 
     @property
@@ -535,6 +541,21 @@ class ResidualFlight(FlightReading):
         return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype)
 
 
+class AscentFlight(ResidualFlight):
+    """``flight_action='ascent'`` (beyond the paper, measured; model.md §10): v = h + u* + s a,
+    the heuristic's command h, the velocity u* in [-1, 1]^3 per UAV that Adam finds on the
+    flight's one-step model (`ScenarioCore.ascent_velocity`), and the action's correction s a;
+    a zero action flies h + u*."""
+
+    def command(self, vel, heuristic, ascent=None):
+        if ascent is None:
+            raise ValueError("flight_action='ascent': the command needs the ascent velocity")
+        return heuristic() + ascent() + self.cfg.flight_residual_scale * vel
+
+    def offset(self, heuristic, B, dtype):
+        raise NotImplementedError("flight_action='ascent' has no fixed offset (its u* is searched)")
+
+
 READINGS: dict[str, dict[str, type]] = {
     "beam_action": {"wmmse": WmmseBeams, "slnr": SlnrBeams, "absolute": AbsoluteBeams},
     "power_action": {"entity": EntityPower, "slot": SlotPower},
@@ -544,7 +565,11 @@ READINGS: dict[str, dict[str, type]] = {
         "positions": PositionAntennas,
         "aperture": ApertureAntennas,
     },
-    "flight_action": {"absolute": AbsoluteFlight, "residual": ResidualFlight},
+    "flight_action": {
+        "absolute": AbsoluteFlight,
+        "residual": ResidualFlight,
+        "ascent": AscentFlight,
+    },
 }
 """Config field -> reading name -> class: the one place the names are read."""
 

@@ -423,7 +423,13 @@ class SlotPhysics:
         return G + (G + 3 * self.cfg.n_uav + 1 if self.cfg.flight_model_weight > 0 else 0)
 
     def flight_reward(
-        self, here: SlotGeometry, nxt: SlotGeometry, offset: Tensor, vel: Tensor, step_db: float
+        self,
+        here: SlotGeometry,
+        nxt: SlotGeometry,
+        offset: Tensor,
+        vel: Tensor,
+        step_db: float,
+        scale: float | None = None,
     ) -> Tensor:
         """The flight's one-step model (beyond the paper; model.md §10): the next slot's se -
         sensing penalty [B] at the heuristic's slot decisions (equal power, the beam reading's
@@ -432,11 +438,13 @@ class SlotPhysics:
         clipped to the flight box (`maisac.flight.fly`, the step's map, with s the flight
         reading's `scale` and ``offset`` [B, N, 3] = V (g F + the reading's offset)). The rest
         of the next slot (the ground, its attitude and clutter, the association, each target's
-        transmitter and receiver) is held as it came. Differentiable in ``vel``."""
+        transmitter and receiver) is held as it came. Differentiable in ``vel``. ``scale``
+        replaces s (`ScenarioCore.ascent_velocity` searches v itself, at 1)."""
         cfg = self.cfg
+        k = self.layout.flight.scale if scale is None else scale
         pos = fly(
             here.uav_pos,
-            offset / cfg.v_max_m + self.layout.flight.scale * vel,
+            offset / cfg.v_max_m + k * vel,
             torch.zeros_like(vel),
             v_max=cfg.v_max_m,
             guidance_gain=0.0,

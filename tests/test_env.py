@@ -21,6 +21,7 @@ from maisac.antenna import ma_positions
 from maisac.channel import channel, comm_sinr, split_power
 from maisac.config import SCHEMES, ScenarioConfig
 from maisac.env import ENV_ID, ActionLayout, MAISACEnv, MAISACVectorEnv
+from maisac.flight import fly
 from maisac.observation import equal_power_sinr_db
 from maisac.scenario import SlotOutcome, SlotPhysics, ground_velocity
 from maisac.sensing import select_receiver, target_sensing_sinr
@@ -54,6 +55,7 @@ def rollout(env, policy, seed, slots=None):
         {"power_action": "slot", "antenna_action": "aperture", "flight_action": "residual"},
         {"scheme": "scheme2"},
         {"observation_features": "none"},
+        {"flight_action": "ascent", "flight_ascent_steps": 2},
     ],
 )
 def test_check_env_passes_without_warnings(readings):
@@ -1122,3 +1124,54 @@ def test_the_flight_model_refuses_the_circle_and_free_beams():
         ScenarioConfig(scheme="scheme3", flight_model_weight=1.0)
     with pytest.raises(ValueError, match="flight_model_weight"):
         ScenarioConfig(beam_action="absolute", flight_model_weight=1.0)
+
+
+def test_the_flight_model_replaces_the_critics_on_the_velocity_only_in_replace_mode():
+    lay = ActionLayout.of(ScenarioConfig())
+    vel = ~lay.slot_entries()
+    assert int(vel.sum()) == 3 * ScenarioConfig().n_uav
+    for mode, weight, want in (
+        ("add", 1.0, ~vel),
+        ("replace", 1.0, vel | ~vel),
+        ("replace", 0.0, ~vel),
+    ):
+        env = MAISACEnv(ScenarioConfig(flight_model_weight=weight, flight_model_mode=mode))
+        assert torch.equal(env.slot_entries(), want)
+    with pytest.raises(ValueError, match="flight_model_mode"):
+        ScenarioConfig(flight_model_mode="both")
+
+
+# ---------------------------------------------------------------------------- the ascent flight
+def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flown():
+    """flight_action='ascent': u* in [-1, 1], the one-step model at u* at least its value at
+    u = 0 (the heuristic's flight), and the zero action flies h + u* through the flight map."""
+    cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_steps=6)
+    env = MAISACVectorEnv(3, cfg)
+    env.reset(seed=8)
+    env.step(env.heuristic_action())
+    core = env.core
+    u = core.ascent_velocity()
+    assert u.shape == (3, cfg.n_uav, 3) and float(u.abs().max()) <= 1.0
+    # the same model, rebuilt here, scores u* at least as high as 0 (and higher somewhere)
+    st, g = core.state, cfg.guidance_gain
+    box = dict(v_max=cfg.v_max_m, guidance_gain=g, area=cfg.area_m, z_min=cfg.z_min_m,
+               z_max=cfg.z_max_m)  # fmt: skip
+    h = core.heuristic_velocity()
+    offset = cfg.v_max_m * (g * st.assoc.guidance + h)
+    img = core.imagine(1, knows_draws=False)
+    img.advance(fly(st.uav_pos, h, st.assoc.guidance, **box), st.r)
+    nxt = img.state.geometry(r=core.slot_layout(torch.zeros(3, 0, dtype=torch.float64)))
+    score = lambda v: core.physics.flight_reward(st.geometry(), nxt, offset, v, 1.0, scale=1.0)  # noqa: E731
+    assert bool((score(u) >= score(torch.zeros_like(u)) - 1e-9).all())
+    assert bool((score(u) > score(torch.zeros_like(u)) + 1e-6).any())
+    pos = st.uav_pos.clone()
+    env.step(env.heuristic_action())
+    want = fly(pos, h + u, st.assoc.guidance, **box)
+    torch.testing.assert_close(core.state.uav_pos, want, rtol=1e-12, atol=1e-9)
+
+
+def test_the_ascent_flight_refuses_free_beams_and_the_flight_model():
+    with pytest.raises(ValueError, match="flight_action"):
+        ScenarioConfig(flight_action="ascent", beam_action="absolute")
+    with pytest.raises(ValueError, match="flight_model_weight"):
+        ScenarioConfig(flight_action="ascent", flight_model_weight=1.0)

@@ -197,11 +197,17 @@ def test_the_flight_reference_example_writes_resumes_and_refuses_other_settings(
     done = subprocess.run([*base, "--out", str(out)], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader(out.open()))
-    assert [r["flight"] for r in rows] == ["heuristic", "scheme1", "circle", "planner H=1"]
+    assert [r["flight"] for r in rows] == [
+        "heuristic",
+        "scheme1",
+        "circle",
+        "ascent",
+        "planner H=1",
+    ]
     assert "| planner H=1 |" in done.stdout
     again = subprocess.run([*base, "--out", str(out)], capture_output=True, text=True, check=False)
     assert again.returncode == 0, again.stderr
-    assert len(list(csv.DictReader(out.open()))) == 4
+    assert len(list(csv.DictReader(out.open()))) == 5
     other = subprocess.run(
         [*base, "--knots", "1", "--out", str(out)], capture_output=True, text=True, check=False
     )

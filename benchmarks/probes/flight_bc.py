@@ -17,7 +17,7 @@ the heuristic's slot decisions. Prints return, sum rate and sensing beside the h
 the planner's own on the same evaluation episodes, and the share of the planner's gain over the
 heuristic the network captures.
 
-    python benchmarks/probes/flight_bc.py --horizon 1 --rounds 3
+    python benchmarks/probes/flight_bc.py --horizon 1 --rounds 3 [--knows-draws]
 """
 
 from __future__ import annotations
@@ -98,10 +98,11 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=3000, help="Adam steps a fit (3000)")
     p.add_argument("--slots", type=int, default=None, help="episode_slots (the default 200)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--knows-draws", action="store_true", help="the oracle planner as the teacher")
     args = p.parse_args()
     torch.set_num_threads(1)
     cfg = ScenarioConfig(**({} if args.slots is None else {"episode_slots": args.slots}))
-    settings = PlannerSettings(horizon=args.horizon)
+    settings = PlannerSettings(horizon=args.horizon, knows_draws=args.knows_draws)
     heur = evaluate(MAISACEnv(cfg), lambda o, e: e.unwrapped.heuristic_action(), args.episodes)
     plan = play_planned(cfg, args.episodes, 10_000, settings)
     gain = plan["mean_return"] - heur["mean_return"]

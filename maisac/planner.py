@@ -107,6 +107,21 @@ class PlannerSettings:
             )
 
 
+def _displace(cfg: ScenarioConfig, pos: Tensor, u: Tensor) -> Tensor:
+    """The positions after displacements V u [..., N, 3] from ``pos``: `maisac.flight.fly`
+    without guidance (the norm clipped to V, then the flight box)."""
+    return fly(
+        pos,
+        u,
+        torch.zeros_like(u),
+        v_max=cfg.v_max_m,
+        guidance_gain=0.0,
+        area=cfg.area_m,
+        z_min=cfg.z_min_m,
+        z_max=cfg.z_max_m,
+    )
+
+
 class FlightPlanner:
     """Receding-horizon cross-entropy planning of the UAVs' displacements (module docstring).
 
@@ -162,7 +177,6 @@ class FlightPlanner:
             heur = heuristic_rows.repeat(B).reshape(B * P, 1, 1)
         value = torch.zeros(B * P, dtype=dtype)
         flown = torch.zeros_like(u)
-        zero = torch.zeros(B * P, cfg.n_uav, 3, dtype=dtype)
         done = False
         for h in range(min(H, cfg.episode_slots - core.t)):
             action = img.heuristic_action()
@@ -170,16 +184,7 @@ class FlightPlanner:
                 _, _, _, se, pen = img._slot(action)
                 value += se - pen
             pos = img.state.uav_pos
-            new = fly(
-                pos,
-                u[:, h],
-                zero,
-                v_max=cfg.v_max_m,
-                guidance_gain=0.0,
-                area=cfg.area_m,
-                z_min=cfg.z_min_m,
-                z_max=cfg.z_max_m,
-            )
+            new = _displace(cfg, pos, u[:, h])
             if heur is not None:
                 new = torch.where(heur, img._fly(img.layout.split(action).velocity), new)
             value -= cfg.f_col * img.collisions(new)
@@ -229,17 +234,7 @@ class FlightPlanner:
             std = elite.std(1, correction=0).clamp_min(float(s.min_std)) if s.elites > 1 else std
         self._prev = best
         self.last_value = best_val
-        zero = torch.zeros(B, N, 3, dtype=dtype)
-        return fly(
-            core.state.uav_pos,
-            best[:, 0],
-            zero,
-            v_max=cfg.v_max_m,
-            guidance_gain=0.0,
-            area=cfg.area_m,
-            z_min=cfg.z_min_m,
-            z_max=cfg.z_max_m,
-        )
+        return _displace(cfg, core.state.uav_pos, best[:, 0])
 
 
 def play_flight(

@@ -148,6 +148,7 @@ _INT_FIELDS = {
     "antenna_candidates",
     "antenna_sweeps",
     "flight_ascent_steps",
+    "flight_ascent_starts",
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load", "antenna_score_iters"}
@@ -194,8 +195,9 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "antenna_sweeps": (0, 100, "", "passes over the UAVs"),
     "flight_residual_scale": (0.0, 2.0, "", "at 1 the correction overrides the heuristic"),
     "flight_model_weight": (0.0, 10.0, "", "a weight on the next slot's reward"),
-    "flight_ascent_steps": (1, 1000, "", "Adam steps a slot"),
+    "flight_ascent_steps": (0, 1000, "", "Adam steps a slot; 0 scores the starts only"),
     "flight_ascent_lr": (0.0, 10.0, "", "a step in units of the command"),
+    "flight_ascent_starts": (1, 256, "", "starting commands of the ascent, the heuristic's first"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
     "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
@@ -329,6 +331,11 @@ class ScenarioConfig:
     """Adam steps of ``flight_action='ascent'`` (`maisac.env.ScenarioCore.ascent_velocity`)."""
     flight_ascent_lr: float = 0.2
     """Adam's learning rate of ``flight_action='ascent'``, on the pre-tanh command."""
+    flight_ascent_starts: int = 1
+    """Starting commands of ``flight_action='ascent'``, searched at once: the first is u = 0
+    (the heuristic's flight); the others are a fixed scrambled Sobol design over
+    [-0.9, 0.9]^(3N), the same every slot, so that the ascent can leave the heuristic's basin.
+    The best iterate over all of them is flown."""
     flight_model_weight: float = 0.0
     """w, the weight of the flight's one-step model in the slot's reward model (beyond the
     paper; model.md §10): above 0, each transition's ``info['slot_model']`` also holds the next

@@ -93,6 +93,7 @@ class ScenarioCore:
         self._ready = False
         self._layout: Tensor | None = None  # `slot_layout`'s, for the current slot
         self._layout_sinr: Tensor | None = None  # its equal-split SINRs (`choose_layout`)
+        self._last_flown: Tensor | None = None  # [B, N, 3] the last slot's displacement / V
 
     # ------------------------------------------------------------------ reset and slots
     def reset(self, rngs: list[np.random.Generator]) -> None:
@@ -101,6 +102,7 @@ class ScenarioCore:
             raise ValueError(f"rngs: need {self.B} generators, got {len(rngs)}")
         self.draw = d = EpisodeDraw.draw(self.cfg, rngs, self.dtype)
         self.t = 0
+        self._last_flown = None
         self.associator.reset()
         r = self.fa_r.expand(self.B, self.cfg.n_uav, -1).clone()
         self.enter_slot(d.uav, d.users, d.targets, ground_velocity(self.cfg, d, 0), r)
@@ -279,22 +281,49 @@ class ScenarioCore:
                 )
             )
         here = state.geometry()
-        z = torch.zeros_like(h, requires_grad=True)
+        S, B, steps = cfg.flight_ascent_starts, self.B, cfg.flight_ascent_steps
+        if S > 1:
+            here, nxt, offset = here.tile(S), nxt.tile(S), offset.repeat(S, 1, 1)
+        z = self.ascent_starts(S, offset[:B] / cfg.v_max_m, h.dtype).flatten(0, 1)
+        z.requires_grad_(steps > 0)
         opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr)
         best = torch.zeros_like(h)
-        best_val = torch.full((self.B,), -torch.inf, dtype=h.dtype)
-        for i in range(cfg.flight_ascent_steps + 1):
-            u = torch.tanh(z)
-            val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
-            better = val.detach() > best_val
-            best_val = torch.where(better, val.detach(), best_val)
-            best = torch.where(better.view(-1, 1, 1), u.detach(), best)
-            if i == cfg.flight_ascent_steps:
+        best_val = torch.full((B,), -torch.inf, dtype=h.dtype)
+        for i in range(steps + 1):
+            with torch.set_grad_enabled(i < steps):
+                u = torch.tanh(z)
+                val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
+            v, j = val.detach().view(S, B).max(0)
+            better = v > best_val
+            best_val = torch.where(better, v, best_val)
+            pick = u.detach().view(S, B, *h.shape[1:])[j, torch.arange(B)]
+            best = torch.where(better.view(-1, 1, 1), pick, best)
+            if i == steps:
                 break
             opt.zero_grad()
             (-val.sum()).backward()
             opt.step()
         return best
+
+    def ascent_starts(self, starts: int, offset: Tensor, dtype: torch.dtype) -> Tensor:
+        """[starts, B, N, 3] pre-tanh starting commands of `ascent_velocity`
+        (`flight_ascent_starts`), relative to the heuristic's ``offset`` [B, N, 3] (units of
+        V): 0 (the heuristic's command) first; then the displacement the copy flew last slot
+        (0 before its first); then a scrambled Sobol design (seed 0, the same every slot) over
+        [-0.9, 0.9]^(3N), centred on that last displacement."""
+        n, B = self.cfg.n_uav, offset.shape[0]
+        z = torch.zeros(starts, B, n, 3, dtype=dtype)
+        if starts == 1:
+            return z
+        last = self._last_flown if self._last_flown is not None else offset
+        centre = last - offset
+        z[1] = torch.atanh(centre.clamp(-0.9, 0.9))
+        if starts > 2:
+            sobol = torch.quasirandom.SobolEngine(3 * n, scramble=True, seed=0)
+            d = 0.9 * (2 * sobol.draw(starts - 2, dtype=torch.float64) - 1)
+            u = (centre.unsqueeze(0) + d.view(starts - 2, 1, n, 3).to(dtype)).clamp(-0.9, 0.9)
+            z[2:] = torch.atanh(u)
+        return z
 
     def collisions(self, new: Tensor) -> Tensor:
         """[B] long: the UAV pairs closer than D_0 at the positions ``new`` [B, N, 3] (17h;
@@ -357,6 +386,7 @@ class ScenarioCore:
         cfg, state = self.cfg, self.state
         parts, r, out, se, sense_pen = self._slot(action)
         new = self._fly(parts.velocity) if uav_next is None else self.check_flight(uav_next)
+        self._last_flown = (new - state.uav_pos) / cfg.v_max_m
         collisions = self.collisions(new)
         reward = se - sense_pen - cfg.f_col * collisions
         model = self.physics.slot_model(state, out, r)

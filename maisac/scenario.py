@@ -78,6 +78,10 @@ class SlotGeometry(NamedTuple):
     def B(self) -> int:
         return self.uav_pos.shape[0]
 
+    def tile(self, copies: int) -> SlotGeometry:
+        """``copies`` copies of the whole batch, copy-major: row c B + b is row b."""
+        return SlotGeometry(*(x.repeat(copies, *(1,) * (x.dim() - 1)) for x in self))
+
     def flat(self) -> Tensor:
         """[B, S] float64: every field flattened, in field order (`SlotPhysics.slot_model`)."""
         f64 = torch.float64

@@ -1142,10 +1142,17 @@ def test_the_flight_model_replaces_the_critics_on_the_velocity_only_in_replace_m
 
 
 # ---------------------------------------------------------------------------- the ascent flight
-def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flown():
+@pytest.mark.parametrize("starts,steps", [(1, 6), (3, 2), (5, 0)])
+def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flown(starts, steps):
     """flight_action='ascent': u* in [-1, 1], the one-step model at u* at least its value at
-    u = 0 (the heuristic's flight), and the zero action flies h + u* through the flight map."""
-    cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_steps=6)
+    every start (u = 0, the heuristic's flight, among them; with steps 0 it is the best start),
+    and the zero action flies h + u* through the flight map."""
+    cfg = ScenarioConfig(
+        flight_action="ascent",
+        episode_slots=5,
+        flight_ascent_steps=steps,
+        flight_ascent_starts=starts,
+    )
     env = MAISACVectorEnv(3, cfg)
     env.reset(seed=8)
     env.step(env.heuristic_action())
@@ -1164,10 +1171,43 @@ def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flo
     score = lambda v: core.physics.flight_reward(st.geometry(), nxt, offset, v, 1.0, scale=1.0)  # noqa: E731
     assert bool((score(u) >= score(torch.zeros_like(u)) - 1e-9).all())
     assert bool((score(u) > score(torch.zeros_like(u)) + 1e-6).any())
+    z0 = core.ascent_starts(starts, offset / cfg.v_max_m, torch.float64)
+    assert z0.shape == (starts, 3, cfg.n_uav, 3)
+    start_vals = torch.stack([score(torch.tanh(z)) for z in z0])  # [starts, B]
+    assert bool((score(u) >= start_vals.max(0).values - 1e-9).all())
+    if steps == 0:
+        torch.testing.assert_close(score(u), start_vals.max(0).values, rtol=1e-12, atol=1e-9)
     pos = st.uav_pos.clone()
     env.step(env.heuristic_action())
     want = fly(pos, h + u, st.assoc.guidance, **box)
     torch.testing.assert_close(core.state.uav_pos, want, rtol=1e-12, atol=1e-9)
+
+
+def test_the_ascent_starts_are_the_heuristic_the_last_displacement_and_a_fixed_design():
+    """`ascent_starts`: u = 0 first, then the displacement the copy flew last slot (relative to
+    the heuristic's offset; 0 before the first flight), then the same Sobol design each call,
+    centred on it, every start within [-0.9, 0.9]."""
+    cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_starts=6)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=3)
+    core = env.core
+    offset = torch.rand(2, cfg.n_uav, 3, dtype=torch.float64) * 0.4 - 0.2
+    z = core.ascent_starts(6, offset, torch.float64)
+    assert torch.equal(z[0], torch.zeros_like(z[0])) and torch.equal(z[1], z[0])
+    pos = core.state.uav_pos.clone()
+    env.step(env.heuristic_action())
+    last = (core.state.uav_pos - pos) / cfg.v_max_m
+    z = core.ascent_starts(6, offset, torch.float64)
+    assert torch.equal(z[0], torch.zeros_like(z[0]))
+    torch.testing.assert_close(torch.tanh(z[1]), (last - offset).clamp(-0.9, 0.9))
+    assert float(torch.tanh(z).abs().max()) <= 0.9 + 1e-12
+    # the design is the same every call, centred on the last displacement
+    z2 = core.ascent_starts(6, offset + 0.01, torch.float64)
+    d1 = torch.tanh(z[2:]) - (last - offset)
+    d2 = torch.tanh(z2[2:]) - (last - offset - 0.01)
+    inside = (torch.tanh(z[2:]).abs() < 0.89) & (torch.tanh(z2[2:]).abs() < 0.89)
+    torch.testing.assert_close(d1[inside], d2[inside])
+    assert bool(inside.any())
 
 
 def test_the_ascent_flight_refuses_free_beams_and_the_flight_model():

@@ -212,3 +212,42 @@ def test_the_flight_reference_example_writes_resumes_and_refuses_other_settings(
         [*base, "--knots", "1", "--out", str(out)], capture_output=True, text=True, check=False
     )
     assert other.returncode != 0 and "other settings" in other.stderr
+
+
+def test_the_flight_paths_example_plays_each_flight_as_its_reference_does(tmp_path):
+    """examples/flight_paths.py on 3-slot episodes: the heuristic's and the planner's returns
+    are `evaluate`'s and `play_planned`'s on the same episode, a run's policy gets its own
+    panel, every entity is logged each slot, and the figure and recordings are written."""
+    import csv
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    from maisac.cli import main as cli
+    from maisac.env import MAISACEnv
+    from maisac.evaluation import evaluate
+
+    run = tmp_path / "smoke-run"
+    assert cli(["train", "--profile", "smoke", "--seed", "1", "--out", str(run), "--quiet"]) == 0
+    script = Path(__file__).resolve().parents[1] / "examples" / "flight_paths.py"
+    spec = importlib.util.spec_from_file_location("flight_paths", script)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "paths"
+    args = ["--slots", "3", "--horizon", "1", "--seed", "7", "--run", str(run), "--record"]
+    got = mod.main([*args, "--out", str(out)])
+    assert list(got) == ["heuristic", "planner H=1", "smoke-run"]
+    cfg = ScenarioConfig(episode_slots=3)
+    heur = evaluate(MAISACEnv(cfg), lambda o, e: e.unwrapped.heuristic_action(), 1, 7)
+    assert got["heuristic"]["return"] == pytest.approx(heur["mean_return"], rel=1e-9)
+    planned = play_planned(cfg, 1, 7, PlannerSettings(horizon=1))
+    assert got["planner H=1"]["return"] == pytest.approx(planned["mean_return"], rel=1e-9)
+    rows = list(csv.DictReader((out / "paths.csv").open()))
+    per_slot = cfg.n_uav + cfg.k_users + cfg.k_targets
+    for name in got:
+        assert sum(r["flight"] == name for r in rows) == 4 * per_slot  # slots 0..3
+    assert json.loads((out / "paths.json").read_text()) == got
+    for f in ("paths.png", "heuristic.rrd", "planner_H_1.rrd", "smoke-run.rrd"):
+        assert (out / f).stat().st_size > 0
+    with pytest.raises(SystemExit):
+        mod.main(["--horizon", "-1", "--out", str(out)])

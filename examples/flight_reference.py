@@ -8,7 +8,8 @@ each flight with the heuristic's slot decisions and prints return, sum rate and 
 - ``scheme1``: scheme 1's own heuristic flight (nearest association, toward the served users);
 - ``circle``: scheme 3, the fixed circle;
 - ``ascent``: the proposed scheme's heuristic under ``flight_action='ascent'`` (the guidance
-  command plus a step up the flight's one-step model, computed each slot);
+  command plus a step up the flight's one-step model, computed each slot); ``ascent S=k`` for
+  each k of ``--ascent-starts`` above 1, with k starting commands (`flight_ascent_starts`);
 - ``planner H=h``: the proposed scheme with the planner's flight (`maisac.planner`), horizon h,
   its imagined slots seeing what the current slot shows; with ``--knows-draws`` the rows are
   ``oracle H=h``: the imagined slots know the episode's future draws (attitudes, clutter,
@@ -66,6 +67,13 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seed blocks (0 1 2)")
     p.add_argument("--episodes", type=int, default=10, help="episodes per seed block (10)")
     p.add_argument("--slots", type=int, default=None, help="episode_slots (the default 200)")
+    p.add_argument(
+        "--ascent-starts",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="flight_ascent_starts of the ascent rows (1)",
+    )
     p.add_argument("--population", type=int, default=d.population)
     p.add_argument("--iterations", type=int, default=d.iterations)
     p.add_argument("--knots", type=int, default=d.knots)
@@ -81,6 +89,11 @@ def main() -> None:
         help="the imagined slots know the episode's future draws (the oracle rows)",
     )
     args = p.parse_args()
+    for k in args.ascent_starts:  # validate before any work
+        try:
+            ScenarioConfig(flight_action="ascent", flight_ascent_starts=k)
+        except ValueError as exc:
+            p.error(f"--ascent-starts: {exc}")
     torch.set_num_threads(1)
     over = {} if args.slots is None else {"episode_slots": args.slots}
     ant = None if args.imagined_antennas == "none" else args.imagined_antennas
@@ -113,7 +126,8 @@ def main() -> None:
             csv.writer(f).writerow(COLUMNS)
 
     kind = "oracle" if args.knows_draws else "planner"
-    flights = ["heuristic", "scheme1", "circle", "ascent"]
+    starts = {("ascent" if k == 1 else f"ascent S={k}"): k for k in args.ascent_starts}
+    flights = ["heuristic", "scheme1", "circle", *starts]
     flights += [f"{kind} H={h}" for h in args.horizons]
     for s in args.seeds:
         seed = 10_000 + args.episodes * s
@@ -129,8 +143,10 @@ def main() -> None:
             elif name == "circle":
                 cfg = ScenarioConfig(scheme="scheme3", **over)
                 rec, settings = _heuristic(cfg, args.episodes, seed), {}
-            elif name == "ascent":
-                cfg = ScenarioConfig(flight_action="ascent", **over)
+            elif name in starts:
+                cfg = ScenarioConfig(
+                    flight_action="ascent", flight_ascent_starts=starts[name], **over
+                )
                 rec, settings = _heuristic(cfg, args.episodes, seed), {}
             else:
                 h = int(name.split("=")[1])

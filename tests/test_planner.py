@@ -212,6 +212,19 @@ def test_the_flight_reference_example_writes_resumes_and_refuses_other_settings(
         [*base, "--knots", "1", "--out", str(out)], capture_output=True, text=True, check=False
     )
     assert other.returncode != 0 and "other settings" in other.stderr
+    more = subprocess.run(
+        [*base, "--ascent-starts", "1", "2", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert more.returncode == 0, more.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert [r["flight"] for r in rows][5:] == ["ascent S=2"]
+    bad = subprocess.run(
+        [*base, "--ascent-starts", "0", "--out", str(out)], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "flight_ascent_starts" in bad.stderr
 
 
 def test_the_flight_paths_example_plays_each_flight_as_its_reference_does(tmp_path):

@@ -255,7 +255,9 @@ class ScenarioCore:
         se - sensing penalty at the heuristic's slot decisions, the next slot seen as the current
         one shows it (an imagined copy without the draws, `imagine`, whose association is the
         one at the heuristic's next positions, held; the arrays hold the current slot's layout).
-        The best iterate is kept (u = 0, the heuristic's flight, among them)."""
+        The ascent runs from `flight_ascent_starts` starting commands at once (`ascent_starts`;
+        with 0 steps they are only scored), and the best iterate of all is kept (u = 0, the
+        heuristic's flight, among them)."""
         cfg, state = self.cfg, self.state
         h = self.heuristic_velocity()
         g = cfg.guidance_gain if cfg.guided else 0.0

@@ -1,8 +1,10 @@
 """The flight's one-step model (`SlotPhysics.flight_reward`): per slot, and amortised by a network.
 
 1. ``ascent``: the heuristic of ``flight_action='ascent'`` (each slot, ``--steps`` Adam steps at
-   ``--lr`` on the one-step model from the heuristic's flight; `ScenarioCore.ascent_velocity`)
-   against the default heuristic, on E evaluation episodes (seeds 10000 + i).
+   ``--lr`` on the one-step model from ``--starts`` starting commands;
+   `ScenarioCore.ascent_velocity`) against the default heuristic, on E evaluation episodes
+   (seeds 10000 + i, played at once), for every pair of the ``--starts`` and ``--steps`` given,
+   with the milliseconds a slot of each (the E episodes' slot, divided by E).
 2. ``amortise``: can a policy network learn that flight offline? The heuristic flies
    ``--train-episodes`` episodes (seeds 0, 1, ...) under ``flight_model_weight=1`` and
    ``flight_residual_scale=1``; an MLP (256 x 256, tanh) from the observation (and, in the
@@ -11,6 +13,7 @@
    (``--fit-steps`` steps of 64 rows), then flies the E evaluation episodes.
 
     python benchmarks/probes/flight_model.py ascent --steps 10 --lr 0.2
+    python benchmarks/probes/flight_model.py ascent --starts 1 2 8 --steps 0 3 10
     python benchmarks/probes/flight_model.py amortise --train-episodes 20 --fit-steps 3000
 """
 
@@ -32,7 +35,7 @@ from maisac.scenario import SlotGeometry
 
 def _line(name: str, rec: dict, t0: float) -> None:
     print(
-        f"{name:>30} | {rec['mean_return']:.1f} | {rec['mean_sum_rate_mbps']:.1f} Mbit/s | "
+        f"{name:>38} | {rec['mean_return']:.1f} | {rec['mean_sum_rate_mbps']:.1f} Mbit/s | "
         f"{100 * rec['sensing_ok_frac']:.1f} % | {time.perf_counter() - t0:.0f} s",
         flush=True,
     )
@@ -121,20 +124,36 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("mode", choices=("ascent", "amortise"))
     p.add_argument("--episodes", type=int, default=10, help="evaluation episodes (10)")
-    p.add_argument("--steps", type=int, default=10, help="ascent: Adam steps a slot (10)")
+    p.add_argument(
+        "--steps", type=int, nargs="+", default=[10], help="ascent: Adam steps a slot (10)"
+    )
+    p.add_argument(
+        "--starts", type=int, nargs="+", default=[1], help="ascent: starting commands (1)"
+    )
     p.add_argument("--lr", type=float, default=0.2, help="ascent: Adam's learning rate (0.2)")
     p.add_argument("--train-episodes", type=int, default=20, help="amortise: episodes (20)")
     p.add_argument("--fit-steps", type=int, default=3000, help="amortise: Adam steps (3000)")
     args = p.parse_args()
     torch.set_num_threads(1)
-    print(f"{'flight':>30} | return | sum rate | sensing | elapsed")
+    print(f"{'flight':>38} | return | sum rate | sensing | elapsed")
     if args.mode == "ascent":
         t0 = time.perf_counter()
         _line("heuristic", _heuristic(ScenarioConfig(), args.episodes), t0)
-        cfg = ScenarioConfig(
-            flight_action="ascent", flight_ascent_steps=args.steps, flight_ascent_lr=args.lr
-        )
-        _line(f"ascent, {args.steps} steps at {args.lr}", _heuristic(cfg, args.episodes), t0)
+        cfgs = {
+            (k, n): ScenarioConfig(
+                flight_action="ascent",
+                flight_ascent_steps=n,
+                flight_ascent_lr=args.lr,
+                flight_ascent_starts=k,
+            )
+            for k in args.starts
+            for n in args.steps
+        }  # every pair validated before any is played
+        for (k, n), cfg in cfgs.items():
+            t1 = time.perf_counter()
+            rec = _heuristic(cfg, args.episodes)
+            ms = 1e3 * (time.perf_counter() - t1) / (args.episodes * cfg.episode_slots)
+            _line(f"ascent, {k} starts, {n} steps ({ms:.1f} ms)", rec, t0)
     else:
         amortise(args)
 

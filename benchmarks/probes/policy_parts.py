@@ -11,24 +11,40 @@ else of the action unchanged:
 - ``users' mean``: every user's logit is the mean of the users' logits, the targets' kept (what
   the split among the users adds);
 
+- ``guidance flight`` (runs of ``flight_action='ascent'`` only): the same actions in the same
+  scenario under ``flight_action='residual'`` with the velocity entries zero, so the UAVs fly
+  the default reading's heuristic command instead of the ascent's computed one and the
+  policy's correction (what the policy's whole flight earns against the default one);
+
 and the heuristic itself for reference. If heuristic or random flight earns more than the
-policy's own, the flight was not learned (docs/results.md).
+policy's own, the flight was not learned (docs/results.md). ``--parts`` plays a subset.
 
     python benchmarks/probes/policy_parts.py runs/q0 --episodes 100
+    python benchmarks/probes/policy_parts.py runs/q0-ascent --parts policy "guidance flight"
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 import torch
 
+from maisac.env import MAISACEnv
 from maisac.evaluation import agent_policy, evaluate, load_agent
 from maisac.readings import ActionLayout, EntityPower
 from maisac.tasks import make_env
 
-PARTS = ("policy", "heuristic flight", "random flight", "equal power", "users' mean", "heuristic")
+PARTS = (
+    "policy",
+    "heuristic flight",
+    "random flight",
+    "equal power",
+    "users' mean",
+    "guidance flight",
+    "heuristic",
+)
 
 
 def main() -> None:
@@ -36,7 +52,11 @@ def main() -> None:
     p.add_argument("run", help="a run folder of maisac train (or its checkpoint.pt)")
     p.add_argument("--episodes", type=int, default=100, help="episodes (100)")
     p.add_argument("--seed", type=int, default=10_000, help="seed of the first episode")
+    p.add_argument("--parts", nargs="+", default=None, metavar="PART", help=f"a subset of {PARTS}")
     args = p.parse_args()
+    for part in args.parts or ():
+        if part not in PARTS:
+            p.error(f"--parts: {part!r} is not one of {PARTS}")
     torch.set_num_threads(1)
     agent, state, _ = load_agent(args.run)
     env = make_env(state["meta"]["env"])
@@ -74,8 +94,14 @@ def main() -> None:
 
     print(f"{args.run}: epoch {state['epoch']}, {args.episodes} episodes from seed {args.seed}")
     print(f"{'action':>17} {'return':>9} {'sum rate':>9} {'sensing':>8}")
-    for part in PARTS:
-        r = evaluate(env, variant(part), episodes=args.episodes, seed=args.seed)
+    ascent = cfg.flight_action == "ascent"
+    parts = [q for q in (args.parts or PARTS) if ascent or q != "guidance flight"]
+    for part in parts:
+        if part == "guidance flight":  # the policy's actions, the default reading's flight
+            guided = MAISACEnv(dataclasses.replace(cfg, flight_action="residual"))
+            r = evaluate(guided, variant("heuristic flight"), args.episodes, args.seed)
+        else:
+            r = evaluate(env, variant(part), episodes=args.episodes, seed=args.seed)
         print(
             f"{part:>17} {r['mean_return']:9.1f} {r['mean_sum_rate_mbps']:9.1f} "
             f"{100 * r['sensing_ok_frac']:7.1f}%",

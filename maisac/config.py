@@ -332,10 +332,10 @@ class ScenarioConfig:
     flight_ascent_lr: float = 0.2
     """Adam's learning rate of ``flight_action='ascent'``, on the pre-tanh command."""
     flight_ascent_starts: int = 1
-    """Starting commands of ``flight_action='ascent'``, searched at once: the first is u = 0
-    (the heuristic's flight); the others are a fixed scrambled Sobol design over
-    [-0.9, 0.9]^(3N), the same every slot, so that the ascent can leave the heuristic's basin.
-    The best iterate over all of them is flown."""
+    """Starting commands of ``flight_action='ascent'``, searched at once: u = 0 (the
+    heuristic's flight) first, then the displacement the UAVs flew last slot (a warm start),
+    then a fixed scrambled Sobol design around it, the same every slot
+    (`maisac.env.ScenarioCore.ascent_starts`). The best iterate over all of them is flown."""
     flight_model_weight: float = 0.0
     """w, the weight of the flight's one-step model in the slot's reward model (beyond the
     paper; model.md §10): above 0, each transition's ``info['slot_model']`` also holds the next

@@ -288,7 +288,7 @@ class ScenarioCore:
             here, nxt, offset = here.tile(S), nxt.tile(S), offset.repeat(S, 1, 1)
         z = self.ascent_starts(S, offset[:B] / cfg.v_max_m, h.dtype).flatten(0, 1)
         z.requires_grad_(steps > 0)
-        opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr)
+        opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr) if steps > 0 else None
         best = torch.zeros_like(h)
         best_val = torch.full((B,), -torch.inf, dtype=h.dtype)
         for i in range(steps + 1):

@@ -10,7 +10,6 @@ else of the action unchanged:
 - ``equal power``: the power logits are the heuristic's (equal power);
 - ``users' mean``: every user's logit is the mean of the users' logits, the targets' kept (what
   the split among the users adds);
-
 - ``guidance flight`` (runs of ``flight_action='ascent'`` only): the same actions in the same
   scenario under ``flight_action='residual'`` with the velocity entries zero, so the UAVs fly
   the default reading's heuristic command instead of the ascent's computed one and the

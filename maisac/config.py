@@ -149,6 +149,7 @@ _INT_FIELDS = {
     "antenna_sweeps",
     "flight_ascent_steps",
     "flight_ascent_starts",
+    "flight_ascent_rounds",
 }
 _OPTIONAL_FLOAT_FIELDS = {"noise_psd_dbm_hz", "beta0_db", "kappa2_db"}
 _OPTIONAL_INT_FIELDS = {"max_load", "antenna_score_iters"}
@@ -198,6 +199,7 @@ RANGES: dict[str, tuple[float, float, str, str]] = {
     "flight_ascent_steps": (0, 1000, "", "Adam steps a slot; 0 scores the starts only"),
     "flight_ascent_lr": (0.0, 10.0, "", "a step in units of the command"),
     "flight_ascent_starts": (1, 256, "", "starting commands of the ascent, the heuristic's first"),
+    "flight_ascent_rounds": (1, 64, "", "rounds of the starts' design, each around the best"),
     "k_users": (0, 1000, "", "the paper has 9; a step takes about 0.2 s at 1000"),
     "k_targets": (0, 1000, "", "the paper has 3"),
     "user_speed_max": (0.0, 100.0, " m/s", "ground users and vehicles"),
@@ -336,6 +338,11 @@ class ScenarioConfig:
     heuristic's flight) first, then the displacement the UAVs flew last slot (a warm start),
     then a fixed scrambled Sobol design around it, the same every slot
     (`maisac.env.ScenarioCore.ascent_starts`). The best iterate over all of them is flown."""
+    flight_ascent_rounds: int = 1
+    """Rounds of ``flight_action='ascent'``'s search: each later round runs the starts' Sobol
+    design again around the best command so far, its radius halved
+    (`maisac.env.ScenarioCore.refined_starts`); with ``flight_ascent_steps=0`` a derivative-free
+    search, a forward pass a round."""
     flight_model_weight: float = 0.0
     """w, the weight of the flight's one-step model in the slot's reward model (beyond the
     paper; model.md §10): above 0, each transition's ``info['slot_model']`` also holds the next

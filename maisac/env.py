@@ -91,6 +91,7 @@ class ScenarioCore:
         self.draw: EpisodeDraw | None = None
         self.state: SlotState | None = None
         self._ready = False
+        self._designs: dict[int, Tensor] = {}  # the ascent's Sobol designs (`_design`)
         self._layout: Tensor | None = None  # `slot_layout`'s, for the current slot
         self._layout_sinr: Tensor | None = None  # its equal-split SINRs (`choose_layout`)
         self._last_flown: Tensor | None = None  # [B, N, 3] the last slot's displacement / V
@@ -286,26 +287,52 @@ class ScenarioCore:
         S, B, steps = cfg.flight_ascent_starts, self.B, cfg.flight_ascent_steps
         if S > 1:
             here, nxt, offset = here.tile(S), nxt.tile(S), offset.repeat(S, 1, 1)
-        z = self.ascent_starts(S, offset[:B] / cfg.v_max_m, h.dtype).flatten(0, 1)
-        z.requires_grad_(steps > 0)
-        opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr) if steps > 0 else None
         best = torch.zeros_like(h)
         best_val = torch.full((B,), -torch.inf, dtype=h.dtype)
-        for i in range(steps + 1):
-            with torch.set_grad_enabled(i < steps):
-                u = torch.tanh(z)
-                val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
-            v, j = val.detach().view(S, B).max(0)
-            better = v > best_val
-            best_val = torch.where(better, v, best_val)
-            pick = u.detach().view(S, B, *h.shape[1:])[j, torch.arange(B)]
-            best = torch.where(better.view(-1, 1, 1), pick, best)
-            if i == steps:
-                break
-            opt.zero_grad()
-            (-val.sum()).backward()
-            opt.step()
-        return best
+        for rnd in range(cfg.flight_ascent_rounds):
+            if rnd == 0:
+                z = self.ascent_starts(S, offset[:B] / cfg.v_max_m, h.dtype)
+            else:  # the design again, around the best so far, its radius halved each round
+                z = self.refined_starts(S, best, 0.9 / 2**rnd)
+            z = z.flatten(0, 1).requires_grad_(steps > 0)
+            opt = torch.optim.Adam([z], lr=cfg.flight_ascent_lr) if steps > 0 else None
+            for i in range(steps + 1):
+                # the last pass only scores: in inference mode (less torch overhead)
+                with torch.enable_grad() if i < steps else torch.inference_mode():
+                    u = torch.tanh(z)
+                    val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
+                v, j = val.detach().view(S, B).max(0)
+                better = v > best_val
+                best_val = torch.where(better, v, best_val)
+                pick = u.detach().view(S, B, *h.shape[1:])[j, torch.arange(B)]
+                best = torch.where(better.view(-1, 1, 1), pick, best)
+                if i == steps:
+                    break
+                opt.zero_grad()
+                (-val.sum()).backward()
+                opt.step()
+        return best.clone()  # an ordinary tensor, whatever mode scored it
+
+    def _design(self, count: int) -> Tensor:
+        """[count, 3N] float64 in [-1, 1]: the first ``count`` points of the scrambled Sobol
+        sequence (seed 0) of the ascent's starts, the same every call (drawn once)."""
+        if count not in self._designs:
+            sobol = torch.quasirandom.SobolEngine(3 * self.cfg.n_uav, scramble=True, seed=0)
+            self._designs[count] = 2 * sobol.draw(count, dtype=torch.float64) - 1
+        return self._designs[count]
+
+    def refined_starts(self, starts: int, best: Tensor, radius: float) -> Tensor:
+        """[starts, B, N, 3] pre-tanh commands of a later round of `ascent_velocity`
+        (`flight_ascent_rounds`): the best command so far ``best`` [B, N, 3] first, then the
+        scrambled Sobol design of `ascent_starts` scaled to ``radius`` around it."""
+        n = self.cfg.n_uav
+        lim = 0.999
+        z = torch.atanh(best.clamp(-lim, lim)).unsqueeze(0).repeat(starts, 1, 1, 1)
+        if starts > 1:
+            d = radius * self._design(starts - 1)
+            u = (best.unsqueeze(0) + d.view(starts - 1, 1, n, 3).to(best.dtype)).clamp(-lim, lim)
+            z[1:] = torch.atanh(u)
+        return z
 
     def ascent_starts(self, starts: int, offset: Tensor, dtype: torch.dtype) -> Tensor:
         """[starts, B, N, 3] pre-tanh starting commands of `ascent_velocity`
@@ -321,8 +348,7 @@ class ScenarioCore:
         centre = last - offset
         z[1] = torch.atanh(centre.clamp(-0.9, 0.9))
         if starts > 2:
-            sobol = torch.quasirandom.SobolEngine(3 * n, scramble=True, seed=0)
-            d = 0.9 * (2 * sobol.draw(starts - 2, dtype=torch.float64) - 1)
+            d = 0.9 * self._design(starts - 2)
             u = (centre.unsqueeze(0) + d.view(starts - 2, 1, n, 3).to(dtype)).clamp(-0.9, 0.9)
             z[2:] = torch.atanh(u)
         return z

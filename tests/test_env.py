@@ -1142,16 +1142,19 @@ def test_the_flight_model_replaces_the_critics_on_the_velocity_only_in_replace_m
 
 
 # ---------------------------------------------------------------------------- the ascent flight
-@pytest.mark.parametrize("starts,steps", [(1, 6), (3, 2), (5, 0)])
-def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flown(starts, steps):
+@pytest.mark.parametrize("starts,steps,rounds", [(1, 6, 1), (3, 2, 1), (5, 0, 1), (4, 0, 3)])
+def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flown(
+    starts, steps, rounds
+):
     """flight_action='ascent': u* in [-1, 1], the one-step model at u* at least its value at
-    every start (u = 0, the heuristic's flight, among them; with steps 0 it is the best start),
-    and the zero action flies h + u* through the flight map."""
+    every start (u = 0, the heuristic's flight, among them; with steps 0 and one round it is the
+    best start), and the zero action flies h + u* through the flight map."""
     cfg = ScenarioConfig(
         flight_action="ascent",
         episode_slots=5,
         flight_ascent_steps=steps,
         flight_ascent_starts=starts,
+        flight_ascent_rounds=rounds,
     )
     env = MAISACVectorEnv(3, cfg)
     env.reset(seed=8)
@@ -1175,8 +1178,20 @@ def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flo
     assert z0.shape == (starts, 3, cfg.n_uav, 3)
     start_vals = torch.stack([score(torch.tanh(z)) for z in z0])  # [starts, B]
     assert bool((score(u) >= start_vals.max(0).values - 1e-9).all())
-    if steps == 0:
+    if steps == 0 and rounds == 1:
         torch.testing.assert_close(score(u), start_vals.max(0).values, rtol=1e-12, atol=1e-9)
+    if steps == 0 and rounds > 1:  # each round scores the design around the best so far
+        best = torch.tanh(z0)[start_vals.argmax(0), torch.arange(3)]
+        best_val = start_vals.max(0).values
+        for rnd in range(1, rounds):
+            zr = core.refined_starts(starts, best, 0.9 / 2**rnd)
+            vals = torch.stack([score(torch.tanh(z)) for z in zr])
+            j = vals.argmax(0)
+            better = vals.max(0).values > best_val
+            best = torch.where(better.view(-1, 1, 1), torch.tanh(zr)[j, torch.arange(3)], best)
+            best_val = torch.maximum(best_val, vals.max(0).values)
+        torch.testing.assert_close(u, best, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(score(u), best_val, rtol=1e-12, atol=1e-9)
     pos = st.uav_pos.clone()
     env.step(env.heuristic_action())
     want = fly(pos, h + u, st.assoc.guidance, **box)
@@ -1208,6 +1223,29 @@ def test_the_ascent_starts_are_the_heuristic_the_last_displacement_and_a_fixed_d
     inside = (torch.tanh(z[2:]).abs() < 0.89) & (torch.tanh(z2[2:]).abs() < 0.89)
     torch.testing.assert_close(d1[inside], d2[inside])
     assert bool(inside.any())
+
+
+def test_the_ascent_rounds_rescore_the_design_around_the_best_command_at_half_the_radius():
+    """`refined_starts`: the best command first, then the same Sobol design as `ascent_starts`
+    (up to its centre and radius) around it, inside (-1, 1); and ``flight_ascent_rounds`` is
+    validated."""
+    cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_starts=6)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=3)
+    core = env.core
+    best = torch.rand(2, cfg.n_uav, 3, dtype=torch.float64) * 0.6 - 0.3
+    z = core.refined_starts(6, best, 0.45)
+    assert z.shape == (6, 2, cfg.n_uav, 3)
+    torch.testing.assert_close(torch.tanh(z[0]), best, rtol=1e-12, atol=1e-12)
+    d = torch.tanh(z[1:]) - best
+    assert float(d.abs().max()) <= 0.45 + 1e-9 and float(d.abs().max()) > 0.1
+    # the design of `ascent_starts` (radius 0.9, centred on the last displacement) scaled by 1/2
+    first = core.ascent_starts(7, torch.zeros_like(best), torch.float64)[2:]
+    torch.testing.assert_close(d, torch.tanh(first) / 2, rtol=1e-9, atol=1e-12)
+    edge = core.refined_starts(4, torch.full_like(best, 0.99), 0.45)
+    assert float(torch.tanh(edge).abs().max()) < 1.0 and bool(torch.isfinite(edge).all())
+    with pytest.raises(ValueError, match="flight_ascent_rounds"):
+        ScenarioConfig(flight_ascent_rounds=0)
 
 
 def test_the_ascent_flight_refuses_free_beams_and_the_flight_model():

@@ -14,6 +14,7 @@
 
     python benchmarks/probes/flight_model.py ascent --steps 10 --lr 0.2
     python benchmarks/probes/flight_model.py ascent --starts 1 2 8 --steps 0 3 10
+    python benchmarks/probes/flight_model.py ascent --starts 32 --steps 0 --rounds 1 3 5
     python benchmarks/probes/flight_model.py amortise --train-episodes 20 --fit-steps 3000
 """
 
@@ -130,6 +131,9 @@ def main() -> None:
     p.add_argument(
         "--starts", type=int, nargs="+", default=[1], help="ascent: starting commands (1)"
     )
+    p.add_argument(
+        "--rounds", type=int, nargs="+", default=[1], help="ascent: rounds of the design (1)"
+    )
     p.add_argument("--lr", type=float, default=0.2, help="ascent: Adam's learning rate (0.2)")
     p.add_argument("--train-episodes", type=int, default=20, help="amortise: episodes (20)")
     p.add_argument("--fit-steps", type=int, default=3000, help="amortise: Adam steps (3000)")
@@ -140,20 +144,23 @@ def main() -> None:
         t0 = time.perf_counter()
         _line("heuristic", _heuristic(ScenarioConfig(), args.episodes), t0)
         cfgs = {
-            (k, n): ScenarioConfig(
+            (k, n, r): ScenarioConfig(
                 flight_action="ascent",
                 flight_ascent_steps=n,
                 flight_ascent_lr=args.lr,
                 flight_ascent_starts=k,
+                flight_ascent_rounds=r,
             )
             for k in args.starts
             for n in args.steps
-        }  # every pair validated before any is played
-        for (k, n), cfg in cfgs.items():
+            for r in args.rounds
+        }  # every setting validated before any is played
+        for (k, n, r), cfg in cfgs.items():
             t1 = time.perf_counter()
             rec = _heuristic(cfg, args.episodes)
             ms = 1e3 * (time.perf_counter() - t1) / (args.episodes * cfg.episode_slots)
-            _line(f"ascent, {k} starts, {n} steps ({ms:.1f} ms)", rec, t0)
+            label = f"{k} starts, {n} steps" + (f", {r} rounds" if r > 1 else "")
+            _line(f"ascent, {label} ({ms:.1f} ms)", rec, t0)
     else:
         amortise(args)
 

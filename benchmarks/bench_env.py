@@ -6,6 +6,10 @@ reset, outside the timed loop), and the ratio to the single environment. Target 
 batched B = 256 at least 20x the single environment, and re-clustering not dominating a step.
 
     python benchmarks/bench_env.py [--threads 1] [--steps 60] [--dtype float64]
+        [--malloc keep|default]
+
+``--malloc keep`` (the default, as the ``maisac`` commands run) sets glibc's malloc to keep
+freed memory (`maisac.allocator.keep_freed_memory`); ``default`` leaves it as it is.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import time
 import numpy as np
 import torch
 
+from maisac.allocator import keep_freed_memory
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv, MAISACVectorEnv
 
@@ -49,12 +54,21 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
     p.add_argument("--steps", type=int, default=60, help="timed steps per measurement")
     p.add_argument("--dtype", choices=["float32", "float64"], default="float64")
+    p.add_argument(
+        "--malloc",
+        choices=["keep", "default"],
+        default="keep",
+        help="keep: malloc keeps freed memory, as the maisac commands run (default); default: "
+        "the C library's own settings",
+    )
     args = p.parse_args()
+    kept = args.malloc == "keep" and keep_freed_memory()
     torch.set_num_threads(args.threads)
     dtype = getattr(torch, args.dtype)
     T = args.steps + 10  # no truncation inside the timed loop
     print(
-        f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, default scenario"
+        f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, default "
+        f"scenario, malloc {'keeping freed memory' if kept else 'as the C library sets it'}"
     )
     print(f"{'setting':<28}{'steps/s':>12}{'x single':>10}")
     for label, tc in (("with re-clustering (T_c=10)", 10), ("without re-clustering", T)):

@@ -28,6 +28,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from maisac.allocator import keep_freed_memory
 from maisac.checkpoint import CHECKPOINT_NAME, CheckpointError
 from maisac.collect import TrainingDiverged
 from maisac.env import ENV_ID as MAISAC_ENV_ID
@@ -911,6 +912,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maisac`` console script; returns the exit status."""
+    keep_freed_memory()  # maisac.allocator: a fifth faster at large batches
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv

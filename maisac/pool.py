@@ -23,8 +23,13 @@ def log(msg: str) -> None:
 def _exit_with_parent(parent: int) -> None:
     """A worker's initializer: a daemon thread ends the worker (exit status 70) once its parent
     is gone (``os.getppid()`` changes: the parent was killed, even by SIGKILL), so that no
-    orphan goes on training; its run resumes from its last checkpoint next time."""
+    orphan goes on training; its run resumes from its last checkpoint next time. It also sets
+    the worker's allocator as the parent's (`maisac.allocator.keep_freed_memory`)."""
     import threading
+
+    from maisac.allocator import keep_freed_memory
+
+    keep_freed_memory()
 
     def watch() -> None:
         while os.getppid() == parent:

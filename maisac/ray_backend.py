@@ -149,6 +149,9 @@ def _run_task(
     kill_at: int | None,
 ) -> dict[str, Any]:
     """One run on a Ray worker: `run_one`, which resumes from the folder's checkpoint if any."""
+    from maisac.allocator import keep_freed_memory
+
+    keep_freed_memory()  # as the local workers' (maisac.pool)
     if tracker is not None:
         # not waited for: a task blocked in ray.get lends its CPU to another task meanwhile
         # (Ray's rule against deadlocks), which would run more runs at once than CPUs

@@ -9,8 +9,8 @@ Layers, bottom up (the API index of the docs site lists the modules):
   episode's draws), observation, env;
 - learners: the shared pieces nets, buffers, agent, and the learners sac, ddpg, ppo, cmaes;
 - orchestration: train (with presets, tasks, collect, evaluation), cli, experiments (with
-  figures, pool, results, plots, optimum_figure), demo, record, optimise, planner and the
-  package ``__init__``.
+  figures, pool, results, plots, optimum_figure), demo, record, optimise, planner, allocator
+  and the package ``__init__``.
 
 Rules: a physics module imports physics modules only; assoc imports physics; an environment
 module imports physics, assoc and environment modules; a shared learner piece imports shared
@@ -45,7 +45,7 @@ ORCHESTRATION = {
     "train", "checkpoint", "metrics", "cli", "experiments", "demo", "record", "optimise", "planner",
     "profiles", "runfolder", "plan", "ray_backend", "__init__",
     "figures", "pool", "results", "plots", "optimum_figure",
-    "presets", "tasks", "collect", "evaluation",
+    "presets", "tasks", "collect", "evaluation", "allocator",
 }  # fmt: skip
 
 ALLOWED = {

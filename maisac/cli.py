@@ -912,7 +912,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``maisac`` console script; returns the exit status."""
-    keep_freed_memory()  # maisac.allocator: a fifth faster at large batches
+    keep_freed_memory()  # maisac.allocator: faster steps at large batches
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv

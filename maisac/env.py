@@ -258,7 +258,8 @@ class ScenarioCore:
         one at the heuristic's next positions, held; the arrays hold the current slot's layout).
         The ascent runs from `flight_ascent_starts` starting commands at once (`ascent_starts`;
         with 0 steps they are only scored), and the best iterate of all is kept (u = 0, the
-        heuristic's flight, among them)."""
+        heuristic's flight, among them). With `flight_ascent_rounds` R > 1 the search runs R
+        times, each later round from `refined_starts` around the best so far."""
         cfg, state = self.cfg, self.state
         h = self.heuristic_velocity()
         g = cfg.guidance_gain if cfg.guided else 0.0

@@ -12,7 +12,7 @@ CODE = "from maisac.allocator import keep_freed_memory as k; print(k(), k())"
 
 
 def _run(**env: str) -> str:
-    full = {**os.environ, **env}
+    full = {k: v for k, v in os.environ.items() if k != "MAISAC_MALLOC"} | env
     out = subprocess.run([sys.executable, "-c", CODE], env=full, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     return out.stdout.strip()
@@ -29,8 +29,8 @@ def test_keep_freed_memory_applies_glibcs_settings_once_and_can_be_declined():
 
 
 def test_the_maisac_command_and_the_workers_set_the_allocator():
-    """`maisac.cli.main` and the worker initialisers call it (the reading of the code that a
-    refactor would silently drop)."""
+    """`maisac.cli.main` and the worker initialisers call it (read from their source: a change
+    that drops a call fails here)."""
     import inspect
 
     from maisac import cli, pool, ray_backend

@@ -241,12 +241,14 @@ def _run_one(
         policy, hp = _train_run(spec, *train_args)
         epochs = hp.epochs
     ev = evaluate(env, policy, episodes=profile.eval_episodes, seed=EVAL_SEED)
-    if spec.algo != "heuristic" and spec.scheme == "proposed" and spec.param is None:
+    plain = spec.param is None and not spec.fixed_arrays
+    if spec.algo != "heuristic" and spec.scheme == "proposed" and plain:
         write_csv(out / "trajectory.csv", _trajectory(env, policy))
     record = {
         "run": spec.name,
         "algo": spec.algo,
         "scheme": spec.scheme,
+        "fixed_arrays": spec.fixed_arrays,
         "param": spec.param,
         "value": spec.value,
         "seed": spec.seed,

@@ -41,7 +41,8 @@ EVAL_SEED = 10_000
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One training-and-evaluation run: learner, scheme, one swept scenario field, seed."""
+    """One training-and-evaluation run: learner, scheme, one swept scenario field, seed, and
+    whether the figure holds a movable-antenna scheme's arrays fixed."""
 
     algo: str
     """"sac", "ddpg", "ppo", "cmaes" (trained) or "heuristic" (evaluated only)."""
@@ -50,14 +51,34 @@ class RunSpec:
     """Swept ScenarioConfig field (n_antennas, k_users, gamma_thr_db) or None."""
     value: Any = None
     seed: int = 0
+    fixed_arrays: bool = False
+    """The fixed-array twin of a movable-antenna scheme's run: the same run with
+    ``antenna_action='fixed'`` (the arrays held at λ/2), e.g. fig3's "proposed, arrays fixed".
+    Only for a scheme whose antennas move (`ScenarioConfig.uses_ma`); scheme 2 and scheme 4
+    are fixed-array schemes already."""
+
+    def __post_init__(self) -> None:
+        if self.fixed_arrays and not ScenarioConfig(scheme=self.scheme).uses_ma:
+            raise ValueError(
+                f"fixed_arrays: scheme {self.scheme!r} has fixed arrays already; the flag is for "
+                "a movable-antenna scheme (proposed, scheme1, scheme3)"
+            )
 
     @property
     def name(self) -> str:
         sweep = f"-{self.param}={self.value}" if self.param is not None else ""
-        return f"{self.algo}-{self.scheme}{sweep}-seed{self.seed}"
+        fa = "-fa" if self.fixed_arrays else ""
+        return f"{self.algo}-{self.scheme}{fa}{sweep}-seed{self.seed}"
+
+    @property
+    def label(self) -> str:
+        """The scheme as a figure names it: ``scheme``, or ``"proposed, arrays fixed"``."""
+        return f"{self.scheme}, arrays fixed" if self.fixed_arrays else self.scheme
 
     def scenario(self, profile: Profile) -> ScenarioConfig:
         cfg = ScenarioConfig(scheme=self.scheme).replace(**dict(profile.scenario))
+        if self.fixed_arrays:
+            cfg = cfg.replace(antenna_action="fixed")
         return cfg.replace(**{self.param: self.value}) if self.param is not None else cfg
 
 
@@ -71,11 +92,17 @@ def serving_run(spec: RunSpec, profile: Profile) -> RunSpec:
     default), the same run of its movable-antenna twin (1, 3; `MA_TWIN`). The twins share
     association and flight and differ only in whether the antennas may move
     (`ScenarioConfig.uses_ma`); with fixed arrays neither moves them, so they are one system,
-    trained and evaluated alike to the bit (tested). `maisac.experiments.reproduce` trains it
-    once and gives both rows its numbers (their ``run_dir`` in the CSV names the twin's
-    folder)."""
-    if spec.scheme in MA_TWIN and spec.scenario(profile).antenna_action == "fixed":
+    trained and evaluated alike to the bit (tested). Likewise a run with `RunSpec.fixed_arrays`
+    is served by the plain run of its scheme when the arrays are fixed anyway.
+    `maisac.experiments.reproduce` trains it once and gives both rows its numbers (their
+    ``run_dir`` in the CSV names the twin's folder)."""
+    fixed = spec.scenario(profile).antenna_action == "fixed"
+    if spec.scheme in MA_TWIN and fixed:
         return replace(spec, scheme=MA_TWIN[spec.scheme])
+    if spec.fixed_arrays and replace(spec, fixed_arrays=False).scenario(profile) == spec.scenario(
+        profile
+    ):
+        return replace(spec, fixed_arrays=False)
     return spec
 
 
@@ -86,7 +113,8 @@ SWEEPS = {
 }
 FIGURES = {
     "fig2": "Sum rate under different schemes: SAC training curves, proposed and schemes 1-4",
-    "fig3": "Average rate vs number of antennas M (MA scheme1 vs FA scheme2, and proposed)",
+    "fig3": "Average rate vs number of antennas M (MA scheme1 vs FA scheme2, proposed with "
+    "movable and with fixed arrays)",
     "fig4": "UAV trajectories with users and targets, one evaluated episode (proposed, SAC)",
     "fig5": "Cumulative reward under algorithms: SAC, DDPG, PPO, CMA-ES (proposed)",
     "fig6": "Sum rate vs number of users K_c (K_s = 3)",
@@ -105,13 +133,16 @@ def default_value(param: str) -> Any:
 
 def _sweep_runs(fig: str, seed: int) -> list[RunSpec]:
     """The runs of a swept figure (fig3, fig6, fig7) at one seed; its default value is the
-    plain run that the other figures share."""
+    plain run that the other figures share. fig3 asks what movable antennas earn, so it has
+    the proposed scheme's fixed-array twin beside scheme1 (MA) and scheme2 (FA)."""
     param, values = SWEEPS[fig]
     schemes = ("proposed", "scheme1", "scheme2") if fig == "fig3" else ("proposed",)
     runs = []
     for v in values:
         p, val = (None, None) if v == default_value(param) else (param, v)
         runs += [RunSpec("sac", s, p, val, seed) for s in schemes]
+        if fig == "fig3":
+            runs.append(RunSpec("sac", "proposed", p, val, seed, fixed_arrays=True))
         runs.append(RunSpec("heuristic", "proposed", p, val, seed))
     return runs
 

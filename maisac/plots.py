@@ -60,17 +60,34 @@ def loop_label(runs: list[dict[str, Any]]) -> str:
     return "; ".join(f"{a.upper()}: {label}" for a, label in labels.items())
 
 
+def _fixed_twin(row: dict[str, str]) -> bool:
+    """Whether a ``FIG.csv`` row is a run's fixed-array twin (`RunSpec.fixed_arrays`; a CSV of
+    an older version has no such column: False)."""
+    return row.get("fixed_arrays", "False") == "True"
+
+
+def _series(row: dict[str, str]) -> str:
+    """The scheme a row belongs to as the legend names it: ``scheme2``, ``proposed, arrays
+    fixed``."""
+    return f"{row['scheme']}, arrays fixed" if _fixed_twin(row) else row["scheme"]
+
+
 def twin_notes(rows: list[dict[str, str]]) -> dict[str, str]:
-    """For each fixed-array scheme whose rows of ``FIG.csv`` are all served by its
+    """For each fixed-array series whose rows of ``FIG.csv`` are all served by its
     movable-antenna twin's runs (`maisac.figures.serving_run`: the arrays are fixed, so the two
     are one system and their lines lie on each other): the note its legend entry carries,
     e.g. ``{"scheme2": "= scheme1 while the arrays are fixed"}``. A run folder's name begins
-    ``ALGO-SCHEME-``, so the files say which run served a row."""
+    ``ALGO-SCHEME-`` (``ALGO-SCHEME-fa-`` for a fixed-array twin), so the files say which run
+    served a row."""
     notes = {}
     for fa, ma in MA_TWIN.items():
         served = [Path(r["run_dir"]).name.split("-")[1] for r in rows if r["scheme"] == fa]
         if served and all(s == ma for s in served):
             notes[fa] = f"= {ma} while the arrays are fixed"
+    for series in dict.fromkeys(_series(r) for r in rows if _fixed_twin(r)):
+        twins = [Path(r["run_dir"]).name for r in rows if _fixed_twin(r) and _series(r) == series]
+        if all(n.split("-")[2] != "fa" for n in twins):
+            notes[series] = f"= {series.split(',')[0]} while the arrays are fixed"
     return notes
 
 
@@ -129,8 +146,8 @@ def _draw_trajectory(f, root: Path) -> tuple[Any, str]:
 def _draw_sweep(f, fig: str, rows: list[dict[str, str]], notes: dict[str, str]):
     """fig3, fig6, fig7: the mean sum rate against the swept value, bars of one s.d."""
     ax = f.add_subplot()
-    for algo, scheme in dict.fromkeys((r["algo"], r["scheme"]) for r in rows):
-        sub = [r for r in rows if r["algo"] == algo and r["scheme"] == scheme]
+    for algo, scheme in dict.fromkeys((r["algo"], _series(r)) for r in rows):
+        sub = [r for r in rows if r["algo"] == algo and _series(r) == scheme]
         xs = sorted({float(r["value"]) for r in sub})
         vals = [[float(r["mean_sum_rate_mbps"]) for r in sub if float(r["value"]) == x] for x in xs]
         m = [float(np.mean(v)) for v in vals]

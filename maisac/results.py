@@ -123,6 +123,7 @@ def _run_row(fig: str, spec: RunSpec, rec: dict[str, Any], profile: str, variant
         "figure": fig,
         "algo": spec.algo,
         "scheme": spec.scheme,
+        "fixed_arrays": spec.fixed_arrays,
         "param": param or "",
         "value": value if value is not None else "",
         "seed": spec.seed,

@@ -152,6 +152,53 @@ def test_a_fixed_array_scheme_is_served_by_its_twins_run_only_while_arrays_are_f
     assert serving_run(spec, fixed) == RunSpec("sac", "scheme1", "n_antennas", 6, 1)
     assert serving_run(spec, smoke_prof) == spec
     assert serving_run(RunSpec("sac", "proposed"), fixed) == RunSpec("sac", "proposed")
+    twin = RunSpec("sac", "proposed", "n_antennas", 6, 1, fixed_arrays=True)
+    assert serving_run(twin, smoke_prof) == twin
+    assert serving_run(twin, fixed) == RunSpec("sac", "proposed", "n_antennas", 6, 1)
+
+
+def test_fig3_has_the_proposed_schemes_fixed_array_twin_at_every_m(smoke):
+    """fig3 runs proposed twice at each M: as it is (the arrays move) and with the arrays held
+    at λ/2 (`RunSpec.fixed_arrays`), every other setting the same; its rows say which, and the
+    legend names the twin."""
+    from maisac.experiments import PROFILES, RunSpec, draw_figure
+
+    out, paths = smoke
+    profile = PROFILES["smoke"]
+    twins = [s for s in figure_runs("fig3", [0]) if s.fixed_arrays]
+    assert [(s.algo, s.scheme, s.value) for s in twins] == [
+        ("sac", "proposed", m if m != 4 else None) for m in (2, 4, 6, 8)
+    ]
+    for s in twins:
+        sweep = "" if s.param is None else f"-n_antennas={s.value}"
+        assert s.name == f"sac-proposed-fa{sweep}-seed0"
+        fa = s.scenario(profile)
+        ma = RunSpec(s.algo, s.scheme, s.param, s.value, s.seed).scenario(profile)
+        assert ma.antenna_action != "fixed" and fa == ma.replace(antenna_action="fixed")
+    rows = read(paths["fig3"]["csv"])
+    fa_rows = [r for r in rows if r["fixed_arrays"] == "True"]
+    assert len(fa_rows) == 8 and {r["scheme"] for r in fa_rows} == {"proposed"}
+    assert all("-fa" in r["run_dir"] for r in fa_rows)
+    assert all("-fa" not in r["run_dir"] for r in rows if r["fixed_arrays"] == "False")
+    ma_rows = {
+        (r["value"], r["seed"]): r["mean_return"]
+        for r in rows
+        if r["scheme"] == "proposed" and r["algo"] == "sac" and r["fixed_arrays"] == "False"
+    }
+    assert any(r["mean_return"] != ma_rows[(r["value"], r["seed"])] for r in fa_rows)
+    record = json.loads((out / fa_rows[0]["run_dir"] / "eval.json").read_text())
+    assert record["fixed_arrays"] is True and record["scenario"]["antenna_action"] == "fixed"
+    labels = [t.get_text() for t in draw_figure("fig3", out).axes[0].get_legend().get_texts()]
+    assert "proposed, arrays fixed (SAC)" in labels and "proposed (SAC)" in labels
+
+
+def test_a_fixed_array_twin_needs_a_scheme_whose_antennas_move():
+    from maisac.experiments import RunSpec
+
+    for scheme in ("scheme2", "scheme4"):
+        with pytest.raises(ValueError, match="fixed_arrays"):
+            RunSpec("sac", scheme, fixed_arrays=True)
+    assert RunSpec("sac", "scheme3", fixed_arrays=True).label == "scheme3, arrays fixed"
 
 
 def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):
@@ -290,6 +337,10 @@ def test_the_legend_says_which_lines_are_one_system(smoke):
         "scheme2": "= scheme1 while the arrays are fixed",
         "scheme4": "= scheme3 while the arrays are fixed",
     }
+    fig3 = read(paths["fig3"]["csv"])
+    assert twin_notes(fig3) == {}
+    served = [dict(r, run_dir=r["run_dir"].replace("-fa", "")) for r in fig3]
+    assert twin_notes(served) == {"proposed, arrays fixed": "= proposed while the arrays are fixed"}
 
 
 def test_epoch_axes_have_whole_numbers(smoke):

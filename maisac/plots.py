@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from maisac.config import ScenarioConfig
-from maisac.figures import FIGURES, MA_TWIN
-from maisac.results import read_csv
+from maisac.figures import FIGURES, MA_TWIN, OPTIMUM_FIGURE, SWEEPS
+from maisac.results import ma_gain_rows, read_csv, series
 
 __all__ = ["plot_figure", "draw_figure", "reading_label", "loop_label", "twin_notes"]
 
@@ -61,15 +61,8 @@ def loop_label(runs: list[dict[str, Any]]) -> str:
 
 
 def _fixed_twin(row: dict[str, str]) -> bool:
-    """Whether a ``FIG.csv`` row is a run's fixed-array twin (`RunSpec.fixed_arrays`; a CSV of
-    an older version has no such column: False)."""
-    return row.get("fixed_arrays", "False") == "True"
-
-
-def _series(row: dict[str, str]) -> str:
-    """The scheme a row belongs to as the legend names it: ``scheme2``, ``proposed, arrays
-    fixed``."""
-    return f"{row['scheme']}, arrays fixed" if _fixed_twin(row) else row["scheme"]
+    """Whether a ``FIG.csv`` row is a run's fixed-array twin (`RunSpec.fixed_arrays`)."""
+    return series(row) != row["scheme"]
 
 
 def twin_notes(rows: list[dict[str, str]]) -> dict[str, str]:
@@ -84,10 +77,10 @@ def twin_notes(rows: list[dict[str, str]]) -> dict[str, str]:
         served = [Path(r["run_dir"]).name.split("-")[1] for r in rows if r["scheme"] == fa]
         if served and all(s == ma for s in served):
             notes[fa] = f"= {ma} while the arrays are fixed"
-    for series in dict.fromkeys(_series(r) for r in rows if _fixed_twin(r)):
-        twins = [Path(r["run_dir"]).name for r in rows if _fixed_twin(r) and _series(r) == series]
-        if all(n.split("-")[2] != "fa" for n in twins):
-            notes[series] = f"= {series.split(',')[0]} while the arrays are fixed"
+    for twin in dict.fromkeys(series(r) for r in rows if _fixed_twin(r)):
+        names = [Path(r["run_dir"]).name for r in rows if _fixed_twin(r) and series(r) == twin]
+        if all(n.split("-")[2] != "fa" for n in names):
+            notes[twin] = f"= {twin.split(',')[0]} while the arrays are fixed"
     return notes
 
 
@@ -143,11 +136,12 @@ def _draw_trajectory(f, root: Path) -> tuple[Any, str]:
     return ax, seed
 
 
-def _draw_sweep(f, fig: str, rows: list[dict[str, str]], notes: dict[str, str]):
-    """fig3, fig6, fig7: the mean sum rate against the swept value, bars of one s.d."""
-    ax = f.add_subplot()
-    for algo, scheme in dict.fromkeys((r["algo"], _series(r)) for r in rows):
-        sub = [r for r in rows if r["algo"] == algo and _series(r) == scheme]
+def _draw_sweep(f, fig: str, rows: list[dict[str, str]], notes: dict[str, str], cols: int = 1):
+    """fig3, fig6, fig7: the mean sum rate against the swept value, bars of one s.d. (the
+    first of ``cols`` panels)."""
+    ax = f.add_subplot(1, cols, 1)
+    for algo, scheme in dict.fromkeys((r["algo"], series(r)) for r in rows):
+        sub = [r for r in rows if r["algo"] == algo and series(r) == scheme]
         xs = sorted({float(r["value"]) for r in sub})
         vals = [[float(r["mean_sum_rate_mbps"]) for r in sub if float(r["value"]) == x] for x in xs]
         m = [float(np.mean(v)) for v in vals]
@@ -160,6 +154,31 @@ def _draw_sweep(f, fig: str, rows: list[dict[str, str]], notes: dict[str, str]):
     ax.set_ylabel("mean sum rate per slot (Mbit/s)")
     ax.legend()
     return ax
+
+
+def _draw_ma_gain(ax, fig: str, root: Path, rows: list[dict[str, str]]) -> None:
+    """fig3's second panel: MA's sum rate over its fixed-array twin's (`ma_gain_rows`, paired by
+    seed; mean over seeds, bars of one s.d.) against M, and the per-slot optimum's ratio where
+    ``root`` holds `maisac.optimum_figure`'s ``fig3-optimum.csv``."""
+    gains = ma_gain_rows(rows)
+    for algo, ma, fa in dict.fromkeys((g["algo"], g["ma"], g["fa"]) for g in gains):
+        sub = [g for g in gains if (g["algo"], g["ma"], g["fa"]) == (algo, ma, fa)]
+        xs = sorted({float(g["value"]) for g in sub})
+        vals = [[g["sum_rate_ratio"] for g in sub if float(g["value"]) == x] for x in xs]
+        sd = [float(np.std(v, ddof=1)) if len(v) > 1 else 0.0 for v in vals]
+        label = f"{ma} / {fa} ({algo.upper()})"
+        m = [float(np.mean(v)) for v in vals]
+        ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label=label)
+    optimum = root / f"{OPTIMUM_FIGURE}.csv"
+    if optimum.is_file():
+        ma_rows = [r for r in read_csv(optimum) if r["arrangement"] == "ma"]
+        xs = [int(r["n_antennas"]) for r in ma_rows]
+        m = [float(r["sum_rate_over_fa_mean"]) for r in ma_rows]
+        ax.plot(xs, m, "k--", marker="s", label="per-slot optimum, MA / FA (fig3-optimum)")
+    ax.axhline(1.0, color="grey", lw=0.8)
+    ax.set_xlabel("antennas M")
+    ax.set_ylabel("MA sum rate / FA sum rate")
+    ax.legend(fontsize=7)
 
 
 def _title(fig: str, root: Path, rows: list[dict[str, str]], seeds: list[str]) -> str:
@@ -189,15 +208,20 @@ def draw_figure(fig: str, root: str | os.PathLike):
     rows = read_csv(root / f"{fig}.csv")
     notes = twin_notes(rows)
     seeds = sorted({r["seed"] for r in rows})
-    f = plt.figure(figsize=(6.4, 4.4))
+    pairs = fig in SWEEPS and bool(ma_gain_rows(rows))  # fig3: what the antennas earn
+    f = plt.figure(figsize=(11.2, 4.6) if pairs else (6.4, 4.4))
     if fig in ("fig2", "fig5"):
         ax = _draw_curves(f, fig, root, notes)
     elif fig == "fig4":
         ax, seed = _draw_trajectory(f, root)
         seeds = [seed]  # one episode is drawn: the first seed's
     else:
-        ax = _draw_sweep(f, fig, rows, notes)
-    ax.set_title(_title(fig, root, rows, seeds), fontsize=9)
+        ax = _draw_sweep(f, fig, rows, notes, 2 if pairs else 1)
+    if pairs:
+        _draw_ma_gain(f.add_subplot(1, 2, 2), fig, root, rows)
+        f.suptitle(_title(fig, root, rows, seeds), fontsize=9)
+    else:
+        ax.set_title(_title(fig, root, rows, seeds), fontsize=9)
     f.tight_layout()
     return f
 

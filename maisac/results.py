@@ -34,6 +34,9 @@ __all__ = [
     "figure_file_names",
     "check_output_folder",
     "collect",
+    "series",
+    "MA_PAIRS",
+    "ma_gain_rows",
 ]
 
 NOT_MEASURED = ("mean_sum_rate_mbps", "sensing_ok_frac", "sensing_all_ok_frac")
@@ -75,7 +78,7 @@ def figure_file_names(fig: str) -> tuple[str, ...]:
     """The names of the files `write_figure_files` and the figure's plot may write for ``fig``
     (and the temporary file of each)."""
     names = [f"{fig}.csv", f"{fig}.json", f"{fig}.png", f"{fig}_curves.csv"]
-    names.append(f"{fig}_trajectory.csv")
+    names += [f"{fig}_trajectory.csv", f"{fig}_ma_gain.csv"]
     return (*names, *(f"{n}.tmp" for n in names))
 
 
@@ -139,6 +142,51 @@ def _run_row(fig: str, spec: RunSpec, rec: dict[str, Any], profile: str, variant
     }
 
 
+def series(row: dict[str, Any]) -> str:
+    """The scheme a ``FIG.csv`` row belongs to as a figure names it: ``scheme2``, or ``proposed,
+    arrays fixed`` for a run's fixed-array twin (`RunSpec.fixed_arrays`; a CSV of an older
+    version has no such column)."""
+    fixed = str(row.get("fixed_arrays", False)) == "True"
+    return f"{row['scheme']}, arrays fixed" if fixed else str(row["scheme"])
+
+
+MA_PAIRS = (
+    ("proposed", "proposed, arrays fixed"),
+    ("scheme1", "scheme2"),
+    ("scheme3", "scheme4"),
+)
+"""The (movable-antenna, fixed-array) series that differ only in whether the antennas move."""
+
+
+def ma_gain_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """What movable antennas earn in a figure's rows (``FIG.csv``), paired: for each learner,
+    `MA_PAIRS` pair, swept value and seed where both runs are there, MA's sum rate over FA's,
+    and MA's return and sensing minus FA's (a difference: a return can be negative)."""
+    key = lambda r: (r["algo"], series(r), str(r["value"]), str(r["seed"]))  # noqa: E731
+    by = {key(r): r for r in rows if r["algo"] != "heuristic"}
+    out = []
+    for algo, ser, value, seed in by:
+        for ma, fa in MA_PAIRS:
+            if ser != ma or (algo, fa, value, seed) not in by:
+                continue
+            a, b = by[(algo, ma, value, seed)], by[(algo, fa, value, seed)]
+            out.append(
+                {
+                    "algo": algo,
+                    "ma": ma,
+                    "fa": fa,
+                    "param": a["param"],
+                    "value": value,
+                    "seed": seed,
+                    "sum_rate_ratio": float(a["mean_sum_rate_mbps"])
+                    / float(b["mean_sum_rate_mbps"]),
+                    "return_gain": float(a["mean_return"]) - float(b["mean_return"]),
+                    "sensing_gain": float(a["sensing_ok_frac"]) - float(b["sensing_ok_frac"]),
+                }
+            )
+    return out
+
+
 def _curve_rows(fig: str, spec: RunSpec, run_dir: Path) -> list[dict[str, Any]]:
     """One row per epoch of a run's metrics.csv: its training metrics."""
     with open(run_dir / "metrics.csv", newline="", encoding="utf-8") as fh:
@@ -185,6 +233,10 @@ def collect(
             trajectory += [{"seed": s.seed, **r} for r in read_csv(run_dir / "trajectory.csv")]
     paths = {"csv": root / f"{fig}.csv", "json": root / f"{fig}.json", "png": root / f"{fig}.png"}
     write_csv(paths["csv"], rows)
+    gains = ma_gain_rows(rows) if fig in SWEEPS else []
+    if gains:
+        paths["ma_gain"] = root / f"{fig}_ma_gain.csv"
+        write_csv(paths["ma_gain"], gains)
     if curves:
         paths["curves"] = root / f"{fig}_curves.csv"
         write_csv(paths["curves"], curves)

@@ -192,6 +192,69 @@ def test_fig3_has_the_proposed_schemes_fixed_array_twin_at_every_m(smoke):
     assert "proposed, arrays fixed (SAC)" in labels and "proposed (SAC)" in labels
 
 
+def test_ma_gain_pairs_each_movable_run_with_its_fixed_array_twin():
+    """Hand case: MA's sum rate over FA's and the return and sensing differences, paired by
+    learner, value and seed; a run without its twin and the heuristic give no row."""
+    from maisac.results import ma_gain_rows
+
+    def row(scheme, seed, rate, ret, sens, fixed=False, algo="sac", value="4"):
+        return {"algo": algo, "scheme": scheme, "fixed_arrays": str(fixed), "param": "n_antennas",
+                "value": value, "seed": seed, "mean_sum_rate_mbps": rate, "mean_return": ret,
+                "sensing_ok_frac": sens}  # fmt: skip
+
+    rows = [
+        row("proposed", "0", 120.0, -50.0, 0.5),
+        row("proposed", "0", 100.0, -80.0, 0.25, fixed=True),
+        row("scheme1", "0", 90.0, 10.0, 0.5),
+        row("scheme2", "0", 60.0, 20.0, 0.75),
+        row("proposed", "1", 99.0, 1.0, 0.5),  # no twin at seed 1
+        row("proposed", "0", 50.0, 1.0, 0.5, algo="heuristic"),
+    ]
+    got = {(g["ma"], g["seed"]): g for g in ma_gain_rows(rows)}
+    assert set(got) == {("proposed", "0"), ("scheme1", "0")}
+    p, s = got[("proposed", "0")], got[("scheme1", "0")]
+    assert p["fa"] == "proposed, arrays fixed" and s["fa"] == "scheme2"
+    assert p["sum_rate_ratio"] == pytest.approx(1.2) and s["sum_rate_ratio"] == pytest.approx(1.5)
+    assert p["return_gain"] == pytest.approx(30.0) and s["return_gain"] == pytest.approx(-10.0)
+    assert p["sensing_gain"] == pytest.approx(0.25) and s["sensing_gain"] == pytest.approx(-0.25)
+
+
+def test_fig3_writes_and_draws_the_ma_gain_beside_the_optimums(smoke, tmp_path):
+    """fig3_ma_gain.csv has a row per pair, M and seed, equal to the ratio of fig3.csv's rows;
+    the figure's second panel draws it, and the optimum's MA / FA where fig3-optimum.csv is in
+    the same folder."""
+    import shutil
+
+    from maisac.experiments import draw_figure
+
+    out, paths = smoke
+    gains = read(out / "fig3_ma_gain.csv")
+    assert len(gains) == 2 * 4 * 2  # (proposed, scheme1) x M x seeds
+    rows = read(paths["fig3"]["csv"])
+    rate = {(r["scheme"], r["fixed_arrays"], r["value"], r["seed"]): float(r["mean_sum_rate_mbps"])
+            for r in rows if r["algo"] == "sac"}  # fmt: skip
+    for g in gains:
+        ma, fa = ("proposed", "False"), ("proposed", "True")
+        if g["ma"] == "scheme1":
+            ma, fa = ("scheme1", "False"), ("scheme2", "False")
+        want = rate[(*ma, g["value"], g["seed"])] / rate[(*fa, g["value"], g["seed"])]
+        assert float(g["sum_rate_ratio"]) == pytest.approx(want)
+    for name in ("fig3.csv", "fig3.json"):
+        shutil.copy(out / name, tmp_path / name)
+    f = draw_figure("fig3", tmp_path)
+    assert len(f.axes) == 2
+    labels = [t.get_text() for t in f.axes[1].get_legend().get_texts()]
+    assert labels == ["proposed / proposed, arrays fixed (SAC)", "scheme1 / scheme2 (SAC)"]
+    optimum = "n_antennas,arrangement,sum_rate_over_fa_mean\n2,ma,1.1\n4,ma,1.2\n2,fa,1.0\n"
+    (tmp_path / "fig3-optimum.csv").write_text(optimum)
+    f = draw_figure("fig3", tmp_path)
+    labels = [t.get_text() for t in f.axes[1].get_legend().get_texts()]
+    assert "per-slot optimum, MA / FA (fig3-optimum)" in labels
+    line = [ln for ln in f.axes[1].get_lines() if ln.get_label().startswith("per-slot")]
+    assert list(line[0].get_xdata()) == [2, 4] and list(line[0].get_ydata()) == [1.1, 1.2]
+    assert len(draw_figure("fig7", out).axes) == 1  # no pairs: one panel
+
+
 def test_a_fixed_array_twin_needs_a_scheme_whose_antennas_move():
     from maisac.experiments import RunSpec
 

@@ -22,6 +22,12 @@ SB3).
     python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
     python benchmarks/bench_sac.py --sizes current --threads 1 --rounds 5
 
+Each row also gives the floor of the update: its matrix products' FLOPs (counted by
+`torch.utils.flop_counter`, forward and backward) over this machine's measured rate on the
+update's largest product (`matmul_rate`), i.e. the most updates a second that the products
+alone allow; the ratio of two learners' floors bounds what any rewrite of the same arithmetic
+can gain.
+
 Stable-Baselines3 is a benchmark-only extra: pip install stable-baselines3 -c constraints.txt
 """
 
@@ -139,6 +145,33 @@ class SB3:
         self.model.train(gradient_steps=n, batch_size=BATCH)
 
 
+def update_flops(learner) -> int:
+    """Floating-point operations of one update of ``learner``, as `torch.utils.flop_counter`
+    counts them: the matrix products, forward and backward (the elementwise operations, the
+    optimiser and any Python are not counted)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        learner.run(1)
+    return int(counter.get_total_flops())
+
+
+def matmul_rate(obs_dim: int, act_dim: int, reps: int = 50) -> float:
+    """FLOP/s of this machine at the threads set, on the update's largest product: both
+    critics' first layer at once, [2, BATCH, obs + act] x [2, obs + act, 256] plus the bias (the
+    best of three timings of ``reps`` products)."""
+    a = torch.randn(2, BATCH, obs_dim + act_dim)
+    w = torch.randn(2, obs_dim + act_dim, 256)
+    bias = torch.randn(2, 1, 256)
+    best = float("inf")
+    for _ in range(3):
+        start = time.perf_counter()
+        for _ in range(reps):
+            torch.baddbmm(bias, a, w)
+        best = min(best, (time.perf_counter() - start) / reps)
+    return 2 * 2 * BATCH * (obs_dim + act_dim) * 256 / best
+
+
 def bench(sizes, threads, n_updates, rounds, with_sb3):
     results = []
     for size in sizes:
@@ -153,6 +186,8 @@ def bench(sizes, threads, n_updates, rounds, with_sb3):
             rates = {name: [] for name in learners}
             for learner in learners.values():  # warm up (allocator, oneDNN kernels)
                 learner.run(5)
+            flops = {name: update_flops(learner) for name, learner in learners.items()}
+            peak = matmul_rate(obs_dim, act_dim)
             for _ in range(rounds):
                 for name, learner in learners.items():
                     start = time.perf_counter()
@@ -167,11 +202,18 @@ def bench(sizes, threads, n_updates, rounds, with_sb3):
                     "learner": name,
                     "updates_per_s": statistics.median(r),
                     "rounds": r,
+                    "gflop_per_update": flops[name] / 1e9,
+                    "matmul_gflop_per_s": peak / 1e9,
+                    # the most updates a second the matrix products alone allow at that rate
+                    "floor_updates_per_s": peak / flops[name],
                 }
                 results.append(row)
                 print(
                     f"{size:9s} obs {obs_dim:3d} act {act_dim:3d} threads {t}  {name:10s} "
-                    f"{row['updates_per_s']:7.1f} upd/s  (rounds {[round(x, 1) for x in r]})",
+                    f"{row['updates_per_s']:7.1f} upd/s  (rounds {[round(x, 1) for x in r]}); "
+                    f"{row['gflop_per_update']:.3f} GFLOP an update: at most "
+                    f"{row['floor_updates_per_s']:.1f} upd/s at {row['matmul_gflop_per_s']:.1f} "
+                    "GFLOP/s",
                     flush=True,
                 )
     return results

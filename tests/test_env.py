@@ -769,8 +769,9 @@ def test_equal_power_sinr_part_is_what_the_heuristic_then_gets(readings):
     for _ in range(5):
         feat = obs[-E:].astype(np.float64) * 20.0
         obs, _, _, _, info = env.step(env.heuristic_action())
-        want = 10 * np.log10(np.concatenate([info["sensing_sinr"] / cfg.gamma_thr,
-                                             info["user_sinr"]]))  # fmt: skip
+        with np.errstate(divide="ignore"):  # an SINR of 0 (the beams give it no power): -inf dB
+            want = 10 * np.log10(np.concatenate([info["sensing_sinr"] / cfg.gamma_thr,
+                                                 info["user_sinr"]]))  # fmt: skip
         np.testing.assert_allclose(feat, np.clip(want, -20, 20), rtol=0, atol=2e-5)
     # with clutter, the observation uses the mean RCS: the users' part is unchanged and every
     # target's part is a fixed function of the geometry, not of the slot's draw

@@ -70,11 +70,6 @@ class RunSpec:
         fa = "-fa" if self.fixed_arrays else ""
         return f"{self.algo}-{self.scheme}{fa}{sweep}-seed{self.seed}"
 
-    @property
-    def label(self) -> str:
-        """The scheme as a figure names it: ``scheme``, or ``"proposed, arrays fixed"``."""
-        return f"{self.scheme}, arrays fixed" if self.fixed_arrays else self.scheme
-
     def scenario(self, profile: Profile) -> ScenarioConfig:
         cfg = ScenarioConfig(scheme=self.scheme).replace(**dict(profile.scenario))
         if self.fixed_arrays:

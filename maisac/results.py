@@ -233,7 +233,7 @@ def collect(
             trajectory += [{"seed": s.seed, **r} for r in read_csv(run_dir / "trajectory.csv")]
     paths = {"csv": root / f"{fig}.csv", "json": root / f"{fig}.json", "png": root / f"{fig}.png"}
     write_csv(paths["csv"], rows)
-    gains = ma_gain_rows(rows) if fig in SWEEPS else []
+    gains = ma_gain_rows(rows)  # fig2's and fig3's pairs
     if gains:
         paths["ma_gain"] = root / f"{fig}_ma_gain.csv"
         write_csv(paths["ma_gain"], gains)

@@ -253,6 +253,13 @@ def test_fig3_writes_and_draws_the_ma_gain_beside_the_optimums(smoke, tmp_path):
     line = [ln for ln in f.axes[1].get_lines() if ln.get_label().startswith("per-slot")]
     assert list(line[0].get_xdata()) == [2, 4] and list(line[0].get_ydata()) == [1.1, 1.2]
     assert len(draw_figure("fig7", out).axes) == 1  # no pairs: one panel
+    fig2 = read(out / "fig2_ma_gain.csv")  # scheme1 / scheme2 and scheme3 / scheme4 per seed
+    assert sorted((g["ma"], g["fa"], g["seed"]) for g in fig2) == [
+        (ma, fa, seed) for ma, fa in (("scheme1", "scheme2"), ("scheme3", "scheme4"))
+        for seed in ("0", "1")
+    ]  # fmt: skip
+    assert len(draw_figure("fig2", out).axes) == 1  # curves: no second panel
+    assert not (out / "fig7_ma_gain.csv").exists()
 
 
 def test_a_fixed_array_twin_needs_a_scheme_whose_antennas_move():
@@ -261,7 +268,7 @@ def test_a_fixed_array_twin_needs_a_scheme_whose_antennas_move():
     for scheme in ("scheme2", "scheme4"):
         with pytest.raises(ValueError, match="fixed_arrays"):
             RunSpec("sac", scheme, fixed_arrays=True)
-    assert RunSpec("sac", "scheme3", fixed_arrays=True).label == "scheme3, arrays fixed"
+    assert RunSpec("sac", "scheme3", fixed_arrays=True).name == "sac-scheme3-fa-seed0"
 
 
 def test_parallel_processes_give_the_same_numbers(smoke, tmp_path):

@@ -10,6 +10,12 @@ batched B = 256 at least 20x the single environment, and re-clustering not domin
 
 ``--malloc keep`` (the default, as the ``maisac`` commands run) sets glibc's malloc to keep
 freed memory (`maisac.allocator.keep_freed_memory`); ``default`` leaves it as it is.
+
+Last, the floor of a step: the real FLOPs of one B = 256 step's matrix products (the formulas of
+`torch.utils.flop_counter`; a complex product counts 4 real multiplications and additions per
+complex one) over this core's rate on a 512 x 512 product of the dtype, i.e. the most
+env-steps a second that the products alone would allow at that rate, with every other
+operation free.
 """
 
 from __future__ import annotations
@@ -49,6 +55,49 @@ def time_vector(cfg: ScenarioConfig, B: int, steps: int, dtype) -> float:
     return B * steps / (time.perf_counter() - t0)
 
 
+def product_flops(fn) -> tuple[float, float]:
+    """(real FLOPs, of which in complex products) of the matrix products ``fn()`` runs."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils.flop_counter import flop_registry
+
+    class Products(TorchDispatchMode):
+        real = 0.0
+        complex = 0.0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            count = flop_registry.get(func) or flop_registry.get(func._overloadpacket)
+            if count is None:  # a composite (matmul in inference mode): count what it runs
+                with self:
+                    out = func.decompose(*args, **kwargs)
+                if out is not NotImplemented:
+                    return out
+            out = func(*args, **kwargs)
+            if count is not None:
+                flops = float(count(*args, **kwargs, out_val=out))
+                if isinstance(out, torch.Tensor) and out.is_complex():
+                    self.complex += 4.0 * flops
+                else:
+                    self.real += flops
+            return out
+
+    with Products() as mode:
+        fn()
+    return mode.real + mode.complex, mode.complex
+
+
+def product_rate(dtype, n: int = 512, reps: int = 10) -> float:
+    """Real FLOP/s of an n x n product in ``dtype`` on this core (the best of three timings)."""
+    x, y = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            x @ y
+        best = min(best, (time.perf_counter() - t0) / reps)
+    return 2.0 * n**3 / best
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
@@ -78,6 +127,19 @@ def main() -> None:
         for B in (1, 64, 256):
             sps = time_vector(cfg, B, max(10, args.steps // 4 if B >= 64 else args.steps), dtype)
             print(f"B={B:<4} {label:<20}{sps:>12.0f}{sps / single:>10.1f}")
+    B = 256
+    env = MAISACVectorEnv(B, ScenarioConfig(), dtype=dtype)
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, np.float32)
+    env.step(a)
+    flops, in_complex = product_flops(lambda: env.step(a))
+    rate = product_rate(dtype)
+    print(
+        f"floor: a B={B} step's matrix products are {flops / B / 1e3:.0f} kFLOP an env-step "
+        f"({100 * in_complex / flops:.0f} % in complex products); at this core's "
+        f"{rate / 1e9:.1f} GFLOP/s ({args.dtype}, 512 x 512) they alone allow at most "
+        f"{rate * B / flops:.0f} env-steps/s"
+    )
 
 
 if __name__ == "__main__":

@@ -118,3 +118,40 @@ def test_bad_input_names_the_argument(saved, args, message):
     done = _run(*[a.format(file=file) for a in args], "--out", str(tmp / "bad.png"))
     assert done.returncode != 0
     assert message in done.stderr
+
+
+def _script(name: str):
+    """A benchmark script imported as a module (not run)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_floors_count_products_by_hand():
+    """bench_env's product count: a complex product is 4 real multiplications and additions per
+    complex one, a real product 1; elementwise work counts nothing. bench_sac's update count is
+    torch's own counter over one update."""
+    import torch
+
+    env = _script("bench_env")
+    a = torch.randn(2, 3, 5, dtype=torch.complex128)
+    b = torch.randn(2, 5, 7, dtype=torch.complex128)
+    x, y = torch.randn(3, 5, dtype=torch.float64), torch.randn(5, 7, dtype=torch.float64)
+    flops, in_complex = env.product_flops(lambda: (a @ b, x @ y, (x * 2).sum()))
+    assert in_complex == 4 * 2 * (2 * 3 * 5 * 7)
+    assert flops == in_complex + 2 * 3 * 5 * 7
+    with torch.inference_mode():  # where matmul reaches the counter whole
+        assert env.product_flops(lambda: (a @ b, x @ y)) == (flops, in_complex)
+    assert env.product_rate(torch.float64, n=64, reps=2) > 0
+
+    sac = _script("bench_sac")
+
+    class OneProduct:
+        def run(self, n):
+            for _ in range(n):
+                torch.randn(4, 6) @ torch.randn(6, 5)
+
+    assert sac.update_flops(OneProduct()) == 2 * 4 * 6 * 5

@@ -22,8 +22,8 @@ SB3).
     python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
     python benchmarks/bench_sac.py --sizes current --threads 1 --rounds 5
 
-Each row also gives the floor of the update: its matrix products' FLOPs (counted by
-`torch.utils.flop_counter`, forward and backward) over this machine's measured rate on the
+Each row also gives the floor of the update: its matrix products' real FLOPs (forward and
+backward, `bench_env.product_flops`) over this machine's measured rate on the
 update's largest product (`matmul_rate`), i.e. the most updates a second that the products
 alone allow; the ratio of two learners' floors bounds what any rewrite of the same arithmetic
 can gain.
@@ -43,6 +43,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from bench_env import product_flops  # this folder's script (on sys.path when run)
 
 from maisac.buffers import ReplayBuffer
 from maisac.env import MAISACEnv, MAISACVectorEnv
@@ -145,15 +146,11 @@ class SB3:
         self.model.train(gradient_steps=n, batch_size=BATCH)
 
 
-def update_flops(learner) -> int:
-    """Floating-point operations of one update of ``learner``, as `torch.utils.flop_counter`
-    counts them: the matrix products, forward and backward (the elementwise operations, the
-    optimiser and any Python are not counted)."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    with FlopCounterMode(display=False) as counter:
-        learner.run(1)
-    return int(counter.get_total_flops())
+def update_flops(learner) -> float:
+    """Real FLOPs of one update of ``learner``'s matrix products, forward and backward
+    (`bench_env.product_flops`: a complex product, in the slot-model loss, counts 4 real ones;
+    the elementwise operations, the optimiser and any Python count nothing)."""
+    return product_flops(lambda: learner.run(1))[0]
 
 
 def matmul_rate(obs_dim: int, act_dim: int, reps: int = 50) -> float:

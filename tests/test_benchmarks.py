@@ -130,10 +130,10 @@ def _script(name: str):
     return module
 
 
-def test_the_floors_count_products_by_hand():
+def test_the_floors_count_products_by_hand(monkeypatch):
     """bench_env's product count: a complex product is 4 real multiplications and additions per
-    complex one, a real product 1; elementwise work counts nothing. bench_sac's update count is
-    torch's own counter over one update."""
+    complex one, a real product 1; elementwise work counts nothing. bench_sac counts an update
+    with it."""
     import torch
 
     env = _script("bench_env")
@@ -147,6 +147,7 @@ def test_the_floors_count_products_by_hand():
         assert env.product_flops(lambda: (a @ b, x @ y)) == (flops, in_complex)
     assert env.product_rate(torch.float64, n=64, reps=2) > 0
 
+    monkeypatch.syspath_prepend(str(BENCHMARKS))  # bench_sac imports bench_env, as when run
     sac = _script("bench_sac")
 
     class OneProduct:

@@ -16,6 +16,7 @@ from typing import Any
 from maisac.figures import (
     EVAL_SEED,
     FIGURES,
+    MA_TWIN,
     OPTIMUM_FIGURE,
     SWEEPS,
     RunSpec,
@@ -147,15 +148,18 @@ def series(row: dict[str, Any]) -> str:
     arrays fixed`` for a run's fixed-array twin (`RunSpec.fixed_arrays`; a CSV of an older
     version has no such column)."""
     fixed = str(row.get("fixed_arrays", False)) == "True"
-    return f"{row['scheme']}, arrays fixed" if fixed else str(row["scheme"])
+    return _twin_label(str(row["scheme"])) if fixed else str(row["scheme"])
 
 
-MA_PAIRS = (
-    ("proposed", "proposed, arrays fixed"),
-    ("scheme1", "scheme2"),
-    ("scheme3", "scheme4"),
+def _twin_label(scheme: str) -> str:
+    return f"{scheme}, arrays fixed"
+
+
+MA_PAIRS = tuple((ma, _twin_label(ma)) for ma in ("proposed", *MA_TWIN.values())) + tuple(
+    (ma, fa) for fa, ma in MA_TWIN.items()
 )
-"""The (movable-antenna, fixed-array) series that differ only in whether the antennas move."""
+"""The (movable-antenna, fixed-array) series that differ only in whether the antennas move:
+each MA scheme and its `RunSpec.fixed_arrays` twin, and the paper's `MA_TWIN` pairs."""
 
 
 def ma_gain_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:

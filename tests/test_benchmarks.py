@@ -5,6 +5,7 @@ saved JSON."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import subprocess
 import sys
@@ -156,3 +157,55 @@ def test_the_floors_count_products_by_hand(monkeypatch):
                 torch.randn(4, 6) @ torch.randn(6, 5)
 
     assert sac.update_flops(OneProduct()) == 2 * 4 * 6 * 5
+
+
+def _flight_model_probe():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "flight_model_probe", BENCHMARKS / "probes" / "flight_model.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_flight_probe_variants_restore_what_they_change():
+    """probes/flight_model.py's ascent variants patch the env and the beam reading only inside
+    their block, even when the block raises."""
+    from maisac import readings
+    from maisac.env import ScenarioCore
+
+    probe = _flight_model_probe()
+    before = (ScenarioCore.ascent_velocity, readings.WmmseBeams.decode, readings.wmmse_beams)
+    for hold in ("wmmse", "all"):
+        with pytest.raises(RuntimeError, match="inside"):
+            with probe._variant(hold, every=2, jitter=1.0):
+                assert ScenarioCore.ascent_velocity is not before[0]
+                changed = (readings.WmmseBeams.decode, readings.wmmse_beams)
+                assert changed != before[1:]
+                raise RuntimeError("inside")
+        assert (
+            ScenarioCore.ascent_velocity,
+            readings.WmmseBeams.decode,
+            readings.wmmse_beams,
+        ) == before
+
+
+def test_the_flight_probe_geometry_holds_no_channel_phase():
+    """The geometry features are finite, one row a copy, and do not change with the antenna
+    layout (they hold where things are, not the channels' phases)."""
+    import torch
+
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACVectorEnv
+
+    probe = _flight_model_probe()
+    env = MAISACVectorEnv(2, ScenarioConfig())
+    env.reset(seed=3)
+    env.step(env.heuristic_action())
+    core = env.core
+    x = probe._geometry_features(core)
+    assert x.shape[0] == 2 and torch.isfinite(x).all()
+    core.state = dataclasses.replace(core.state, r=core.state.r + 0.01)
+    assert torch.equal(probe._geometry_features(core), x)

@@ -143,6 +143,14 @@ def amortise(args) -> None:
         _line(f"{name} ({X.shape[0]} states)", rec, t0)
 
 
+def _heuristic_offset(core) -> torch.Tensor:
+    """[B, N, 3] the heuristic's command in units of V: g F + its velocity (the offset the
+    ascent's u* is added to, as `ScenarioCore.ascent_velocity` builds it)."""
+    cfg = core.cfg
+    g = cfg.guidance_gain if cfg.guided else 0.0
+    return g * core.state.assoc.guidance + core.heuristic_velocity()
+
+
 @contextlib.contextmanager
 def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", jitter: float = 0.0):
     """`ScenarioCore.ascent_velocity` (and, for ``hold_beams``, the WMMSE reading's beams)
@@ -164,10 +172,7 @@ def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", ji
             if between == "hold":
                 u = core._probe_u
             else:  # the last displacement again, relative to this slot's heuristic offset
-                cfg = core.cfg
-                g = cfg.guidance_gain if cfg.guided else 0.0
-                offset = g * core.state.assoc.guidance + core.heuristic_velocity()
-                u = (core._last_flown - offset).clamp(-0.9, 0.9)
+                u = (core._last_flown - _heuristic_offset(core)).clamp(-0.9, 0.9)
         else:
             u = core._probe_u = ascent(core)
         if jitter > 0:
@@ -205,8 +210,7 @@ def _geometry_features(core) -> torch.Tensor:
     rx = torch.nn.functional.one_hot(st.receivers(), N).to(uav.dtype).transpose(1, 2)
     centroid = torch.nan_to_num(st.assoc.centroid_of_uav - uav) / 100.0
     others = (uav[:, None] - uav[:, :, None]) / 100.0
-    g = cfg.guidance_gain if cfg.guided else 0.0
-    offset = g * st.assoc.guidance + core.heuristic_velocity()
+    offset = _heuristic_offset(core)
     mid = uav.new_tensor([cfg.area_m / 2, cfg.area_m / 2, (cfg.z_min_m + cfg.z_max_m) / 2])
     half = uav.new_tensor([cfg.area_m / 2, cfg.area_m / 2, (cfg.z_max_m - cfg.z_min_m) / 2])
     per = [rel.flatten(2), st.alpha.to(uav.dtype), rx, centroid, others.flatten(2), offset]

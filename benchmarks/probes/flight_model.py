@@ -152,6 +152,18 @@ def _heuristic_offset(core) -> torch.Tensor:
 
 
 @contextlib.contextmanager
+def _ascent_replaced(velocity):
+    """`ScenarioCore.ascent_velocity` replaced by ``velocity(core)`` for the block (the
+    original is restored even if the block raises)."""
+    ascent = ScenarioCore.ascent_velocity
+    ScenarioCore.ascent_velocity = velocity
+    try:
+        yield
+    finally:
+        ScenarioCore.ascent_velocity = ascent
+
+
+@contextlib.contextmanager
 def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", jitter: float = 0.0):
     """`ScenarioCore.ascent_velocity` (and, for ``hold_beams``, the WMMSE reading's beams)
     changed as the ``ascent`` mode's variants say, for the duration of the block."""
@@ -181,16 +193,15 @@ def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", ji
             )
         return u
 
-    ScenarioCore.ascent_velocity = velocity
     if hold_beams == "all":
         readings.WmmseBeams.decode = held(decode)
     elif hold_beams == "wmmse":
         wmmse = readings.wmmse_beams
         readings.wmmse_beams = held(wmmse)
     try:
-        yield
+        with _ascent_replaced(velocity):
+            yield
     finally:
-        ScenarioCore.ascent_velocity = ascent
         readings.WmmseBeams.decode = decode
         if wmmse is not None:
             readings.wmmse_beams = wmmse
@@ -239,16 +250,13 @@ def _geometry_rows(cfg, episodes: int, seed: int, net=None) -> list[torch.Tensor
         rows.append((x, here.flat(), nxt.flat(), offset.flatten(1), u.flatten(1)))
         return u
 
-    ScenarioCore.ascent_velocity = velocity
-    try:
+    with _ascent_replaced(velocity):
         env = MAISACVectorEnv(episodes, cfg)
         env.reset(seed=seed)
         for _ in range(cfg.episode_slots):
             *_, trunc, _ = env.step(env.heuristic_action())
             if trunc.all():
                 break
-    finally:
-        ScenarioCore.ascent_velocity = ascent
     return [torch.cat([r[i] for r in rows]) for i in range(5)]
 
 
@@ -303,18 +311,14 @@ def geometry(args) -> None:
     for imitate in (True, False):
         for rnd in range(1 if imitate else args.dagger + 1):
             net, note = fit(data, imitate, rnd)
-            ascent = ScenarioCore.ascent_velocity
 
             def velocity(core, net=net):
                 with torch.no_grad():
                     x = _geometry_features(core)
                     return torch.tanh(net(x)).double().view(x.shape[0], -1, 3)
 
-            ScenarioCore.ascent_velocity = velocity
-            try:
+            with _ascent_replaced(velocity):
                 rec = _heuristic(cfg, args.episodes)
-            finally:
-                ScenarioCore.ascent_velocity = ascent
             name = "imitates u*" if imitate else f"maximises the model, round {rnd}"
             _line(f"network, {name} ({data[0].shape[0]} slots; {note})", rec, t0)
             if not imitate and rnd < args.dagger:

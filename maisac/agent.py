@@ -329,6 +329,7 @@ _LOOP_RULES = (
     ("steps_per_epoch", lambda v: v is None or v >= 1, "must be None or >= 1"),
     ("updates_per_epoch", lambda v: v is None or v >= 0, "must be None or >= 0"),
     ("episodes_per_epoch", lambda v: v >= 1, "must be >= 1"),
+    ("epochs_per_wave", lambda v: v >= 1, "must be >= 1"),
     ("gamma", lambda v: 0.0 <= v <= 1.0, "must be in [0, 1]"),
     ("tau", lambda v: 0.0 < v <= 1.0, "must be in (0, 1]"),
     ("learning_starts", lambda v: v >= 0, "must be >= 0"),
@@ -341,13 +342,21 @@ _LOOP_RULES = (
 def check_common_fields(cfg: Any) -> None:
     """The checks every learner's config shares (hidden sizes, field types, and the fields of
     `maisac.train.train`'s loop that several learners have: lr, batch_size, epochs,
-    steps_per_epoch, updates_per_epoch, episodes_per_epoch, gamma, tau, learning_starts,
-    buffer_size; and SAC's and DDPG's reward_grad_step_db and reward_grad_batch), applied to
-    the fields that ``cfg`` has. Each learner adds the checks of its own fields."""
+    steps_per_epoch, updates_per_epoch, episodes_per_epoch, epochs_per_wave, gamma, tau,
+    learning_starts, buffer_size; and SAC's and DDPG's reward_grad_step_db and
+    reward_grad_batch), applied to the fields that ``cfg`` has. Each learner adds the checks of
+    its own fields."""
     check_hidden(cfg)
     check_field_types(cfg, skip=("hidden",))
     for name, ok, rule in _LOOP_RULES:
         if hasattr(cfg, name):
             check_rule(cfg, ok(getattr(cfg, name)), name, rule)
+    if getattr(cfg, "epochs_per_wave", 1) > 1:
+        check_rule(
+            cfg,
+            getattr(cfg, "steps_per_epoch", None) is None,
+            "epochs_per_wave",
+            "must be 1 when steps_per_epoch is set (a wave plays whole episodes)",
+        )
     if hasattr(cfg, "buffer_size") and hasattr(cfg, "batch_size"):
         check_rule(cfg, cfg.buffer_size >= cfg.batch_size, "buffer_size", "must be >= batch_size")

@@ -6,7 +6,9 @@ together until their episodes end (or the epoch's step budget does), and stores 
 transitions episode by episode. On maisac's own environment, an epoch of E whole episodes is one
 wave of E copies of a `maisac.env.MAISACVectorEnv`, so E episodes cost about what one does; any
 other environment (a gymnasium task, a wrapped maisac environment, an epoch cut by
-``steps_per_epoch``) plays waves of one copy, itself.
+``steps_per_epoch``) plays waves of one copy, itself. With ``epochs_per_wave`` k > 1 the first
+epoch of every k plays the episodes of all k (each with its own epoch's reset seeds), k E
+copies at once on maisac's environment, and the other k - 1 play none.
 """
 
 from __future__ import annotations
@@ -97,17 +99,40 @@ class Collector:
     stored as terminated only where the environment says so (a time limit or the epoch's budget
     cuts an episode: bootstrap). A buffer with ``slot_model`` also keeps each step's
     ``info['slot_model']``. Raises `TrainingDiverged` on a non-finite reward or observation.
+
+    ``epochs_per_wave`` k > 1 (whole-episode epochs only): ``collect`` at epoch e with
+    (e - 1) % k = 0 plays the ``episodes`` of each of epochs e, ..., e + k - 1 (``last_epoch``
+    caps the span), episode i of epoch e + j reset with ``episode_seed(seed, e + j, i)``, and
+    returns their stats as the epoch's; at the other epochs it plays nothing (empty stats).
     """
 
-    def __init__(self, env: gym.Env, episodes: int, steps: int) -> None:
-        from maisac.env import MAISACEnv, MAISACVectorEnv
+    def __init__(self, env: gym.Env, episodes: int, steps: int, epochs_per_wave: int = 1) -> None:
+        from maisac.env import MAISACEnv
 
-        self.steps = int(steps)
-        whole = episodes > 1 and self.steps == episodes * episode_length(env)
-        if type(env) is MAISACEnv and whole:
-            self.copies: Any = _Copies(MAISACVectorEnv(episodes, env.config, dtype=env.dtype))
-        else:
-            self.copies = _OneCopy(env)
+        self.steps, self.episodes, self.wave = int(steps), int(episodes), int(epochs_per_wave)
+        several = self.episodes > 1 or self.wave > 1  # else a wave is the environment itself
+        self.whole = several and self.steps == self.episodes * episode_length(env)
+        if self.wave > 1 and not self.whole:
+            raise ValueError(
+                f"epochs_per_wave: {self.wave} needs epochs of whole episodes; {self.steps} "
+                f"steps an epoch are not {self.episodes} episodes of {episode_length(env)}"
+            )
+        self._maisac = type(env) is MAISACEnv and self.whole
+        self._env = env
+        self._sized: dict[int, Any] = {}
+        self.copies: Any = self._copies(self.episodes * self.wave)
+
+    def _copies(self, n: int) -> Any:
+        """The wave of ``n`` episodes: a `maisac.env.MAISACVectorEnv` of n copies on maisac's
+        own environment (n > 1, made once per size), else the environment itself."""
+        from maisac.env import MAISACVectorEnv
+
+        if not (self._maisac and n > 1):
+            return _OneCopy(self._env)
+        if n not in self._sized:
+            env = self._env
+            self._sized[n] = _Copies(MAISACVectorEnv(n, env.config, dtype=env.dtype))
+        return self._sized[n]
 
     def collect(
         self,
@@ -116,30 +141,47 @@ class Collector:
         *,
         seed: int,
         epoch: int,
+        last_epoch: int | None = None,
     ) -> EpochStats:
         stats = EpochStats()
-        while stats.steps < self.steps:
-            seeds = [
-                episode_seed(seed, epoch, stats.episodes + i) for i in range(self.copies.num_envs)
-            ]
-            columns = self._wave(act, buffer, seeds, stats, epoch)
+        if self.wave == 1:
+            copies, budget = self.copies, self.steps
+
+            def seed_of(n: int) -> int:
+                return episode_seed(seed, epoch, n)
+        else:
+            if (epoch - 1) % self.wave:
+                return stats  # this epoch's episodes were played by its wave's first epoch
+            left = self.wave if last_epoch is None else last_epoch - epoch + 1
+            span = max(1, min(self.wave, left))
+            copies, budget = self._copies(self.episodes * span), span * self.steps
+
+            def seed_of(n: int) -> int:  # episode n of the wave: episode n % E of epoch e + n // E
+                return episode_seed(seed, epoch + n // self.episodes, n % self.episodes)
+
+        while stats.steps < budget:
+            seeds = [seed_of(stats.episodes + i) for i in range(copies.num_envs)]
+            columns = self._wave(copies, act, buffer, seeds, stats, epoch, budget)
             if buffer is not None:
                 for episode in zip(*columns, strict=True):
                     buffer.add(*episode)
         return stats
 
-    def _wave(self, act, buffer, seeds, stats: EpochStats, epoch: int) -> list[np.ndarray]:
-        """One wave: its copies stepped until their episodes end or the epoch's budget does;
-        returns the stored columns, [W, n, ...] each (obs, action, reward, next obs, terminated,
-        and the slot models where the buffer keeps them), and counts the wave in ``stats``."""
-        W, start = self.copies.num_envs, stats.steps
+    def _wave(
+        self, copies, act, buffer, seeds, stats: EpochStats, epoch: int, budget: int
+    ) -> list[np.ndarray]:
+        """One wave: its copies stepped until their episodes end or the ``budget`` of steps
+        does; returns the stored columns, [W, n, ...] each (obs, action, reward, next obs,
+        terminated, and the slot models where the buffer keeps them), and counts the wave in
+        ``stats``."""
+        W, start = copies.num_envs, stats.steps
         models = buffer is not None and bool(buffer.slot_model)
-        obs = self.copies.reset(seeds)
+        obs = copies.reset(seeds)
         rows: list[list[np.ndarray]] = []
         returns = np.zeros(W)
         while True:
             action = np.asarray(act(obs), dtype=np.float32).reshape(W, -1)
-            next_obs, reward, terminated, truncated, info = self.copies.step(action)
+            next_obs, reward, terminated, truncated, info = copies.step(action)
             check_step(reward, next_obs, epoch, stats.steps)
             row = [obs, action, reward, next_obs, np.asarray(terminated, dtype=np.float64)]
             if models:
@@ -163,7 +205,7 @@ class Collector:
                 break
             if done.any():
                 raise RuntimeError(f"the {W} copies' episodes did not end together")
-            if stats.steps >= self.steps:
+            if stats.steps >= budget:
                 break
             obs = next_obs
         return [np.stack(col, axis=1) for col in zip(*rows, strict=True)]

@@ -89,6 +89,9 @@ class DDPGConfig(HyperparameterDict):
     episodes_per_epoch: int = 1
     """Episodes an epoch plays before its K updates, as `maisac.sac.SACConfig`'s (the ``maisac``
     preset sets 4)."""
+    epochs_per_wave: int = 1
+    """Epochs whose episodes one wave plays at once, as `maisac.sac.SACConfig`'s (1: Algorithm
+    2)."""
     updates_per_epoch: int | None = None
     """K, gradient steps after each epoch. None: the steps of one episode, steps_per_epoch /
     episodes_per_epoch (one update per transition at one episode per epoch, as the DDPG paper

@@ -58,9 +58,10 @@ class EpochStats:
             self.sensing_steps += ok.shape[0]
 
     def summary(self) -> dict[str, float]:
-        """cumulative_reward; mean_sum_rate_mbps (mean over slots); sensing_ok_frac (fraction of
-        (slot, target) pairs with Gamma >= Gamma_thr, `maisac.sensing.sensing_ok_fraction`: 1
-        without targets); sensing_all_ok_frac (fraction of slots in which every target meets it).
+        """cumulative_reward (NaN where the epoch played no step); mean_sum_rate_mbps (mean over
+        slots); sensing_ok_frac (fraction of (slot, target) pairs with Gamma >= Gamma_thr,
+        `maisac.sensing.sensing_ok_fraction`: 1 without targets); sensing_all_ok_frac (fraction
+        of slots in which every target meets it).
         NaN where the environment does not report them."""
         nan = float("nan")
         rate = self.sum_rate_sum / self.sum_rate_count if self.sum_rate_count else nan
@@ -69,8 +70,8 @@ class EpochStats:
         else:
             ok_frac = nan
         all_ok = self.sensing_all_ok_sum / self.sensing_steps if self.sensing_steps else nan
-        return {
-            "cumulative_reward": self.reward_sum,
+        return {  # an epoch that played nothing (`epochs_per_wave`) has no reward to report
+            "cumulative_reward": self.reward_sum if self.steps else nan,
             "mean_sum_rate_mbps": rate,
             "sensing_ok_frac": ok_frac,
             "sensing_all_ok_frac": all_ok,
@@ -237,8 +238,8 @@ class Progress:
         frac = epoch / self.total
         bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
         parts = [f"epoch {epoch}/{self.total} [{bar}] {100 * frac:5.1f}%"]
-        parts.append(f"reward {row['cumulative_reward']:.4g}")
         shown = (
+            ("cumulative_reward", lambda v: f"reward {v:.4g}"),
             ("mean_sum_rate_mbps", lambda v: f"rate {v:.4g} Mbit/s"),
             ("sensing_ok_frac", lambda v: f"sensing {100 * v:.0f}%"),
             ("eval_return", lambda v: f"eval {v:.4g}"),

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -192,9 +193,10 @@ def ma_gain_rows(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def _curve_rows(fig: str, spec: RunSpec, run_dir: Path) -> list[dict[str, Any]]:
-    """One row per epoch of a run's metrics.csv: its training metrics."""
+    """One row per epoch of a run's metrics.csv that played episodes (`epochs_per_wave` > 1
+    leaves some epochs without): its training metrics."""
     with open(run_dir / "metrics.csv", newline="", encoding="utf-8") as fh:
-        return [
+        rows = [
             {
                 "figure": fig,
                 "algo": spec.algo,
@@ -208,6 +210,7 @@ def _curve_rows(fig: str, spec: RunSpec, run_dir: Path) -> list[dict[str, Any]]:
             }
             for m in csv.DictReader(fh)
         ]
+    return [r for r in rows if not math.isnan(r["cumulative_reward"])]
 
 
 def collect(

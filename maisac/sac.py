@@ -98,6 +98,16 @@ class SACConfig(HyperparameterDict):
     as the copies of one `maisac.env.MAISACVectorEnv` (`maisac.collect.Collector`). The
     ``maisac`` preset sets 4 (`maisac.presets.PRESETS`): with one, the policy fitted the layouts
     of its buffer and its power split generalised poorly to fresh ones (docs/results.md)."""
+    epochs_per_wave: int = 1
+    """Epochs whose episodes are played at once (beyond the paper; model.md §10). 1 is
+    Algorithm 2: each epoch plays its own episodes with the current policy. With k > 1, epoch e
+    with (e - 1) % k = 0 plays the episodes of epochs e, ..., e + k - 1 (each with the reset seed
+    it would have had, `maisac.tasks.episode_seed`) as one wave, with the policy of epoch e, and
+    stores them all; the next k - 1 epochs only update. The buffer then holds what it would hold,
+    sooner; the behaviour policy is up to k - 1 epochs old. On maisac's own environment the
+    wave is one `maisac.env.MAISACVectorEnv` of k * episodes_per_epoch copies, whose cost grows
+    far slower than its size (docs/results.md). Needs whole-episode epochs
+    (``steps_per_epoch`` None)."""
     updates_per_epoch: int | None = None
     """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
     steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,

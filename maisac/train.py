@@ -437,7 +437,12 @@ class _Run:
             self.buffer = ReplayBuffer(
                 obs_dim, act_dim, cfg.buffer_size, device=run.device, slot_model=model_size
             )
-        self.collector = Collector(env, int(getattr(cfg, "episodes_per_epoch", 1)), steps)
+        self.collector = Collector(
+            env,
+            int(getattr(cfg, "episodes_per_epoch", 1)),
+            steps,
+            int(getattr(cfg, "epochs_per_wave", 1)),
+        )
         self.loop_generator = torch.Generator().manual_seed(
             int(np.random.SeedSequence([run.seed, 0x100F]).generate_state(1)[0])
         )
@@ -568,7 +573,9 @@ class _Run:
         if self.on_policy:
             self.buffer.clear()
         try:
-            return self.collector.collect(self.act, self.buffer, seed=self.run.seed, epoch=epoch)
+            return self.collector.collect(
+                self.act, self.buffer, seed=self.run.seed, epoch=epoch, last_epoch=self.cfg.epochs
+            )
         except TrainingDiverged as exc:
             raise self.diverged(exc, epoch, exc.detail) from exc
 

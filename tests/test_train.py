@@ -147,6 +147,84 @@ def test_episodes_per_epoch_with_steps_per_epoch_is_refused_naming_both():
         SACConfig(episodes_per_epoch=0)
 
 
+def test_a_wave_of_epochs_plays_their_episodes_with_their_seeds_at_its_first_epoch():
+    """epochs_per_wave = 2 on a one-copy environment: epochs 1, 3 and 5 play their own episodes
+    and the next epoch's (the seeds of one-epoch waves, in the same order), epochs 2 and 4 play
+    none and only update; the last wave is cut at the run's end."""
+    small = {k: v for k, v in SMALL.items() if k not in ("steps_per_epoch", "updates_per_epoch")}
+    cfg = SACConfig(
+        **{**small, "episodes_per_epoch": 3, "epochs": 5, "learning_starts": 0,
+           "epochs_per_wave": 2}
+    )  # fmt: skip
+    seeds: list[int] = []
+
+    class Seeds(InfoEnv):
+        config = type("Config", (), {"episode_slots": 6})()
+
+        def reset(self, *, seed=None, options=None):
+            seeds.append(seed)
+            return super().reset(seed=seed, options=options)
+
+    res = train(Seeds(), cfg, RunConfig(seed=4))
+    assert [r["episodes"] for r in res.metrics] == [6, 0, 6, 0, 3]
+    assert [r["env_steps"] for r in res.metrics] == [36, 36, 72, 72, 90]
+    assert [r["updates"] for r in res.metrics] == [6, 12, 18, 24, 30]  # K every epoch
+    assert seeds == [episode_seed(4, e, i) for e in range(1, 6) for i in range(3)]
+    with pytest.raises(ValueError, match="epochs_per_wave"):
+        SACConfig(epochs_per_wave=0)
+    with pytest.raises(ValueError, match="epochs_per_wave"):
+        SACConfig(**{**SMALL, "epochs_per_wave": 2})  # SMALL cuts epochs by steps_per_epoch
+
+
+def test_a_wave_of_maisac_epochs_stores_what_its_epochs_would_and_resumes_exactly(tmp_path):
+    """On maisac's environment a wave of 2 epochs is one vector environment of 6 copies. Under
+    one fixed action its buffer equals the one-epoch waves' (the same episodes, in the same
+    order, to the rounding of batched products); a run resumed mid-wave equals the run trained
+    straight through."""
+    from maisac.buffers import ReplayBuffer
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACEnv
+
+    scenario = ScenarioConfig(episode_slots=5)
+    assert Collector(MAISACEnv(scenario), 3, 15, 2).copies.num_envs == 6
+    with pytest.raises(ValueError, match="epochs_per_wave"):
+        Collector(MAISACEnv(scenario), 3, 10, 2)  # an epoch cut inside an episode
+    zero = np.zeros((1, MAISACEnv(scenario).action_space.shape[0]), np.float32)
+    bufs = []
+    for wave in (1, 2):
+        env = MAISACEnv(scenario)
+        buf = ReplayBuffer(env.observation_space.shape[0], zero.shape[1], 100, slot_model=0)
+        collector = Collector(env, 3, 15, wave)
+        for epoch in (1, 2, 3):
+            collector.collect(
+                lambda obs: zero.repeat(len(obs), 0), buf, seed=0, epoch=epoch, last_epoch=3
+            )
+        bufs.append(buf)
+    assert len(bufs[0]) == len(bufs[1]) == 45
+    torch.testing.assert_close(bufs[0].obs[:45], bufs[1].obs[:45], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(bufs[0].rewards[:45], bufs[1].rewards[:45], rtol=1e-5, atol=1e-5)
+    straight = train(
+        MAISACEnv(scenario),
+        _batched_sac(epochs=3, epochs_per_wave=2),
+        RunConfig(out_dir=str(tmp_path / "a")),
+    )
+    assert [r["episodes"] for r in straight.metrics] == [6, 0, 3]
+    from maisac.train import StopRequest
+
+    stop = StopRequest()
+
+    def stop_after_one(epoch, row, agent):
+        stop.signum = signal.SIGTERM
+
+    part = RunConfig(out_dir=str(tmp_path / "b"))
+    cfg = _batched_sac(epochs=3, epochs_per_wave=2)
+    stopped = train(MAISACEnv(scenario), cfg, part, callback=stop_after_one, stop=stop)
+    assert stopped.epochs_done == 1  # inside the wave of epochs 1-2
+    resumed = train(MAISACEnv(scenario), cfg, part, resume=True)
+    assert [r["episodes"] for r in resumed.metrics] == [0, 3]
+    assert torch.equal(params(straight), params(resumed))
+
+
 def test_the_maisac_preset_sets_four_episodes_an_epoch_where_the_learner_has_the_field():
     from maisac.presets import learner_config, task_preset
 

@@ -8,8 +8,10 @@
    Variants of the ascent, each a question about its gain and its cost: ``--hold-beams
    wmmse`` (or ``all``) differentiates the one-step model with the WMMSE iterations (or every
    beam) held at their values, as the envelope theorem would allow at a fixed point;
-   ``--every K`` runs the ascent every K-th slot only and, between, repeats its last u*
-   (``--between hold``) or flies the last displacement again (``--between warm``);
+   ``--grad-iters K`` differentiates only the last K WMMSE iterations (the earlier ones'
+   precoders enter them as a constant, a Jacobian-free gradient); ``--every K`` runs the
+   ascent every K-th slot only and, between, repeats its last u* (``--between hold``) or flies
+   the last displacement again (``--between warm``);
    ``--jitter J`` adds a uniform draw in [-J, J] metres a UAV and axis to the flown command
    (is the gain a sub-wavelength effect?).
 2. ``amortise``: can a policy network learn that flight offline? The heuristic flies
@@ -32,6 +34,7 @@
     python benchmarks/probes/flight_model.py ascent --starts 1 2 8 --steps 0 3 10
     python benchmarks/probes/flight_model.py ascent --starts 32 --steps 0 --rounds 1 3 5
     python benchmarks/probes/flight_model.py ascent --starts 2 --hold-beams wmmse all
+    python benchmarks/probes/flight_model.py ascent --starts 2 --grad-iters 1 2
     python benchmarks/probes/flight_model.py ascent --starts 2 --every 2 4 --between hold warm
     python benchmarks/probes/flight_model.py ascent --starts 2 --jitter 0.0625 1
     python benchmarks/probes/flight_model.py amortise --train-episodes 20 --fit-steps 3000
@@ -46,7 +49,7 @@ import time
 
 import torch
 
-from maisac import readings
+from maisac import channel, readings
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv, MAISACVectorEnv, ScenarioCore
 from maisac.evaluation import evaluate
@@ -164,9 +167,16 @@ def _ascent_replaced(velocity):
 
 
 @contextlib.contextmanager
-def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", jitter: float = 0.0):
-    """`ScenarioCore.ascent_velocity` (and, for ``hold_beams``, the WMMSE reading's beams)
-    changed as the ``ascent`` mode's variants say, for the duration of the block."""
+def _variant(
+    hold_beams: str = "none",
+    every: int = 1,
+    between: str = "hold",
+    jitter: float = 0.0,
+    grad_iters: int = 0,
+):
+    """`ScenarioCore.ascent_velocity` (and, for ``hold_beams`` and ``grad_iters``, the WMMSE
+    reading's beams) changed as the ``ascent`` mode's variants say, for the duration of the
+    block."""
     ascent, decode, wmmse = ScenarioCore.ascent_velocity, readings.WmmseBeams.decode, None
     gen = torch.Generator().manual_seed(0)
 
@@ -198,6 +208,9 @@ def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", ji
     elif hold_beams == "wmmse":
         wmmse = readings.wmmse_beams
         readings.wmmse_beams = held(wmmse)
+    elif grad_iters > 0:
+        wmmse = readings.wmmse_beams
+        readings.wmmse_beams = _last_iters_differentiated(wmmse, grad_iters)
     try:
         with _ascent_replaced(velocity):
             yield
@@ -205,6 +218,25 @@ def _variant(hold_beams: str = "none", every: int = 1, between: str = "hold", ji
         readings.WmmseBeams.decode = decode
         if wmmse is not None:
             readings.wmmse_beams = wmmse
+
+
+def _last_iters_differentiated(wmmse, k: int):
+    """``wmmse`` (`channel.wmmse_beams`) with only its last ``k`` iterations in the autograd
+    graph: the earlier ones run without it, and their precoders enter the last ``k`` as a
+    constant (the "Jacobian-free" gradient of a fixed-point iteration). The same value; a
+    cheaper, approximate gradient in the channel."""
+
+    def call(h, v0, assoc, budget, weight, noise, iters, newton=1):
+        if not torch.is_grad_enabled() or iters <= k:
+            return wmmse(h, v0, assoc, budget, weight, noise, iters, newton)
+        with torch.no_grad():
+            setup = channel._WmmseSetup.of(h, assoc, budget, noise)
+            v = v0 * assoc.to(v0.real.dtype).unsqueeze(-1)
+            for _ in range(iters - k):
+                v = channel._wmmse_scaled_step(setup, v, weight, newton)
+        return wmmse(h, v, assoc, budget, weight, noise, k, newton)
+
+    return call
 
 
 def _geometry_features(core) -> torch.Tensor:
@@ -347,6 +379,13 @@ def main() -> None:
         choices=("none", "wmmse", "all"),
         help="ascent: beams held in the gradient (none)",
     )
+    p.add_argument(
+        "--grad-iters",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="ascent: only the last K WMMSE iterations in the gradient (0: all)",
+    )
     p.add_argument("--every", type=int, nargs="+", default=[1], help="ascent: every K-th slot (1)")
     p.add_argument(
         "--between",
@@ -381,20 +420,22 @@ def main() -> None:
             for r in args.rounds
         }  # every setting validated before any is played
         variants = [
-            (hold, every, between, jitter)
+            (hold, every, between, jitter, gi)
             for hold in args.hold_beams
+            for gi in (args.grad_iters if hold == "none" else [0])
             for every in args.every
             for between in (args.between if every > 1 else ["hold"])
             for jitter in args.jitter
         ]
         for (k, n, r), cfg in cfgs.items():
-            for hold, every, between, jitter in variants:
+            for hold, every, between, jitter, gi in variants:
                 t1 = time.perf_counter()
-                with _variant(hold, every, between, jitter):
+                with _variant(hold, every, between, jitter, gi):
                     rec = _heuristic(cfg, args.episodes)
                 ms = 1e3 * (time.perf_counter() - t1) / (args.episodes * cfg.episode_slots)
                 label = f"{k} starts, {n} steps" + (f", {r} rounds" if r > 1 else "")
                 label += f", beams held: {hold}" if hold != "none" else ""
+                label += f", last {gi} WMMSE iterations differentiated" if gi > 0 else ""
                 label += f", every {every} ({between})" if every > 1 else ""
                 label += f", jitter {jitter:g} m" if jitter > 0 else ""
                 _line(f"ascent, {label} ({ms:.1f} ms)", rec, t0)

@@ -209,3 +209,36 @@ def test_the_flight_probe_geometry_holds_no_channel_phase():
     assert x.shape[0] == 2 and torch.isfinite(x).all()
     core.state = dataclasses.replace(core.state, r=core.state.r + 0.01)
     assert torch.equal(probe._geometry_features(core), x)
+
+
+def test_the_flight_probe_truncated_gradient_keeps_the_value_and_restores():
+    """``--grad-iters K``: the same beams and powers as `wmmse_beams` (the earlier iterations
+    only leave the autograd graph), a gradient in the channel that differs from the full one,
+    and the reading's function restored after the block."""
+    import numpy as np
+    import torch
+
+    from maisac import readings
+    from maisac.channel import wmmse_beams
+
+    probe = _flight_model_probe()
+    rng = np.random.default_rng(0)
+    shape = (2, 3, 4)
+    h = torch.tensor(rng.normal(size=shape) + 1j * rng.normal(size=shape)) * 1e-4
+    v0 = torch.tensor(rng.normal(size=shape) + 1j * rng.normal(size=shape))
+    alpha = torch.tensor([[1.0, 0.0, 1.0], [0.0, 1.0, 0.0]], dtype=torch.float64)
+    budget = torch.tensor([1.0, 0.5], dtype=torch.float64)
+    weight = torch.tensor([1.0, 2.0, 0.5], dtype=torch.float64)
+    cut = probe._last_iters_differentiated(wmmse_beams, 1)
+    grads = []
+    for fn in (wmmse_beams, cut):
+        hh = h.clone().requires_grad_(True)
+        w, p = fn(hh, v0, alpha, budget, weight, 1e-11, 5)
+        grads.append((w, p, torch.autograd.grad((p * w.abs().sum(-1)).sum(), hh)[0]))
+    torch.testing.assert_close(grads[0][0], grads[1][0], rtol=0, atol=0)
+    torch.testing.assert_close(grads[0][1], grads[1][1], rtol=0, atol=0)
+    assert not torch.allclose(grads[0][2], grads[1][2])
+    before = readings.wmmse_beams
+    with probe._variant(grad_iters=2):
+        assert readings.wmmse_beams is not before
+    assert readings.wmmse_beams is before

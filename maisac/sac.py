@@ -106,8 +106,10 @@ class SACConfig(HyperparameterDict):
     stores them all; the next k - 1 epochs only update. The buffer then holds what it would hold,
     sooner; the behaviour policy is up to k - 1 epochs old. On maisac's own environment the
     wave is one `maisac.env.MAISACVectorEnv` of k * episodes_per_epoch copies, whose cost grows
-    far slower than its size (docs/results.md). Needs whole-episode epochs
-    (``steps_per_epoch`` None)."""
+    far slower than its size (docs/results.md). The last wave is cut at the run's last epoch,
+    so a resume that extends a run plays nothing until the next multiple (k = 16 from 30 to 40
+    epochs: epochs 31 and 32 only update). Needs whole-episode epochs (``steps_per_epoch``
+    None)."""
     updates_per_epoch: int | None = None
     """K of Algorithm 2, gradient steps after each epoch. None: the steps of one episode,
     steps_per_epoch / episodes_per_epoch (one update per transition at one episode per epoch,

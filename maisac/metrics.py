@@ -21,7 +21,7 @@ import numpy as np
 from maisac.runfolder import RunFolderError, write_text_atomic
 from maisac.sensing import sensing_ok_fraction
 
-__all__ = ["EpochStats", "MetricsWriter", "Progress", "return_per_episode"]
+__all__ = ["EpochStats", "MetricsWriter", "Progress", "csv_number", "return_per_episode"]
 
 
 @dataclass
@@ -78,11 +78,16 @@ class EpochStats:
         }
 
 
+def csv_number(value: Any) -> float:
+    """A metrics.csv cell as a float: the empty cell (how `MetricsWriter` writes NaN) is NaN."""
+    return float("nan") if value is None or value == "" else float(value)
+
+
 def return_per_episode(row: dict[str, Any]) -> float:
     """An epoch's cumulative reward per episode, from its metrics.csv row: ``cumulative_reward``
     over ``episodes`` (SAC and DDPG play four an epoch on maisac; a row without the column, or
     an epoch that ended no episode, counts one)."""
-    return float(row["cumulative_reward"]) / max(1, int(float(row.get("episodes") or 1)))
+    return csv_number(row["cumulative_reward"]) / max(1, int(float(row.get("episodes") or 1)))
 
 
 class MetricsWriter:

@@ -24,7 +24,7 @@ from maisac.figures import (
     default_value,
     run_root,
 )
-from maisac.metrics import return_per_episode
+from maisac.metrics import csv_number, return_per_episode
 from maisac.runfolder import LOCK_NAME, to_json, write_text_atomic
 
 __all__ = [
@@ -205,8 +205,8 @@ def _curve_rows(fig: str, spec: RunSpec, run_dir: Path) -> list[dict[str, Any]]:
                 "epoch": int(m["epoch"]),
                 # per episode: SAC and DDPG play several an epoch on maisac
                 "cumulative_reward": return_per_episode(m),
-                "mean_sum_rate_mbps": float(m["mean_sum_rate_mbps"]),
-                "sensing_ok_frac": float(m["sensing_ok_frac"]),
+                "mean_sum_rate_mbps": csv_number(m["mean_sum_rate_mbps"]),
+                "sensing_ok_frac": csv_number(m["sensing_ok_frac"]),
             }
             for m in csv.DictReader(fh)
         ]

@@ -455,3 +455,18 @@ def test_the_optimum_figure_has_a_measurement_for_every_profile():
     from maisac.experiments import OPTIMUM_PROFILES, PROFILES
 
     assert list(OPTIMUM_PROFILES) == list(PROFILES)
+
+
+def test_the_curves_skip_epochs_that_played_nothing(tmp_path):
+    """A run with ``epochs_per_wave`` > 1 has epochs without episodes (NaN reward in
+    metrics.csv): its training curve keeps only the epochs that played, per episode."""
+    from maisac.figures import RunSpec
+    from maisac.results import _curve_rows
+
+    cols = "epoch,env_steps,updates,cumulative_reward,mean_sum_rate_mbps,sensing_ok_frac,episodes"
+    (tmp_path / "metrics.csv").write_text(
+        f"{cols}\n1,40,8,80.0,300.0,0.5,8\n2,40,16,,,,0\n3,80,24,160.0,310.0,0.6,8\n"
+    )
+    rows = _curve_rows("fig2", RunSpec("sac", "proposed"), tmp_path)
+    assert [r["epoch"] for r in rows] == [1, 3]
+    assert [r["cumulative_reward"] for r in rows] == [10.0, 20.0]

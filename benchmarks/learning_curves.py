@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from pathlib import Path
 
 import matplotlib
@@ -40,7 +41,8 @@ from maisac.metrics import return_per_episode  # noqa: E402
 
 def read_run(folder: Path) -> dict[str, list[float]]:
     """Epochs, training returns per episode (an epoch's cumulative reward over its ``episodes``:
-    SAC and DDPG play four an epoch on maisac) and (epoch, eval return) pairs of one run folder."""
+    SAC and DDPG play four an epoch on maisac; the epochs that played none left out) and
+    (epoch, eval return) pairs of one run folder."""
     path = folder / "metrics.csv"
     if not path.is_file():
         raise SystemExit(f"{folder}: no metrics.csv (is it a run folder?)")
@@ -48,9 +50,10 @@ def read_run(folder: Path) -> dict[str, list[float]]:
         rows = list(csv.DictReader(fh))
     if not rows:
         raise SystemExit(f"{folder}: metrics.csv has no rows yet")
+    played = [r for r in rows if not math.isnan(return_per_episode(r))]  # epochs_per_wave > 1
     return {
-        "epoch": [int(r["epoch"]) for r in rows],
-        "return": [return_per_episode(r) for r in rows],
+        "epoch": [int(r["epoch"]) for r in played],
+        "return": [return_per_episode(r) for r in played],
         "eval_epoch": [int(r["epoch"]) for r in rows if r.get("eval_return")],
         "eval_return": [float(r["eval_return"]) for r in rows if r.get("eval_return")],
     }

@@ -34,7 +34,8 @@ def main() -> None:
     torch.set_num_threads(1)
     settings = OptimiserSettings()
     print(f"{settings}\none thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    free = dict(beam_action="absolute", antenna_action="positions")
+    # the paper's free beams need a flight that does not compute them ('ascent' does)
+    free = dict(beam_action="absolute", antenna_action="positions", flight_action="residual")
     for M in args.antennas:
         cases = {
             "MA (scheme1, full)": ScenarioConfig(scheme="scheme1", n_antennas=M, **free),

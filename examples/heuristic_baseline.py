@@ -2,8 +2,9 @@
 
 Prints, for the default scenario and each scheme of model.md §8, the mean return per episode, the
 mean sum rate (Mbit/s) and the fraction of (slot, target) pairs that meet the sensing threshold
-of three policies: the heuristic of the default reading (SLNR and clutter-aware beams, equal
-power, guidance flight), the maximum-ratio heuristic (the same with ``beam_action='absolute'``)
+of three policies: the heuristic of the default reading (WMMSE and clutter-aware beams, the
+best candidate layout, equal power, the ascent's flight), the maximum-ratio heuristic (the same
+with ``beam_action='absolute'``, flying the heuristic's own flight: ``flight_action='residual'``)
 and uniformly random actions. Every policy plays the same evaluation episodes (reset seeds
 10000 + i, all at once in a vector environment), as ``maisac evaluate`` does.
 
@@ -36,7 +37,8 @@ def main() -> None:
         for name, (beams, policy) in policies.items():
             cfg = ScenarioConfig(scheme=scheme)
             if beams is not None:
-                cfg = cfg.replace(beam_action=beams)
+                # free beams cannot fly the default "ascent" (it computes the beams it scores)
+                cfg = cfg.replace(beam_action=beams, flight_action="residual")
             r = evaluate(MAISACEnv(cfg), policy, args.episodes, args.seed)
             print(
                 f"{scheme:<10}{name:<14}{r['mean_return']:>10.1f}"

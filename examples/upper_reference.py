@@ -23,7 +23,7 @@ import torch
 
 from maisac.config import ScenarioConfig
 from maisac.evaluation import agent_policy, load_agent
-from maisac.optimise import OptimiserSettings, full_search, upper_reference
+from maisac.optimise import OptimiserSettings, full_search, paper_search, upper_reference
 from maisac.tasks import make_env
 
 
@@ -61,7 +61,7 @@ def main() -> None:
     search = {
         "own": config,
         "full": full_search(config, args.wmmse_iters),
-        "paper": config.replace(beam_action="absolute", antenna_action="positions"),
+        "paper": paper_search(config),
     }[args.search]
     trace: list = []
     res = upper_reference(

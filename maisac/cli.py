@@ -430,9 +430,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for name, policy in policies.items():
         results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
     if args.mr_heuristic:
-        mr_env = make_env(
-            {**env_spec, "scenario": {**env_spec["scenario"], "beam_action": "absolute"}}
-        )
+        # beam_action 'absolute' cannot run the ascent flight (it needs computed beams): the
+        # maximum-ratio heuristic flies the heuristic's own flight there.
+        mr_scenario = {**env_spec["scenario"], "beam_action": "absolute"}
+        if mr_scenario.get("flight_action", "ascent") == "ascent":
+            mr_scenario["flight_action"] = "residual"
+        mr_env = make_env({**env_spec, "scenario": mr_scenario})
         results["heuristic_mr"] = evaluate(
             mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
         )
@@ -866,13 +869,15 @@ def _add_evaluate_parser(sub) -> None:
         "--heuristic",
         action="store_true",
         help="also evaluate the environment's heuristic policy on the same episodes: the run's "
-        "own reading's zero action (its beams, equal power, guidance flight)",
+        "own reading's zero action (its beams, equal power, its flight reading's own flight: "
+        "the ascent's under the default)",
     )
     e.add_argument(
         "--mr-heuristic",
         action="store_true",
         help="also evaluate the maximum-ratio heuristic: the same scenario with "
-        "beam_action='absolute' (maisac only)",
+        "beam_action='absolute', and the heuristic's flight where the run flies 'ascent' "
+        "(maisac only)",
     )
     e.add_argument(
         "--random",

@@ -58,6 +58,7 @@ __all__ = [
     "search_layouts",
     "upper_reference",
     "full_search",
+    "paper_search",
 ]
 
 
@@ -336,7 +337,8 @@ def optimise_slot(
 
 def _play(config, policy, seed: int, slots: int | None):
     """One episode of `policy` (`upper_reference`): the actions (clipped), the UAV positions
-    before each, the slot models, and the per-slot reward, sum rate and sensing."""
+    before each and after the last, the slot models, and the per-slot reward, sum rate and
+    sensing."""
     env = MAISACEnv(config)
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -361,6 +363,7 @@ def _play(config, policy, seed: int, slots: int | None):
         pol["sensing_ok"].append(_ok_fraction(info))
         if trunc:
             break
+    positions.append(env.core.state.uav_pos.clone())  # where the last slot flew the UAVs
     return env, actions, np.stack(models), positions, pol
 
 
@@ -378,8 +381,9 @@ def upper_reference(
     Every slot of the episode is optimised at once by `optimise_slots`, from the slot models
     the policy's own steps reported (so at the policy's UAV positions, association and draws),
     starting also from the policy's actions and the search reading's heuristic; the optimised
-    actions are then replayed with the policy's velocity entries, which fly the same path (all
-    randomness is drawn at reset; checked slot by slot).
+    actions are then replayed with the UAVs flown to the policy's positions (``uav_next``: the
+    `"ascent"` flight depends on the slot's layout, so the velocity entries alone would not fly
+    the same path; every other draw is made at reset; checked slot by slot).
 
     Inputs
         config : `ScenarioConfig`
@@ -389,10 +393,10 @@ def upper_reference(
         slots : stop after this many slots (default: the whole episode)
         search : the `ScenarioConfig` whose action the optimiser searches at the policy's flight
             (default: ``config``). It may differ from ``config`` only in ``beam_action``,
-            ``power_action``, ``antenna_action``, ``wmmse_iters``, ``antenna_candidates`` and
-            ``antenna_sweeps``: for example ``config.replace(antenna_action="positions",
-            wmmse_iters=20)`` (`full_search`), or the paper's action
-            ``config.replace(beam_action="absolute", antenna_action="positions")``.
+            ``power_action``, ``antenna_action``, ``wmmse_iters``, ``antenna_candidates``,
+            ``antenna_sweeps`` and ``flight_action`` (the flight is the policy's, replayed): for
+            example ``config.replace(antenna_action="positions", wmmse_iters=20)``
+            (`full_search`), or the paper's action `paper_search`.
         trace : a list that receives `optimise_slots`' (iteration, seconds, mean objective)
     Returns
         dict of per-slot arrays: ``policy_reward``, ``policy_sum_rate_mbps``,
@@ -409,6 +413,7 @@ def upper_reference(
         "wmmse_iters",
         "antenna_candidates",
         "antenna_sweeps",
+        "flight_action",
     }
     differ = sorted(k for k, v in config.to_dict().items() if search.to_dict()[k] != v)
     if set(differ) - free:
@@ -429,7 +434,8 @@ def upper_reference(
     heur = []
     for t in range(T):
         if t:
-            env.step(lay.join(vel[t - 1 : t], *lay.split(heur[-1])[1:])[0].numpy())
+            a = lay.join(vel[t - 1 : t], *lay.split(heur[-1])[1:])[0].numpy()
+            env.step(a, uav_next=positions[t][0])
         if not torch.allclose(core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
         heur.append(core.heuristic_action())
@@ -448,7 +454,7 @@ def upper_reference(
     for t in range(T):
         if not torch.allclose(env.core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
-        _, r, _, _, info = env.step(best[t].numpy())
+        _, r, _, _, info = env.step(best[t].numpy(), uav_next=positions[t + 1][0])
         out["reward"].append(r)
         out["sum_rate_mbps"].append(info["sum_rate_mbps"])
         out["sensing_ok"].append(_ok_fraction(info))
@@ -472,6 +478,17 @@ def full_search(config, wmmse_iters: int = 20):
     schemes) all free. (The paper's action, free beams with the power split of bounded logits,
     reaches less: the logits cannot give a user less than e^-2 of another's power.)"""
     return config.replace(beam_action="wmmse", antenna_action="positions", wmmse_iters=wmmse_iters)
+
+
+def paper_search(config):
+    """The search of ``examples/upper_reference.py --search paper`` for ``config``: the paper's
+    action, free beams (``beam_action='absolute'``) and antenna positions, with the power split
+    of bounded logits. The default ``"ascent"`` flight needs computed beams, so the search
+    reading flies ``"residual"``: `upper_reference` replays the policy's own flight, whatever
+    the search reading's."""
+    return config.replace(
+        beam_action="absolute", antenna_action="positions", flight_action="residual"
+    )
 
 
 # ---------------------------------------------------------------------------------------------

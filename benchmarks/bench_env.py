@@ -6,7 +6,10 @@ reset, outside the timed loop), and the ratio to the single environment. Target 
 batched B = 256 at least 20x the single environment, and re-clustering not dominating a step.
 
     python benchmarks/bench_env.py [--threads 1] [--steps 60] [--dtype float64]
-        [--malloc keep|default]
+        [--malloc keep|default] [--set flight_action=residual ...]
+
+``--set KEY=VALUE`` changes a scenario field of every measurement (e.g. the heuristic's flight,
+``flight_action=residual``, about 14 times cheaper a step than the default ``"ascent"``).
 
 ``--malloc keep`` (the default, as the ``maisac`` commands run) sets glibc's malloc to keep
 freed memory (`maisac.allocator.keep_freed_memory`); ``default`` leaves it as it is.
@@ -27,6 +30,7 @@ import numpy as np
 import torch
 
 from maisac.allocator import keep_freed_memory
+from maisac.cli import parse_overrides
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv, MAISACVectorEnv
 
@@ -110,25 +114,31 @@ def main() -> None:
         help="keep: malloc keeps freed memory, as the maisac commands run (default); default: "
         "the C library's own settings",
     )
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="a ScenarioConfig field")
     args = p.parse_args()
+    try:
+        base = ScenarioConfig().replace(**parse_overrides(args.set, "--set"))
+    except ValueError as exc:
+        p.error(str(exc))
     kept = args.malloc == "keep" and keep_freed_memory()
     torch.set_num_threads(args.threads)
     dtype = getattr(torch, args.dtype)
     T = args.steps + 10  # no truncation inside the timed loop
     print(
-        f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, default "
-        f"scenario, malloc {'keeping freed memory' if kept else 'as the C library sets it'}"
+        f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, scenario "
+        f"{'the default' if not args.set else ' '.join(args.set)}, malloc "
+        f"{'keeping freed memory' if kept else 'as the C library sets it'}"
     )
     print(f"{'setting':<28}{'steps/s':>12}{'x single':>10}")
     for label, tc in (("with re-clustering (T_c=10)", 10), ("without re-clustering", T)):
-        cfg = ScenarioConfig(episode_slots=T, recluster_slots=tc)
+        cfg = base.replace(episode_slots=T, recluster_slots=tc)
         single = time_single(cfg, args.steps, dtype)
         print(f"single, {label:<20}{single:>12.0f}{1.0:>10.1f}")
         for B in (1, 64, 256):
             sps = time_vector(cfg, B, max(10, args.steps // 4 if B >= 64 else args.steps), dtype)
             print(f"B={B:<4} {label:<20}{sps:>12.0f}{sps / single:>10.1f}")
     B = 256
-    env = MAISACVectorEnv(B, ScenarioConfig(), dtype=dtype)
+    env = MAISACVectorEnv(B, base, dtype=dtype)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float32)
     env.step(a)

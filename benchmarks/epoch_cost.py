@@ -4,8 +4,10 @@ of ``maisac reproduce --dry-run`` and the ETA of ``--backend ray``).
 
 Each learner trains in memory (no checkpoint) at the profile's settings, exactly as `run_one`
 builds them, on one torch thread; the per-epoch cost is the mean over the epochs after the
-warm-up (SAC, DDPG: ``learning_starts`` steps without updates) and, for CMA-ES, over one whole
-generation (``popsize`` episodes, its ``tell`` included). The evaluation is `evaluate` on the
+warm-up (SAC, DDPG: ``learning_starts`` steps without updates), over one whole period of waves
+where ``epochs_per_wave`` > 1 (the maisac preset's 16: its first epoch plays them all, warm-up
+included), and, for CMA-ES, over one whole generation (``popsize`` episodes, its ``tell``
+included). The evaluation is `evaluate` on the
 profile's ``eval_episodes`` (plus the fig4 trajectory episode for trained runs: one more).
 
     python benchmarks/epoch_cost.py --profile paper [--algos sac ddpg ppo cmaes] [--epochs 3]
@@ -37,6 +39,11 @@ def epoch_cost(algo: str, profile_name: str, measured: int) -> tuple[float, int,
     warm = -(-getattr(hp, "learning_starts", 0) // slots)  # epochs without updates
     if algo == "cmaes":
         measured = hp.popsize or 40  # one whole generation, its tell included
+    wave = getattr(hp, "epochs_per_wave", 1)
+    if wave > 1:
+        # one whole period of waves: the first epoch plays the wave (the warm-up's steps among
+        # its own), the other wave - 1 only update
+        warm, measured = 0, wave
     total = warm + measured
     hp = dataclasses.replace(hp, epochs=total)
     result = train(env, hp, RunConfig(seed=0, threads=1), algorithm=algo)

@@ -313,16 +313,19 @@ class ScenarioConfig:
     logit's entity changes whenever the association does. Either way each UAV's P_max is split by
     a softmax over the entities it serves. See `maisac.readings.EntityPower`."""
 
-    flight_action: str = "residual"
-    """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'residual' (the
-    default, beyond the paper): a corrects the heuristic's own command h
-    (`ScenarioCore.heuristic_velocity`): displacement = clip_norm(V (g F_n + h + s a), V) with
-    s = `flight_residual_scale`, so a zero action flies as the heuristic does. 'absolute' (the
-    paper's action): displacement = clip_norm(V (g F_n + a), V). 'ascent' (beyond the paper,
-    measured): displacement = clip_norm(V (g F_n + h + u* + s a), V), where u* in [-1, 1]^3 per
-    UAV is what `flight_ascent_steps` Adam steps find on the flight's one-step model (the next
-    slot's reward as the current slot shows it: `ScenarioCore.ascent_velocity`), so that a zero
-    action flies a computed flight. See model.md §7, §10."""
+    flight_action: str = "ascent"
+    """What the action's velocity (3 per UAV) means, one of `FLIGHT_ACTIONS`. 'ascent' (the
+    default, beyond the paper): displacement = clip_norm(V (g F_n + h + u* + s a), V), where h
+    is the heuristic's own command (`ScenarioCore.heuristic_velocity`), s =
+    `flight_residual_scale`, and u* in [-1, 1]^3 per UAV is what `flight_ascent_steps` Adam
+    steps from `flight_ascent_starts` starting commands find on the flight's one-step model
+    (the next slot's reward as the current slot shows it: `ScenarioCore.ascent_velocity`), so
+    that a zero action flies a computed flight. It needs computed beams (``beam_action``
+    'wmmse' or 'slnr') and costs about ten forward and backward passes of the slot a step;
+    'residual' is the cheap choice. 'residual' (beyond the paper; the default until
+    2026-12-23): displacement = clip_norm(V (g F_n + h + s a), V), so a zero action flies as the
+    heuristic does. 'absolute' (the paper's action): displacement = clip_norm(V (g F_n + a), V).
+    See model.md §7, §10."""
     flight_residual_scale: float = 0.1
     """s, the weight of the action's correction under ``flight_action='residual'``: at 0.1 (the
     default) a full correction moves a UAV up to 0.4 m per slot away from the heuristic's 4 m
@@ -333,9 +336,10 @@ class ScenarioConfig:
     """Adam steps of ``flight_action='ascent'`` (`maisac.env.ScenarioCore.ascent_velocity`)."""
     flight_ascent_lr: float = 0.2
     """Adam's learning rate of ``flight_action='ascent'``, on the pre-tanh command."""
-    flight_ascent_starts: int = 1
-    """Starting commands of ``flight_action='ascent'``, searched at once: u = 0 (the
-    heuristic's flight) first, then the displacement the UAVs flew last slot (a warm start),
+    flight_ascent_starts: int = 2
+    """Starting commands of ``flight_action='ascent'``, searched at once (2, the default since
+    2026-12-23; 1 before): u = 0 (the heuristic's flight) first, then the displacement the UAVs
+    flew last slot (a warm start),
     then a fixed scrambled Sobol design around it, the same every slot
     (`maisac.env.ScenarioCore.ascent_starts`). The best iterate over all of them is flown."""
     flight_ascent_rounds: int = 1
@@ -493,8 +497,9 @@ class ScenarioConfig:
         need(
             self.flight_action != "ascent" or self.beam_action in ("wmmse", "slnr"),
             "flight_action",
-            "'ascent' needs beams computed from the slot (beam_action 'wmmse' or 'slnr'), got "
-            f"beam_action {self.beam_action!r}",
+            "'ascent' (the default) needs beams computed from the slot (beam_action 'wmmse' or "
+            f"'slnr'), got beam_action {self.beam_action!r}; set flight_action='residual' (the "
+            "heuristic's flight plus the action's correction) or 'absolute' with it",
         )
         need(
             self.flight_model_weight == 0

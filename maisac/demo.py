@@ -13,18 +13,21 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Any
 
+from maisac.metrics import csv_number
 from maisac.results import NOT_MEASURED
 from maisac.runfolder import make_folder, run_folder_lock, to_json, write_text_atomic
 
 __all__ = ["run_demo", "plot_curve", "draw_curve", "verdict", "COMPARED", "EVAL_EVERY"]
 
-EVAL_EVERY = 2
+EVAL_EVERY = 5
 """The demo evaluates its policy every this many epochs (and after the last), on the summary's
-episodes: the points of its curve."""
+episodes: the points of its curve (two at the default 10 epochs; a 100-episode evaluation costs
+minutes under the default "ascent" flight). The last one is the summary's SAC row."""
 
 COMPARED = (
     ("mean_return", "return", "{:.1f}"),
@@ -53,7 +56,11 @@ def draw_curve(metrics_csv: str | Path, heuristic: dict | None = None):
     panels = ((a1, "mean_sum_rate_mbps", "eval_sum_rate_mbps"),
               (a2, "sensing_ok_frac", "eval_sensing_ok_frac"))  # fmt: skip
     for ax, key, evaluated in panels:
-        ax.plot(epochs, [float(r[key]) for r in rows], color="C0", alpha=0.3, lw=1,
+        # an epoch of a wave that played no episode (epochs_per_wave > 1) has an empty cell
+        played = [(e, csv_number(r[key])) for e, r in zip(epochs, rows, strict=True)]
+        played = [(e, v) for e, v in played if not math.isnan(v)]
+        few = "." if len(played) < 3 else None
+        ax.plot(*zip(*played, strict=True), color="C0", alpha=0.3, lw=1, marker=few,
                 label="SAC, training episodes")  # fmt: skip
         done = [(int(r["epoch"]), float(r[evaluated])) for r in rows if r.get(evaluated)]
         if done:
@@ -167,10 +174,25 @@ def run_demo(
 
 def _learner_config(epochs: int):
     """The demo's learner: SAC with the maisac preset, as `maisac train` uses it (gamma 0.9,
-    the slot's reward in the policy loss, four episodes an epoch), for ``epochs`` epochs."""
+    the slot's reward in the policy loss, four episodes an epoch, sixteen epochs' episodes at
+    once), for ``epochs`` epochs."""
     from maisac.presets import learner_config
 
     return learner_config("sac", "maisac", {"epochs": epochs})
+
+
+def _last_evaluation(metrics: list[dict[str, Any]], epochs: int) -> dict[str, float] | None:
+    """The summary's SAC scores from the run's own evaluation after its last epoch (the same
+    deterministic policy on the same episodes as `evaluate` would play), or None where this
+    call did not train that epoch."""
+    if not metrics or metrics[-1].get("epoch") != epochs or "eval_return" not in metrics[-1]:
+        return None
+    last = metrics[-1]
+    return {
+        "mean_return": float(last["eval_return"]),
+        "mean_sum_rate_mbps": float(last["eval_sum_rate_mbps"]),
+        "sensing_ok_frac": float(last["eval_sensing_ok_frac"]),
+    }
 
 
 def _finished_summary(out: Path, request: dict[str, Any]) -> dict[str, Any] | None:
@@ -227,7 +249,9 @@ def _demo(out, env, scenario, cfg, request, resume, implied, force, progress, fi
         return finished
     eval_episodes = request["eval_episodes"]
     policy = agent_policy(result.agent, env.action_space)
-    sac_eval = evaluate(env, policy, episodes=eval_episodes)
+    sac_eval = _last_evaluation(result.metrics, cfg.epochs)
+    if sac_eval is None:  # trained before this call: evaluate again
+        sac_eval = evaluate(env, policy, episodes=eval_episodes)
     heur_eval = evaluate(env, lambda obs, e: e.unwrapped.heuristic_action(), episodes=eval_episodes)
     curve = plot_curve(out / "metrics.csv", out / "curve.png", heur_eval)
     rec = record_episode(env, lambda obs: policy(obs, env), out / "episode.rrd", seed=10_000)

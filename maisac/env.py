@@ -600,7 +600,8 @@ class MAISACEnv(_CoreFront, gym.Env):
 
     | reading (default first) | entries | decoded into |
     |---|---|---|
-    | ``flight_action``: 'residual' | 3 per UAV | v = h + s a |
+    | ``flight_action``: 'ascent' | 3 per UAV | v = h + u* + s a |
+    | 'residual' | 3 per UAV | v = h + s a |
     | 'absolute' (the paper's) | 3 per UAV | v = a |
     | ``antenna_action``: 'candidates' | 0 | the best of 16 uniform layouts, each slot |
     | 'fixed' | 0 | the lambda/2 layout |

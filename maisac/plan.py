@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 3.1},
-    "quick": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 3.1},
-    "paper": {"sac": 14.7, "ddpg": 13.0, "ppo": 3.1, "cmaes": 2.9},
+    "quick30": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 43.6},
+    "quick": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 43.6},
+    "paper": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 40.7},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -76,7 +76,14 @@ machine: 14.9 s (the table's 14.7 with the further episodes apart). DDPG, PPO an
 re-measured 2026-12-22 under these readings: fig5's `quick30` runs of seeds 0-2 (metrics.csv's
 `wall_time_s` over 30 epochs), each on one core beside a SAC run on the other: DDPG 12.9-13.5 s
 an epoch of four episodes (13.0 with the further episodes apart), PPO 3.0-3.7 s, CMA-ES
-3.1-3.3 s an episode (the paper's population of 40: scaled by the old table's 0.64 / 0.69)."""
+3.1-3.3 s an episode (the paper's population of 40: scaled by the old table's 0.64 / 0.69).
+Since 2026-12-23 (the default "ascent" flight, the maisac preset's ``epochs_per_wave=16``): SAC
+measured, the `quick` run of seed 0 on the idle machine, 2249.1 s of training over 100 epochs
+(its waves and updates together), less 3 x `EPISODE_SECONDS`; DDPG derived from it, not
+measured: SAC's less the 1.7 s an epoch its updates cost less in the table before; PPO and
+CMA-ES, whose epoch is one episode of one environment, derived, not measured: the table before
+times 14.05, a step of one environment under the ascent against the residual flight (237.5
+against 16.9 ms, the other core busy). ``benchmarks/epoch_cost.py`` measures them."""
 
 EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,
@@ -91,12 +98,14 @@ once (`maisac.collect.Collector`): `benchmarks/epoch_cost.py --profile quick --a
 at once against 10.71 s one by one (2.68 s an episode), so 0.12 s a further episode there,
 scaled to one core by that run's 2.68 s an episode against 1.55 on one idle core."""
 
-RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 55.0, "quick": 55.0, "paper": 55.0}
+RUN_SECONDS: dict[str, float] = {"smoke": 1.0, "quick30": 222.0, "quick": 222.0, "paper": 222.0}
 """Seconds per run besides its epochs: starting the worker and building the environment, the
 final evaluation (1 episode at smoke, 100 at quick and paper, played at once: 3.4 s measured by
 benchmarks/epoch_cost.py under the SLNR reading and fixed arrays; 47.6 s a 100-episode
 evaluation under the WMMSE beams and candidate layouts, the `quick` run of seed 0 of
-2026-12-22, one core) and the trajectory episode of fig4's runs."""
+2026-12-22, one core; 214.7 s under the default "ascent" flight, the `quick` run of seed 0 of
+2026-12-23, the idle machine, so 222 s from that day) and the trajectory episode of fig4's
+runs."""
 
 
 @dataclass

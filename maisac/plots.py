@@ -35,6 +35,9 @@ def reading_label(scenario: dict[str, Any]) -> str:
     flight = cfg["flight_action"]
     if flight == "residual":
         flight += f" x{cfg['flight_residual_scale']:g}"
+    elif flight == "ascent":
+        starts = cfg["flight_ascent_starts"]
+        flight += f" ({starts} start{'s' * (starts != 1)})"
     return (
         f"beams {cfg['beam_action']}, power {cfg['power_action']}, flight {flight}, "
         f"antennas {cfg['antenna_action']}"

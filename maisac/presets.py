@@ -65,7 +65,11 @@ PRESETS: dict[str, Preset] = {
     #   on the power logits was at chance level), with the sensing step seen through a 1 dB
     #   logistic, on 64 rows of each batch (the slot's model recomputes the WMMSE beams);
     # - four episodes (four random layouts) an epoch, played at once, before the same K = 200
-    #   updates: with one, the policy fitted the layouts of its buffer.
+    #   updates: with one, the policy fitted the layouts of its buffer;
+    # - sixteen epochs' episodes (64) played as one wave at the first epoch of every 16: the
+    #   default "ascent" flight costs a step about what 4 copies cost at 64 (docs/results.md,
+    #   "Waves of epochs"), and the waves bring a `quick` run to about the residual flight's
+    #   time; the other 15 epochs only update.
     "maisac": Preset(
         settings=(
             ("gamma", 0.9),
@@ -73,9 +77,10 @@ PRESETS: dict[str, Preset] = {
             ("reward_grad_step_db", 1.0),
             ("reward_grad_batch", 64),
             ("episodes_per_epoch", 4),
+            ("epochs_per_wave", 16),
         ),
         summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (64 rows a "
-        "batch), four episodes an epoch",
+        "batch), four episodes an epoch, sixteen epochs' episodes played at once",
     ),
 }
 """The named presets (module docstring)."""

@@ -6,17 +6,18 @@ evaluation episodes; each name means the same in both commands (and in `maisac.e
 ======== ======== ============================================================================
 name     epochs   what it is for
 ======== ======== ============================================================================
-smoke    2        seconds: 5-slot episodes, 16x16 networks; checks the plumbing (tests, CI)
+smoke    2        seconds: 5-slot episodes, 16x16 networks, the ascent's starts scored
+                  without Adam steps; checks the plumbing (tests, CI)
 quick30  30       the ``reproduce`` figures of docs/results.md: minutes a SAC run on one core
-quick    100      the training runs of docs/results.md: about 22 minutes of SAC training on one core
+quick    100      the training runs of docs/results.md: about 38 minutes of SAC training on one core
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 
 A profile sets a run's budget only: its epochs and evaluation episodes, and for ``smoke`` tiny
-networks and episodes (CMA-ES's population is sized to the epochs). What a task needs of the
-learners is its preset (`maisac.presets`). Explicit options win over a profile (``--epochs``,
-``--hp``, ``--set``). ``maisac train`` without ``--profile`` trains ``quick``; the paper's 1200
-epochs are ``--profile paper``. ``maisac reproduce`` asks for one.
+networks and episodes and a cheaper flight search (CMA-ES's population is sized to the epochs).
+What a task needs of the learners is its preset (`maisac.presets`). Explicit options win over a
+profile (``--epochs``, ``--hp``, ``--set``). ``maisac train`` without ``--profile`` trains
+``quick``; the paper's 1200 epochs are ``--profile paper``. ``maisac reproduce`` asks for one.
 """
 
 from __future__ import annotations
@@ -48,22 +49,27 @@ class Profile:
 
 PROFILES: dict[str, Profile] = {
     # Seconds: tiny networks and episodes; checks the plumbing, not the learning. PPO's rollout
-    # is the episode (5 slots, one minibatch); CMA-ES tells its one generation of 2.
+    # is the episode (5 slots, one minibatch); CMA-ES tells its one generation of 2. The
+    # "ascent" flight scores its starting commands without Adam steps (a forward pass instead
+    # of ten forward and backward ones: the figures' smoke runs took 4.6 times as long with
+    # them).
     "smoke": Profile(
         epochs=2,
         eval_episodes=1,
-        scenario=(("episode_slots", 5),),
+        scenario=(("episode_slots", 5), ("flight_ascent_steps", 0)),
         hyperparameters=(
             ("hidden", (16, 16)),
             ("batch_size", 8),
             ("learning_starts", 4),
             ("buffer_size", 1000),
             ("popsize", 2),
+            ("epochs_per_wave", 1),  # each of its 2 epochs plays its own episodes
         ),
         summary="2 epochs of 5-slot episodes, 16x16 networks: seconds (tests, CI)",
     ),
     # Minutes per run on a 2-core CPU: 30 epochs of the default scenario (SAC and DDPG play four
-    # episodes an epoch on maisac, the `maisac` preset; PPO and CMA-ES one); docs/results.md's
+    # episodes an epoch on maisac, 64 at once at epoch 1 and 56 at epoch 17 under the `maisac`
+    # preset, so their training curves have two points; PPO and CMA-ES one); docs/results.md's
     # `maisac reproduce` figures. CMA-ES gets 10 candidates per generation (3 generations)
     # instead of cma's default 40 (not one generation). 100 evaluation episodes (played at once,
     # seconds): one episode's return ranges over thousands with its random layout, so fewer
@@ -75,16 +81,16 @@ PROFILES: dict[str, Profile] = {
         summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
     # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
-    # episodes, four at once an epoch), 22 minutes of SAC training on one idle core under the
-    # WMMSE beams and candidate layouts; the curve evaluated every 20 epochs (5 evaluations of
-    # 100 episodes, ~40 s each, instead of every 10's 10): 25.9 minutes for the whole command
-    # (32.5 beside another run, docs/results.md); CMA-ES 10 generations of 10.
+    # episodes, 64 at once every 16 epochs under the maisac preset); the curve evaluated every
+    # 50 epochs (2 evaluations of 100 episodes, minutes each under the default "ascent" flight:
+    # every 20 epochs until 2026-12-23, when an evaluation took ~40 s); CMA-ES 10 generations
+    # of 10. Its minutes are measured in docs/results.md ("Speed").
     "quick": Profile(
         epochs=100,
         eval_episodes=100,
-        eval_every=20,
+        eval_every=50,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (docs/results.md's training runs): ~26 min",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): ~45 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

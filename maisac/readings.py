@@ -523,9 +523,9 @@ class AbsoluteFlight(FlightReading):
 
 
 class ResidualFlight(FlightReading):
-    """``flight_action='residual'`` (the default, beyond the paper): v = h + s a, the heuristic's
-    command h corrected by the action, weighted by s = ``flight_residual_scale``; a zero action
-    flies as the heuristic does."""
+    """``flight_action='residual'`` (beyond the paper; the default until 2026-12-23): v = h + s a,
+    the heuristic's command h corrected by the action, weighted by s = ``flight_residual_scale``;
+    a zero action flies as the heuristic does."""
 
     def command(self, vel, heuristic, ascent=None):
         return heuristic() + self.cfg.flight_residual_scale * vel
@@ -542,7 +542,7 @@ class ResidualFlight(FlightReading):
 
 
 class AscentFlight(ResidualFlight):
-    """``flight_action='ascent'`` (beyond the paper, measured; model.md §10): v = h + u* + s a,
+    """``flight_action='ascent'`` (the default, beyond the paper; model.md §10): v = h + u* + s a,
     the heuristic's command h, the velocity u* in [-1, 1]^3 per UAV that Adam finds on the
     flight's one-step model (`ScenarioCore.ascent_velocity`), and the action's correction s a;
     a zero action flies h + u*."""

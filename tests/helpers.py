@@ -29,3 +29,12 @@ class CrashAt(gym.Wrapper):
         if self.k == self.n:
             raise KeyboardInterrupt("stopped by the test")
         return self.env.step(action)
+
+
+def flight_for(beam_action: str) -> str:
+    """The default flight reading where it can run, else the heuristic's (``"residual"``): the
+    default ``"ascent"`` needs beams computed from the slot, so a test of the paper's free beams
+    (``beam_action="absolute"``) flies the heuristic's flight."""
+    from maisac.config import ScenarioConfig
+
+    return "residual" if beam_action == "absolute" else ScenarioConfig.flight_action

@@ -110,19 +110,19 @@ def test_resume_takes_the_runs_own_settings(tmp_path, capsys):
     algorithm, seed, hyperparameters); an option that contradicts the checkpoint is named."""
     out = str(tmp_path / "run")
     first = ["train", "--profile", "smoke", "--algo", "ddpg", "--seed", "3", "--out", out]
-    first += ["--set", "beam_action=absolute", "--hp", "lr=3e-4", "--quiet"]
+    first += ["--set", "beam_action=slnr", "--hp", "lr=3e-4", "--quiet"]
     assert main(first) == 0
     capsys.readouterr()
     assert main(["train", "--out", out, "--resume", "--epochs", "3", "--quiet"]) == 0
     assert [r["epoch"] for r in rows(tmp_path / "run" / "metrics.csv")] == ["1", "2", "3"]
     run = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run["algorithm"] == "ddpg" and run["seed"] == 3
-    assert run["env"]["scenario"]["beam_action"] == "absolute"
+    assert run["env"]["scenario"]["beam_action"] == "slnr"
     capsys.readouterr()
-    bad = ["train", "--out", out, "--resume", "--epochs", "4", "--set", "beam_action=slnr"]
+    bad = ["train", "--out", out, "--resume", "--epochs", "4", "--set", "beam_action=wmmse"]
     assert main(bad) == 2
     err = capsys.readouterr().err
-    assert "env.scenario.beam_action: checkpoint 'absolute', now 'slnr'" in err
+    assert "env.scenario.beam_action: checkpoint 'slnr', now 'wmmse'" in err
     assert "area_m" not in err  # only the differing field is listed
     assert main(["train", "--resume"]) == 2
     assert "--resume needs --out" in capsys.readouterr().err
@@ -184,8 +184,10 @@ def test_smoke_train_and_evaluate_on_the_maisac_environment(tmp_path, capsys):
     from maisac.env import MAISACEnv
     from maisac.evaluation import evaluate
 
-    for name, beams in (("heuristic", "wmmse"), ("heuristic_mr", "absolute")):
-        env = MAISACEnv(ScenarioConfig.from_dict({**scenario, "beam_action": beams}))
+    # the maximum-ratio heuristic (free beams) flies the heuristic's flight, not the ascent
+    mr = {"beam_action": "absolute", "flight_action": "residual"}
+    for name, reading in (("heuristic", {"beam_action": "wmmse"}), ("heuristic_mr", mr)):
+        env = MAISACEnv(ScenarioConfig.from_dict({**scenario, **reading}))
         want = evaluate(env, lambda obs, e: e.heuristic_action(), 2, 10_000)
         assert result[name]["mean_return"] == pytest.approx(want["mean_return"])
     assert result["random"]["steps"] == 10
@@ -209,11 +211,11 @@ def test_scheme_and_set_reach_the_scenario(tmp_path, capsys):
 def test_reproduce_a_variant_from_the_command_line(tmp_path, capsys):
     out = tmp_path / "res"
     args = ["reproduce", "fig4", "--profile", "smoke", "--out", str(out), "--jobs", "1"]
-    assert main([*args, "--set", "beam_action=absolute", "--hp", "alpha_lr=0.001"]) == 0
+    assert main([*args, "--set", "beam_action=slnr", "--hp", "alpha_lr=0.001"]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert set(printed["fig4"]) >= {"csv", "json", "png", "trajectory"}
-    run = out / "runs" / "smoke+alpha_lr=0.001,beam_action=absolute" / "sac-proposed-seed0"
-    assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "absolute"
+    run = out / "runs" / "smoke+alpha_lr=0.001,beam_action=slnr" / "sac-proposed-seed0"
+    assert json.loads((run / "eval.json").read_text())["scenario"]["beam_action"] == "slnr"
     assert main([*args, "--hp", "alpha_lrr=0.001"]) == 2
     assert "alpha_lrr" in capsys.readouterr().err
 
@@ -324,8 +326,8 @@ def test_the_periodic_evaluation_follows_the_profile_unless_given():
         _, profile, _, _ = cli._train_defaults(args, None)
         return cli._train_run_config(args, None, profile, "out")
 
-    assert run_of(["--profile", "quick"]).eval_every == PROFILES["quick"].eval_every == 20
-    assert run_of([]).eval_every == 20  # quick is the default profile
+    assert run_of(["--profile", "quick"]).eval_every == PROFILES["quick"].eval_every == 50
+    assert run_of([]).eval_every == 50  # quick is the default profile
     assert run_of(["--profile", "quick30"]).eval_every == 10
     assert run_of(["--profile", "quick", "--eval-every", "5"]).eval_every == 5
     assert run_of(["--env", "Pendulum-v1", "--profile", "quick"]).eval_every == 10

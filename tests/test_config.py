@@ -347,7 +347,9 @@ def test_numpy_scalars_are_accepted_as_plain_numbers():
 def test_beam_action_is_validated():
     assert ScenarioConfig().beam_action == "wmmse"  # the reading that learns (docs/model.md)
     assert ScenarioConfig(beam_action="slnr").beam_action == "slnr"
-    assert ScenarioConfig(beam_action="absolute").beam_action == "absolute"  # the paper's
+    assert (
+        ScenarioConfig(beam_action="absolute", flight_action="residual").beam_action == "absolute"
+    )  # the paper's
     with pytest.raises(ValueError, match="beam_action"):
         ScenarioConfig(beam_action="relative")
     with pytest.raises(ValueError, match="^beam_action: 'mr_residual' was removed"):
@@ -469,7 +471,10 @@ def test_from_saved_reads_a_scenario_saved_before_a_field_as_it_was_run():
 def test_every_string_field_has_its_choices_in_one_table():
     from maisac.config import CHOICES
 
-    cfg = ScenarioConfig()
+    # the heuristic's flight: the default "ascent" refuses the free beams of beam_action
+    # 'absolute' (test_the_ascent_flight_refuses_free_beams_and_the_flight_model)
+    assert ScenarioConfig().flight_action in CHOICES["flight_action"]
+    cfg = ScenarioConfig(flight_action="residual")
     strings = {f.name for f in dataclasses.fields(cfg) if isinstance(getattr(cfg, f.name), str)}
     assert set(CHOICES) == strings
     for name, allowed in CHOICES.items():

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
+from helpers import flight_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -51,7 +52,12 @@ def rollout(env, policy, seed, slots=None):
     "readings",
     [
         {},
-        {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"},
+        {
+            "beam_action": "absolute",
+            "flight_action": "residual",
+            "power_action": "slot",
+            "antenna_action": "positions",
+        },
         {"power_action": "slot", "antenna_action": "aperture", "flight_action": "residual"},
         {"scheme": "scheme2"},
         {"observation_features": "none"},
@@ -220,6 +226,7 @@ def test_info_agrees_with_physics_called_directly(beam_action, power_action, ant
     the action and builds every beam by hand, for every beam, power and antenna reading."""
     cfg = ScenarioConfig(
         beam_action=beam_action,
+        flight_action=flight_for(beam_action),
         power_action=power_action,
         antenna_action=antenna_action,
         **SMALL,
@@ -451,7 +458,9 @@ def test_heuristic_beats_random(beam_action, key, factor):
     # With beams in the action, random beams are far from maximum ratio; under 'slnr' and
     # 'wmmse' both policies have the same beams and layouts, and a random split moves power
     # between users and targets: random loses on the reward (20).
-    env = MAISACEnv(episode_slots=30, beam_action=beam_action)
+    env = MAISACEnv(
+        episode_slots=30, beam_action=beam_action, flight_action=flight_for(beam_action)
+    )
     env.action_space.seed(0)
     pick = (lambda s: s[2]) if key == "reward" else (lambda s: s[5][key])  # noqa: E731
     h = np.mean([pick(s) for s in rollout(env, "heuristic", 1)])
@@ -465,6 +474,7 @@ def test_heuristic_action_is_in_bounds_and_fixed_positions(
 ):
     env = MAISACEnv(
         beam_action=beam_action,
+        flight_action=flight_for(beam_action),
         power_action=power_action,
         antenna_action=antenna_action,
         **SMALL,
@@ -485,7 +495,13 @@ def test_heuristic_beam_is_maximum_ratio(beam_action):
     """A single UAV-user pair: the heuristic's SINR equals M beta_0 P / (d^2 sigma^2) under every
     beam reading (a lone user's SLNR beam is maximum ratio: nobody to leak to)."""
     cfg = ScenarioConfig(
-        n_uav=2, k_users=1, k_targets=0, attitude_std_deg=0.0, beam_action=beam_action, **SMALL
+        n_uav=2,
+        k_users=1,
+        k_targets=0,
+        attitude_std_deg=0.0,
+        beam_action=beam_action,
+        flight_action=flight_for(beam_action),
+        **SMALL,
     )
     env = MAISACEnv(cfg)
     env.reset(seed=2)
@@ -500,7 +516,10 @@ def test_heuristic_beam_is_maximum_ratio(beam_action):
 @pytest.mark.parametrize("beam_action, power_action, antenna_action", READINGS)
 def test_action_layout_split_join_round_trip(beam_action, power_action, antenna_action):
     cfg = ScenarioConfig(
-        beam_action=beam_action, power_action=power_action, antenna_action=antenna_action
+        beam_action=beam_action,
+        power_action=power_action,
+        antenna_action=antenna_action,
+        flight_action=flight_for(beam_action),
     )
     lay = ActionLayout.of(cfg)
     N, M, xi, E = cfg.n_uav, cfg.n_antennas, cfg.xi, cfg.k_targets + cfg.k_users
@@ -679,7 +698,13 @@ def test_an_expanded_slot_state_evaluates_like_the_copy_it_repeats():
     frozen, expanded views of the same tensors, scored like the copy itself (to rounding: a
     batched matmul over another batch shape may round its last bit differently); another
     reading of the same slot is another `SlotPhysics`."""
-    env = MAISACVectorEnv(2, episode_slots=6, beam_action="absolute", antenna_action="positions")
+    env = MAISACVectorEnv(
+        2,
+        episode_slots=6,
+        beam_action="absolute",
+        flight_action="residual",
+        antenna_action="positions",
+    )
     env.reset(seed=3)
     env.step(env.heuristic_action())  # a slot after one flight step
     core = env.core
@@ -711,7 +736,9 @@ def test_an_expanded_slot_state_evaluates_like_the_copy_it_repeats():
 
 
 def test_evaluate_returns_a_typed_outcome_with_documented_shapes():
-    env = MAISACVectorEnv(2, episode_slots=4, beam_action="absolute", power_action="slot")
+    env = MAISACVectorEnv(
+        2, episode_slots=4, beam_action="absolute", flight_action="residual", power_action="slot"
+    )
     env.reset(seed=1)
     cfg, core = env.config, env.core
     _, ant, beams, logits = core.layout.split(torch.as_tensor(env.heuristic_action()).double())
@@ -756,7 +783,11 @@ def test_observation_size_is_the_sum_of_its_parts(overrides):
 
 @pytest.mark.parametrize(
     "readings",
-    [{}, {"beam_action": "absolute", "power_action": "slot"}, {"antenna_action": "positions"}],
+    [
+        {},
+        {"beam_action": "absolute", "flight_action": "residual", "power_action": "slot"},
+        {"antenna_action": "positions"},
+    ],
 )
 def test_equal_power_sinr_part_is_what_the_heuristic_then_gets(readings):
     """The observation's last K_s + K_c entries are, in dB / 20, the SINRs that the heuristic's
@@ -829,7 +860,12 @@ SPACE_SEED = 0
     [
         {},
         {"beam_action": "slnr"},
-        {"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"},
+        {
+            "beam_action": "absolute",
+            "flight_action": "residual",
+            "power_action": "slot",
+            "antenna_action": "positions",
+        },
         {"antenna_action": "aperture"},
     ],
 )
@@ -974,7 +1010,10 @@ def test_imagined_copies_step_like_the_core_until_it_reclusters(scheme):
     """`ScenarioCore.imagine(c)`: each copy repeated c times steps as the core does (the same
     draws, the same per-slot association) for as long as the core does not re-cluster; the
     core itself is untouched."""
-    cfg = ScenarioConfig(scheme=scheme, episode_slots=8, recluster_slots=4)
+    # the heuristic's flight: the imagined copies fly the heuristic's command
+    cfg = ScenarioConfig(
+        scheme=scheme, episode_slots=8, recluster_slots=4, flight_action="residual"
+    )
     env = MAISACVectorEnv(2, cfg)
     env.reset(seed=11)
     env.step(env.heuristic_action())  # slot 1
@@ -1069,6 +1108,7 @@ def test_the_flight_model_is_the_next_slots_reward_where_the_action_flies(readin
     own next step, to rounding), and 0 after the episode's last slot."""
     import copy
 
+    readings = {"flight_action": "residual", **readings}  # the flight model needs no ascent
     cfg = ScenarioConfig(episode_slots=4, recluster_slots=3, flight_model_weight=0.5, **readings)
     env = MAISACVectorEnv(2, cfg)
     env.reset(seed=7)
@@ -1095,7 +1135,12 @@ def test_the_flight_model_is_the_next_slots_reward_where_the_action_flies(readin
 
 
 def test_the_flight_model_is_differentiable_in_the_velocity():
-    cfg = ScenarioConfig(episode_slots=4, flight_model_weight=1.0, flight_residual_scale=0.5)
+    cfg = ScenarioConfig(
+        episode_slots=4,
+        flight_model_weight=1.0,
+        flight_residual_scale=0.5,
+        flight_action="residual",
+    )
     env = MAISACVectorEnv(1, cfg)
     env.reset(seed=2)
     _, _, _, _, info = env.step(env.heuristic_action())
@@ -1122,9 +1167,9 @@ def test_the_flight_model_is_differentiable_in_the_velocity():
 
 def test_the_flight_model_refuses_the_circle_and_free_beams():
     with pytest.raises(ValueError, match="flight_model_weight"):
-        ScenarioConfig(scheme="scheme3", flight_model_weight=1.0)
+        ScenarioConfig(scheme="scheme3", flight_action="residual", flight_model_weight=1.0)
     with pytest.raises(ValueError, match="flight_model_weight"):
-        ScenarioConfig(beam_action="absolute", flight_model_weight=1.0)
+        ScenarioConfig(beam_action="absolute", flight_action="residual", flight_model_weight=1.0)
 
 
 def test_the_flight_model_replaces_the_critics_on_the_velocity_only_in_replace_mode():
@@ -1136,7 +1181,11 @@ def test_the_flight_model_replaces_the_critics_on_the_velocity_only_in_replace_m
         ("replace", 1.0, vel | ~vel),
         ("replace", 0.0, ~vel),
     ):
-        env = MAISACEnv(ScenarioConfig(flight_model_weight=weight, flight_model_mode=mode))
+        env = MAISACEnv(
+            ScenarioConfig(
+                flight_model_weight=weight, flight_model_mode=mode, flight_action="residual"
+            )
+        )
         assert torch.equal(env.slot_entries(), want)
     with pytest.raises(ValueError, match="flight_model_mode"):
         ScenarioConfig(flight_model_mode="both")

@@ -302,22 +302,20 @@ def test_a_variant_runs_in_its_own_folder_with_its_overrides(smoke, tmp_path):
         [0],
         tmp_path,
         jobs=1,
-        scenario={"beam_action": "absolute"},
+        scenario={"beam_action": "slnr"},
         hyperparameters={"alpha_lr": 0.001},
     )
-    run = tmp_path / "runs" / "smoke+alpha_lr=0.001,beam_action=absolute" / "sac-proposed-seed0"
+    run = tmp_path / "runs" / "smoke+alpha_lr=0.001,beam_action=slnr" / "sac-proposed-seed0"
     rec = json.loads((run / "eval.json").read_text())
-    assert rec["scenario"]["beam_action"] == "absolute"
+    assert rec["scenario"]["beam_action"] == "slnr"
     assert rec["hyperparameters"]["alpha_lr"] == 0.001
     assert rec["overrides"] == {
-        "scenario": {"beam_action": "absolute"},
+        "scenario": {"beam_action": "slnr"},
         "hyperparameters": {"alpha_lr": 0.001},
     }
     rows = read(paths["csv"])
-    assert [r["variant"] for r in rows] == ["alpha_lr=0.001,beam_action=absolute"]
-    assert json.loads(paths["json"].read_text())["overrides"]["scenario"] == {
-        "beam_action": "absolute"
-    }
+    assert [r["variant"] for r in rows] == ["alpha_lr=0.001,beam_action=slnr"]
+    assert json.loads(paths["json"].read_text())["overrides"]["scenario"] == {"beam_action": "slnr"}
     assert not (tmp_path / "runs" / "smoke").exists()
     # the same policy seed on another action meaning: a different evaluation
     plain = json.loads((out / "runs" / "smoke" / "sac-proposed-seed0" / "eval.json").read_text())
@@ -344,7 +342,7 @@ def test_figures_name_their_reading():
     from maisac.experiments import reading_label
 
     assert reading_label(ScenarioConfig().to_dict()) == (
-        "beams wmmse, power entity, flight residual x0.1, antennas candidates"
+        "beams wmmse, power entity, flight ascent (2 starts), antennas candidates"
     )
     literal = ScenarioConfig(
         beam_action="absolute", power_action="slot", flight_action="absolute",

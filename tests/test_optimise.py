@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from helpers import flight_for
 
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
@@ -32,7 +33,10 @@ FAST = OptimiserSettings(restarts=1, iters=25, grid=16, sweeps=1, layout_starts=
     ],
 )
 def test_never_below_heuristic_on_fixed_seeds(scheme, seed, beam_action):
-    cfg = ScenarioConfig(scheme=scheme, episode_slots=20, beam_action=beam_action)
+    cfg = ScenarioConfig(
+        scheme=scheme, episode_slots=20, beam_action=beam_action,
+        flight_action=flight_for(beam_action),
+    )  # fmt: skip
     res = upper_reference(cfg, "heuristic", seed, FAST, slots=3)
     assert np.all(res["optimised_objective"] >= res["heuristic_objective"] - 1e-9)
     # The heuristic policy's own reward is the heuristic objective minus position penalties.
@@ -60,7 +64,7 @@ def test_replay_keeps_the_trajectory():
 
 @pytest.mark.parametrize("beam_action", ["absolute", "slnr"])
 def test_optimised_action_is_a_valid_action(beam_action):
-    env = MAISACEnv(episode_slots=5, beam_action=beam_action)
+    env = MAISACEnv(episode_slots=5, beam_action=beam_action, flight_action=flight_for(beam_action))
     env.reset(seed=0)
     act, obj = optimise_slot(env.core, settings=FAST)
     assert env.action_space.contains(act[0].numpy().astype(np.float32))
@@ -80,7 +84,9 @@ def test_full_search_at_the_default_readings_flight():
     beams, fixed arrays, residual flight); the replay keeps the flight (checked inside) and the
     free search, started from the heuristic of its own reading, never ends below it."""
     cfg = ScenarioConfig(episode_slots=20)
-    search = cfg.replace(beam_action="absolute", antenna_action="positions")
+    search = cfg.replace(
+        beam_action="absolute", flight_action="residual", antenna_action="positions"
+    )
     res = upper_reference(cfg, "heuristic", 5, FAST, slots=3, search=search)
     assert np.all(res["optimised_objective"] >= res["heuristic_objective"] - 1e-9)
     assert np.all(np.isfinite(res["optimised_reward"]))
@@ -93,7 +99,9 @@ def test_search_may_not_change_the_scenario():
 
 
 # ---------------------------------------------------------------------------- MA at the optimum
-FREE = dict(beam_action="absolute", antenna_action="positions", episode_slots=12)
+FREE = dict(
+    beam_action="absolute", flight_action="residual", antenna_action="positions", episode_slots=12
+)
 
 
 @pytest.mark.parametrize("M,seed", [(2, 10_000), (4, 10_001), (6, 10_002)])
@@ -148,7 +156,11 @@ def test_search_layouts_are_feasible_and_never_worse_than_their_start():
 
 def test_aperture_reading_is_searched_and_stays_valid():
     env = MAISACEnv(
-        scheme="scheme1", beam_action="absolute", antenna_action="aperture", episode_slots=5
+        scheme="scheme1",
+        beam_action="absolute",
+        flight_action="residual",
+        antenna_action="aperture",
+        episode_slots=5,
     )
     env.reset(seed=1)
     core = env.core

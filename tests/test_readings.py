@@ -63,10 +63,18 @@ def test_the_environment_and_the_optimiser_never_compare_reading_names():
     [
         ({}, 21),  # 3 x 3 velocity + 12 entity logits
         ({"power_action": "slot"}, 3 * (3 + 6)),
-        ({"beam_action": "absolute"}, 3 * (3 + 6 * 8) + 12),
+        ({"beam_action": "absolute", "flight_action": "residual"}, 3 * (3 + 6 * 8) + 12),
         ({"antenna_action": "aperture"}, 3 * 4 + 12),
         ({"antenna_action": "positions"}, 3 * 7 + 12),
-        ({"beam_action": "absolute", "power_action": "slot", "antenna_action": "positions"}, 183),
+        (
+            {
+                "beam_action": "absolute",
+                "flight_action": "residual",
+                "power_action": "slot",
+                "antenna_action": "positions",
+            },
+            183,
+        ),
     ],
 )
 def test_sizes(readings, size):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import torch
+from helpers import flight_for
 from rerun.chunk import RrdReader
 
 from maisac.config import lin_to_db
@@ -127,7 +128,9 @@ def test_values_match_the_episode(heuristic_recording):
 
 def test_heuristic_target_beam_is_maximum_ratio_under_absolute_beams(tmp_path):
     # The heuristic's beams are maximum ratio on the fixed layout: gain G/M = 1 (0 dB).
-    cfg = dict(episode_slots=4, k_users=5, k_targets=2, beam_action="absolute")
+    cfg = dict(
+        episode_slots=4, k_users=5, k_targets=2, beam_action="absolute", flight_action="residual"
+    )
     path = tmp_path / "heuristic.rrd"
     record_episode(MAISACEnv(**cfg), "heuristic", path, seed=SEED)
     _, series = read_rrd(path)
@@ -141,7 +144,12 @@ def test_beam_gains_match_core_evaluate(tmp_path, beam_action):
     # Random beams and antenna positions: the logged gain |a^H w|^2 / M of each entity's beam
     # equals the one built from SlotPhysics.evaluate's beams and steering on the slot's state.
     cfg = dict(
-        episode_slots=4, k_users=5, k_targets=2, beam_action=beam_action, antenna_action="positions"
+        episode_slots=4,
+        k_users=5,
+        k_targets=2,
+        beam_action=beam_action,
+        antenna_action="positions",
+        flight_action=flight_for(beam_action),
     )
     path = tmp_path / "random.rrd"
     record_episode(MAISACEnv(**cfg), "random", path, seed=SEED)

@@ -238,12 +238,16 @@ def test_the_maisac_preset_sets_four_episodes_an_epoch_where_the_learner_has_the
 
 def _batched_sac(**over):
     """SAC at the maisac preset (the slot's model in the policy loss), small networks, three
-    episodes an epoch (played at once on a bare maisac environment)."""
+    episodes an epoch (played at once on a bare maisac environment), each epoch its own
+    (``epochs_per_wave`` 1: the preset's waves have their own tests)."""
     from maisac.presets import learner_config
 
     small = {k: v for k, v in SMALL.items() if k not in ("steps_per_epoch", "updates_per_epoch")}
     return learner_config(
-        "sac", "maisac", small, {"episodes_per_epoch": 3, "learning_starts": 0, **over}
+        "sac",
+        "maisac",
+        small,
+        {"episodes_per_epoch": 3, "learning_starts": 0, "epochs_per_wave": 1, **over},
     )
 
 
@@ -521,7 +525,7 @@ def test_a_checkpoint_older_than_a_new_field_still_resumes(tmp_path):
     longer = SACConfig(**{**SMALL, "epochs": 2})
     res = train(MAISACEnv(scenario), longer, run, env_spec=spec, resume=True)
     assert res.epochs_done == 2
-    other = scenario.replace(beam_action="absolute")
+    other = scenario.replace(beam_action="absolute", flight_action="residual")
     spec2 = {"id": "maisac/MAISAC-v0", "scenario": other.to_dict()}
     with pytest.raises(CheckpointError, match="env.scenario.beam_action"):
         train(MAISACEnv(other), longer, run, env_spec=spec2, resume=True)
@@ -690,10 +694,12 @@ def test_periodic_evaluation_is_logged_and_changes_nothing(tmp_path):
 
 def test_batched_evaluation_plays_the_same_episodes_as_one_by_one():
     """On a bare MAISACEnv `evaluate` plays the episodes in a vector environment: the same
-    numbers for the heuristic, the same up to float rounding for a network."""
+    numbers for the heuristic, the same up to float rounding for a network (under the
+    heuristic's flight: the default "ascent" starts from the last displacement, which holds the
+    network's correction, and a rounding difference there can flip its choice of start)."""
     from maisac.env import MAISACEnv
 
-    env = MAISACEnv(episode_slots=12, recluster_slots=4)
+    env = MAISACEnv(episode_slots=12, recluster_slots=4, flight_action="residual")
     heur = lambda obs, e: e.unwrapped.heuristic_action()  # noqa: E731
     one = evaluate(env, heur, 3, 500, batched=False)
     many = evaluate(env, heur, 3, 500)

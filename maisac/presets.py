@@ -68,8 +68,8 @@ PRESETS: dict[str, Preset] = {
     #   updates: with one, the policy fitted the layouts of its buffer;
     # - sixteen epochs' episodes (64) played as one wave at the first epoch of every 16: the
     #   default "ascent" flight costs a step about what 4 copies cost at 64 (docs/results.md,
-    #   "Waves of epochs"), and the waves bring a `quick` run to about the residual flight's
-    #   time; the other 15 epochs only update.
+    #   "Waves of epochs"), and the waves bring a `quick` run from about 90 minutes of training
+    #   to 37.5 (the residual flight's: 22.4); the other 15 epochs only update.
     "maisac": Preset(
         settings=(
             ("gamma", 0.9),

@@ -84,7 +84,7 @@ PROFILES: dict[str, Profile] = {
     # episodes, 64 at once every 16 epochs under the maisac preset); the curve evaluated every
     # 50 epochs (2 evaluations of 100 episodes, minutes each under the default "ascent" flight:
     # every 20 epochs until 2026-12-23, when an evaluation took ~40 s); CMA-ES 10 generations
-    # of 10. Its minutes are measured in docs/results.md ("Speed").
+    # of 10. Its minutes are measured in docs/results.md ("Speed at these defaults").
     "quick": Profile(
         epochs=100,
         eval_episodes=100,

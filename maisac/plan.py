@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 43.6},
-    "quick": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 43.6},
-    "paper": {"sac": 22.3, "ddpg": 20.6, "ppo": 43.6, "cmaes": 40.7},
+    "quick30": {"sac": 22.3, "ddpg": 20.6, "ppo": 40.4, "cmaes": 40.3},
+    "quick": {"sac": 22.3, "ddpg": 20.6, "ppo": 40.4, "cmaes": 40.3},
+    "paper": {"sac": 22.3, "ddpg": 20.6, "ppo": 40.4, "cmaes": 40.3},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -80,10 +80,11 @@ an epoch of four episodes (13.0 with the further episodes apart), PPO 3.0-3.7 s,
 Since 2026-12-23 (the default "ascent" flight, the maisac preset's ``epochs_per_wave=16``): SAC
 measured, the `quick` run of seed 0 on the idle machine, 2249.1 s of training over 100 epochs
 (its waves and updates together), less 3 x `EPISODE_SECONDS`; DDPG derived from it, not
-measured: SAC's less the 1.7 s an epoch its updates cost less in the table before; PPO and
-CMA-ES, whose epoch is one episode of one environment, derived, not measured: the table before
-times 14.05, a step of one environment under the ascent against the residual flight (237.5
-against 16.9 ms, the other core busy). ``benchmarks/epoch_cost.py`` measures them."""
+measured: SAC's less the 1.7 s an epoch its updates cost less in the table before; PPO
+measured, ``benchmarks/epoch_cost.py --profile quick30 --algos ppo --epochs 2`` beside the test
+suite on the other core: 40.4 s an epoch (40.2 of them collecting one episode of one
+environment); CMA-ES, whose epoch is one such episode, derived from PPO's collection, not
+measured."""
 
 EPISODE_SECONDS: dict[str, float] = {
     "smoke": 0.0002,

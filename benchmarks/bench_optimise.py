@@ -34,12 +34,16 @@ def main() -> None:
     torch.set_num_threads(1)
     settings = OptimiserSettings()
     print(f"{settings}\none thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    # the paper's free beams need a flight that does not compute them ('ascent' does)
-    free = dict(beam_action="absolute", antenna_action="positions", flight_action="residual")
+
+    def free(scheme, M):  # the paper's free beams and antenna positions
+        return ScenarioConfig(scheme=scheme, n_antennas=M, antenna_action="positions").with_beams(
+            "absolute"
+        )
+
     for M in args.antennas:
         cases = {
-            "MA (scheme1, full)": ScenarioConfig(scheme="scheme1", n_antennas=M, **free),
-            "FA (scheme2, full)": ScenarioConfig(scheme="scheme2", n_antennas=M, **free),
+            "MA (scheme1, full)": free("scheme1", M),
+            "FA (scheme2, full)": free("scheme2", M),
             "default reading (own)": ScenarioConfig(n_antennas=M),
         }
         for name, cfg in cases.items():

@@ -37,8 +37,7 @@ def main() -> None:
         for name, (beams, policy) in policies.items():
             cfg = ScenarioConfig(scheme=scheme)
             if beams is not None:
-                # free beams cannot fly the default "ascent" (it computes the beams it scores)
-                cfg = cfg.replace(beam_action=beams, flight_action="residual")
+                cfg = cfg.with_beams(beams)  # free beams fly the heuristic's flight
             r = evaluate(MAISACEnv(cfg), policy, args.episodes, args.seed)
             print(
                 f"{scheme:<10}{name:<14}{r['mean_return']:>10.1f}"

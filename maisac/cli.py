@@ -430,12 +430,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for name, policy in policies.items():
         results[name] = evaluate(env, policy, episodes=args.episodes, seed=args.seed)
     if args.mr_heuristic:
-        # beam_action 'absolute' cannot run the ascent flight (it needs computed beams): the
-        # maximum-ratio heuristic flies the heuristic's own flight there.
-        mr_scenario = {**env_spec["scenario"], "beam_action": "absolute"}
-        if mr_scenario.get("flight_action", "ascent") == "ascent":
-            mr_scenario["flight_action"] = "residual"
-        mr_env = make_env({**env_spec, "scenario": mr_scenario})
+        from maisac.config import ScenarioConfig
+
+        # free beams cannot fly the ascent: the maximum-ratio heuristic flies the heuristic's
+        mr = ScenarioConfig.from_dict(env_spec["scenario"]).with_beams("absolute")
+        mr_env = make_env({**env_spec, "scenario": mr.to_dict()})
         results["heuristic_mr"] = evaluate(
             mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
         )

@@ -626,6 +626,17 @@ class ScenarioConfig:
         check_known_fields(type(self), changes)
         return dataclasses.replace(self, **changes)
 
+    def with_beams(self, beam_action: str) -> ScenarioConfig:
+        """A copy with ``beam_action`` changed; where the new beams are the action's own
+        ('absolute', the paper's) and the flight is 'ascent' (which needs beams computed from
+        the slot), the flight becomes 'residual', the heuristic's flight with the action's
+        correction. The one place that rule lives (the maximum-ratio heuristic, the optimiser's
+        paper search)."""
+        flight = self.flight_action
+        if beam_action == "absolute" and flight == "ascent":
+            flight = "residual"
+        return self.replace(beam_action=beam_action, flight_action=flight)
+
     def to_dict(self) -> dict[str, Any]:
         """A plain dict of the fields (JSON-serialisable)."""
         return {f.name: getattr(self, f.name) for f in fields(self)}

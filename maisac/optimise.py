@@ -483,12 +483,9 @@ def full_search(config, wmmse_iters: int = 20):
 def paper_search(config):
     """The search of ``examples/upper_reference.py --search paper`` for ``config``: the paper's
     action, free beams (``beam_action='absolute'``) and antenna positions, with the power split
-    of bounded logits. The default ``"ascent"`` flight needs computed beams, so the search
-    reading flies ``"residual"``: `upper_reference` replays the policy's own flight, whatever
-    the search reading's."""
-    return config.replace(
-        beam_action="absolute", antenna_action="positions", flight_action="residual"
-    )
+    of bounded logits (`ScenarioConfig.with_beams`: the ascent flight becomes the residual
+    one); `upper_reference` replays the policy's own flight, whatever the search reading's."""
+    return config.with_beams("absolute").replace(antenna_action="positions")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -534,3 +534,14 @@ def test_user_input_with_a_removed_field_is_refused_as_unknown(name):
         ScenarioConfig.from_dict({name: value})
     with pytest.raises(TypeError):
         ScenarioConfig(**{name: value})
+
+
+def test_with_beams_gives_free_beams_the_heuristics_flight_and_keeps_others():
+    """`ScenarioConfig.with_beams`: free beams ('absolute') cannot fly the default 'ascent', so
+    it becomes 'residual'; any other flight, and computed beams, keep the flight."""
+    assert ScenarioConfig().with_beams("absolute").flight_action == "residual"
+    assert ScenarioConfig().with_beams("slnr").flight_action == "ascent"
+    kept = ScenarioConfig(flight_action="absolute").with_beams("absolute")
+    assert (kept.beam_action, kept.flight_action) == ("absolute", "absolute")
+    with pytest.raises(ValueError, match="beam_action"):
+        ScenarioConfig().with_beams("nonsense")

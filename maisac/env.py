@@ -572,26 +572,27 @@ class MAISACEnv(_CoreFront, gym.Env):
 
     N UAVs with linear arrays (movable or fixed, by scheme) serve K_c moving ground users and
     sense K_s moving targets bistatically. Each slot the agent sets what the config's action
-    readings leave to it (`maisac.readings`): at the defaults, a correction of each UAV's
-    heuristic flight command and the power split; the paper's literal action also sets the
-    antenna positions and one beam and power logit per service slot. Association comes from
-    HDBSCAN (Algorithm 1) or the nearest UAV, by scheme (model.md §8).
+    readings leave to it (`maisac.readings`): at the defaults, a correction of each UAV's computed
+    flight command (the heuristic's plus the ascent's u*) and the power split; the paper's literal
+    action also sets the antenna positions and one beam and power logit per service slot.
+    Association comes from HDBSCAN (Algorithm 1) or the nearest UAV, by scheme (model.md §8).
 
     ## Action Space (eq. 19)
 
     ``Box(-1, 1, (A,), float32)``, laid out by `ActionLayout`. At the defaults (N = 3 UAVs,
-    K_s = 3 targets, K_c = 9 users; readings 'wmmse', 'entity', 'candidates', 'residual')
+    K_s = 3 targets, K_c = 9 users; readings 'wmmse', 'entity', 'candidates', 'ascent')
     A = 21:
 
     | index | part | meaning |
     |---|---|---|
-    | 3n .. 3n+2 (n < N) | UAV n's velocity correction a | v = h + s a, s = 0.1 (below) |
+    | 3n .. 3n+2 (n < N) | UAV n's velocity correction a | v = h + u* + s a, s = 0.1 (below) |
     | 9 .. 11 | the targets' power logits | split of the serving UAV's P_max |
     | 12 .. 20 | the users' power logits | the users' weights in the WMMSE precoder |
 
     The flight map moves UAV n by clip_norm(V (g F_n + v), V), then clips to the flight box
-    (17e-17i; `flight.fly`); h is the heuristic's command (`ScenarioCore.heuristic_velocity`)
-    and s is ``flight_residual_scale``. Each UAV's P_max is split by a softmax of the logits of
+    (17e-17i; `flight.fly`); h is the heuristic's command (`ScenarioCore.heuristic_velocity`),
+    u* the ascent's (`ScenarioCore.ascent_velocity`; 0 under 'residual') and s is
+    ``flight_residual_scale``. Each UAV's P_max is split by a softmax of the logits of
     the entities it serves (`channel.split_power`); under 'wmmse' the targets keep their part
     and the users' part is shared out by the weighted-MMSE precoder, each user weighted by its
     share (`readings.WmmseBeams`). Each reading changes its part (per UAV:

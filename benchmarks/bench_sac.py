@@ -13,10 +13,10 @@ two separate critics, ``fp32``, and bfloat16 autocast, ``bf16`` and ``bf16-fused
 Sizes: ``current`` (the default environment's own observation and action, read from
 ``MAISACEnv()`` when the benchmark runs, so the yardstick follows the defaults; ours is timed
 twice, plain and ``ours+slot``: with the default preset's slot-model loss, the slot's reward
-evaluated through the environment's model on 64 rows a batch, over a buffer of real
-transitions), ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the scenario's
-385 / 183 before the WMMSE beams and candidate layouts), ``pendulum`` (3 / 1, on Pendulum-v1 for
-SB3).
+evaluated through the environment's model on the preset's rows of a batch (``reward_grad_batch``,
+read from `maisac.presets`: 16 since 2026-12-23, 64 before), over a buffer of real transitions),
+``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the scenario's 385 / 183 before
+the WMMSE beams and candidate layouts), ``pendulum`` (3 / 1, on Pendulum-v1 for SB3).
 
     python benchmarks/bench_sac.py                       # everything, ~10 min on 2 busy cores
     python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
@@ -47,6 +47,7 @@ from bench_env import product_flops  # this folder's script (on sys.path when ru
 
 from maisac.buffers import ReplayBuffer
 from maisac.env import MAISACEnv, MAISACVectorEnv
+from maisac.presets import preset_settings
 from maisac.sac import SAC, SACConfig
 from maisac.tasks import SlotReward
 
@@ -95,14 +96,17 @@ def current_sizes() -> tuple[int, int]:
 
 
 class OursSlot(Ours):
-    """Ours with the default preset's slot-model loss (``reward_grad_actor``, 1 dB, 64 rows),
-    over FILL real transitions of the default environment at random actions (their slot
-    models are the slots' geometry, which the loss evaluates)."""
+    """Ours with the default preset's slot-model loss (its ``reward_grad_*`` settings, read
+    from `maisac.presets`: on, a 1 dB step, 16 rows), over FILL real transitions of the default
+    environment at random actions (their slot models are the slots' geometry, which the loss
+    evaluates)."""
 
     def __init__(self, obs_dim, act_dim):
-        preset = dict(reward_grad_actor=True, reward_grad_step_db=1.0, reward_grad_batch=64)
+        preset = {
+            k: v for k, v in preset_settings("sac", "maisac").items() if k.startswith("reward_grad")
+        }
         env = MAISACEnv()
-        slot = SlotReward(env, step_db=1.0)
+        slot = SlotReward(env, step_db=preset["reward_grad_step_db"])
         self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS, **preset), seed=0, slot_reward=slot)
         self.buffer = ReplayBuffer(obs_dim, act_dim, FILL, slot_model=slot.size)
         vec = MAISACVectorEnv(100, env.config)

@@ -172,13 +172,24 @@ def run_demo(
         )
 
 
+DEMO_SLOT_ROWS = 64
+"""Rows of each batch on which the demo's policy loss evaluates the slot's model: 64, where the
+maisac preset takes 16. The preset's 16 rows make a `quick` run's 20 000 updates cheaper at the
+same return (docs/results.md, "Sixteen rows and waves of fifty epochs"), but learn less in the
+demo's 2 000: at seed 0 its 10 epochs ended at 12955.6 against the heuristic's 12957.5 with 16
+rows, and at 13078.1 with 64."""
+
+
 def _learner_config(epochs: int):
     """The demo's learner: SAC with the maisac preset, as `maisac train` uses it (gamma 0.9,
-    the slot's reward in the policy loss, four episodes an epoch, sixteen epochs' episodes at
-    once), for ``epochs`` epochs."""
+    the slot's reward in the policy loss, four episodes an epoch, fifty epochs' episodes at
+    once), but the slot's model on `DEMO_SLOT_ROWS` rows of each batch, for ``epochs``
+    epochs."""
     from maisac.presets import learner_config
 
-    return learner_config("sac", "maisac", {"epochs": epochs})
+    return learner_config(
+        "sac", "maisac", {"epochs": epochs}, {"reward_grad_batch": DEMO_SLOT_ROWS}
+    )
 
 
 def _last_evaluation(metrics: list[dict[str, Any]], epochs: int) -> dict[str, float] | None:

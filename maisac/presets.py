@@ -63,24 +63,26 @@ PRESETS: dict[str, Preset] = {
     # - SAC's and DDPG's policy loss takes the slot's reward from the environment's model of the
     #   slot, at the policy's own action, on every entry but the velocity (the critics' gradient
     #   on the power logits was at chance level), with the sensing step seen through a 1 dB
-    #   logistic, on 64 rows of each batch (the slot's model recomputes the WMMSE beams);
+    #   logistic, on 16 rows of each batch (the slot's model recomputes the WMMSE beams, and
+    #   at 64 rows it was more than half of an update);
     # - four episodes (four random layouts) an epoch, played at once, before the same K = 200
     #   updates: with one, the policy fitted the layouts of its buffer;
-    # - sixteen epochs' episodes (64) played as one wave at the first epoch of every 16: the
-    #   default "ascent" flight costs a step about what 4 copies cost at 64 (docs/results.md,
-    #   "Waves of epochs"), and the waves bring a `quick` run from about 90 minutes of training
-    #   to 37.5 (the residual flight's: 22.4); the other 15 epochs only update.
+    # - fifty epochs' episodes (200) played as one wave at the first epoch of every 50: the
+    #   default "ascent" flight's step of 64 copies costs 2.6 times one of 4, and the waves
+    #   (with the 16 rows above) bring a `quick` run from about 90 minutes of training to 30.4
+    #   (64 rows and waves of 16 epochs: 37.5; the residual flight's: 22.4; docs/results.md,
+    #   "Waves of epochs"); the other 49 epochs only update.
     "maisac": Preset(
         settings=(
             ("gamma", 0.9),
             ("reward_grad_actor", True),
             ("reward_grad_step_db", 1.0),
-            ("reward_grad_batch", 64),
+            ("reward_grad_batch", 16),
             ("episodes_per_epoch", 4),
-            ("epochs_per_wave", 16),
+            ("epochs_per_wave", 50),
         ),
-        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (64 rows a "
-        "batch), four episodes an epoch, sixteen epochs' episodes played at once",
+        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (16 rows a "
+        "batch), four episodes an epoch, fifty epochs' episodes played at once",
     ),
 }
 """The named presets (module docstring)."""

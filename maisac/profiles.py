@@ -68,9 +68,10 @@ PROFILES: dict[str, Profile] = {
         summary="2 epochs of 5-slot episodes, 16x16 networks: seconds (tests, CI)",
     ),
     # Minutes per run on a 2-core CPU: 30 epochs of the default scenario (SAC and DDPG play four
-    # episodes an epoch on maisac, 64 at once at epoch 1 and 56 at epoch 17 under the `maisac`
-    # preset, so their training curves have two points; PPO and CMA-ES one); docs/results.md's
-    # `maisac reproduce` figures. CMA-ES gets 10 candidates per generation (3 generations)
+    # episodes an epoch on maisac, all 120 at once at epoch 1 under the `maisac` preset's waves
+    # of 50 epochs, so their training curves have one point a run, `--hp epochs_per_wave=10`
+    # gives three; PPO and CMA-ES play one an epoch); docs/results.md's `maisac reproduce`
+    # figures. CMA-ES gets 10 candidates per generation (3 generations)
     # instead of cma's default 40 (not one generation). 100 evaluation episodes (played at once,
     # seconds): one episode's return ranges over thousands with its random layout, so fewer
     # cannot rank policies (docs/results.md).
@@ -81,7 +82,7 @@ PROFILES: dict[str, Profile] = {
         summary="30 epochs of the default scenario (the figures of docs/results.md): minutes a run",
     ),
     # The training runs of docs/results.md: 100 epochs of the default scenario (SAC: 400
-    # episodes, 64 at once every 16 epochs under the maisac preset); the curve evaluated every
+    # episodes, 200 at once every 50 epochs under the maisac preset); the curve evaluated every
     # 50 epochs (2 evaluations of 100 episodes, minutes each under the default "ascent" flight:
     # every 20 epochs until 2026-12-23, when an evaluation took ~40 s); CMA-ES 10 generations
     # of 10. Its minutes are measured in docs/results.md ("Speed at these defaults").

@@ -127,3 +127,18 @@ def test_the_curve_draws_the_evaluated_points_where_the_run_has_them(tmp_path):
     assert len(lines["SAC, training episodes"].get_xdata()) == 4
     evaluated = {ln.get_label(): ln for ln in sensing.get_lines()}["SAC, evaluated (deterministic)"]
     assert list(evaluated.get_ydata()) == [0.47, 0.46]
+
+
+def test_the_demo_learner_is_the_preset_but_for_its_slot_rows():
+    """The demo trains SAC with the maisac preset, epochs its own, and the slot's model on
+    DEMO_SLOT_ROWS rows of a batch (the preset's 16 learn less in 10 epochs)."""
+    import dataclasses
+
+    from maisac.demo import DEMO_SLOT_ROWS, _learner_config
+    from maisac.presets import learner_config
+
+    demo = _learner_config(7)
+    preset = learner_config("sac", "maisac", {"epochs": 7})
+    assert demo.reward_grad_batch == DEMO_SLOT_ROWS == 64
+    assert preset.reward_grad_batch == 16
+    assert dataclasses.replace(demo, reward_grad_batch=16) == preset

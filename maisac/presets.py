@@ -69,9 +69,9 @@ PRESETS: dict[str, Preset] = {
     #   updates: with one, the policy fitted the layouts of its buffer;
     # - fifty epochs' episodes (200) played as one wave at the first epoch of every 50: the
     #   default "ascent" flight's step of 64 copies costs 2.6 times one of 4, and the waves
-    #   (with the 16 rows above) bring a `quick` run from about 90 minutes of training to 30.4
+    #   (with the 16 rows above) bring a `quick` run from about 90 minutes of training to 30.6
     #   (64 rows and waves of 16 epochs: 37.5; the residual flight's: 22.4; docs/results.md,
-    #   "Waves of epochs"); the other 49 epochs only update.
+    #   "Sixteen rows and waves of fifty epochs"); the other 49 epochs only update.
     "maisac": Preset(
         settings=(
             ("gamma", 0.9),

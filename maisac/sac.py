@@ -158,7 +158,16 @@ class SACConfig(HyperparameterDict):
     """With ``reward_grad_actor``: the rows of each batch on which the policy loss evaluates the
     slot's reward (0: all). The slot's model recomputes the slot's physics, beams included, so
     it costs more than the networks; the mean over a uniform sub-batch is an unbiased estimate of
-    the same term. The ``maisac`` preset sets 64 (model.md §10)."""
+    the same term. The ``maisac`` preset sets 64 (16 on the evening of 2026-12-23, with
+    ``policy_delay`` 1; model.md §10)."""
+    policy_delay: int = 1
+    """d: the policy (24) and alpha (25) are updated at every d-th training iteration, the
+    Q-networks (23) and their targets at every one (TD3's delayed policy update, Fujimoto, van
+    Hoof and Meger, ICML 2018; beyond the paper, model.md §10). 1 (the paper's Algorithm 2):
+    every iteration. A skipped iteration reports the latest policy step's actor_loss,
+    alpha_loss and entropy. The ``maisac`` preset sets 2: the policy's step, with the slot
+    model's loss, was about 70 % of an update (docs/results.md, "The policy's step every
+    second update")."""
 
     def __post_init__(self) -> None:
         check_common_fields(self)
@@ -166,6 +175,7 @@ class SACConfig(HyperparameterDict):
         need(self.alpha_init is None or self.alpha_init > 0, "alpha_init", "must be > 0")
         need(self.alpha_lr is None or self.alpha_lr > 0, "alpha_lr", "must be > 0 or None")
         need(self.log_std_min < self.log_std_max, "log_std_min", "must be < log_std_max")
+        need(self.policy_delay >= 1, "policy_delay", "must be >= 1")
 
 
 # ----------------------------------------------------------------------------- networks
@@ -377,6 +387,9 @@ class SAC(OffPolicyAgent):
         self.critic_optimizer = fused_adam(self.critic.parameters(), cfg.lr, self.device)
         alpha_lr = cfg.lr if cfg.alpha_lr is None else cfg.alpha_lr
         self.alpha_optimizer = fused_adam([self.log_alpha], alpha_lr, self.device)
+        self.updates = 0
+        """Training iterations so far (`update`; ``policy_delay`` counts them)."""
+        self._policy_metrics: dict[str, Tensor] = {}
 
     @classmethod
     def slot_reward_step_db(cls, cfg: SACConfig) -> float | None:
@@ -428,6 +441,30 @@ class SAC(OffPolicyAgent):
         qf_loss.backward()
         self.critic_optimizer.step()
 
+        # --- policy (24) and alpha (25): every policy_delay-th iteration (1: every one)
+        if self.updates % cfg.policy_delay == 0:
+            self._policy_metrics = self._update_policy(data, models, alpha)
+        self.updates += 1
+
+        # --- target Q-networks: theta_i' <- tau theta_i + (1 - tau) theta_i'
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), cfg.tau)
+
+        pm = self._policy_metrics
+        return {
+            "critic_loss": qf_loss.detach(),
+            "actor_loss": pm["actor_loss"],
+            "alpha_loss": pm["alpha_loss"],
+            "alpha": alpha,
+            "entropy": pm["entropy"],
+            "q": qf.detach().mean(),
+        }
+
+    def _update_policy(
+        self, data: Batch, models: Tensor | None, alpha: Tensor
+    ) -> dict[str, Tensor]:
+        """The policy's step (24) and alpha's (25) of `update`; returns actor_loss, alpha_loss
+        and entropy, detached."""
+        cfg = self.cfg
         # --- policy: loss (24), through the just-updated Q-networks (paper's order, as SB3),
         # frozen for this backward: (24) trains vartheta only
         with frozen(self.critic):
@@ -457,17 +494,10 @@ class SAC(OffPolicyAgent):
             self.alpha_optimizer.step()
         else:
             a_loss = torch.zeros((), device=self.device)
-
-        # --- target Q-networks: theta_i' <- tau theta_i + (1 - tau) theta_i'
-        polyak_update(self.critic.parameters(), self.critic_target.parameters(), cfg.tau)
-
         return {
-            "critic_loss": qf_loss.detach(),
             "actor_loss": pi_loss.detach(),
             "alpha_loss": a_loss.detach(),
-            "alpha": alpha,
             "entropy": -log_pi.mean(),
-            "q": qf.detach().mean(),
         }
 
     # ------------------------------------------------------------------ persistence
@@ -482,6 +512,8 @@ class SAC(OffPolicyAgent):
             "critic_optimizer": self.critic_optimizer.state_dict(),
             "alpha_optimizer": self.alpha_optimizer.state_dict(),
             "generator": self.generator.get_state(),
+            "updates": self.updates,
+            "policy_metrics": {k: v.clone() for k, v in self._policy_metrics.items()},
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -495,6 +527,9 @@ class SAC(OffPolicyAgent):
         self.critic_optimizer.load_state_dict(state["critic_optimizer"])
         self.alpha_optimizer.load_state_dict(state["alpha_optimizer"])
         self.generator.set_state(state["generator"])
+        # a checkpoint written before the field counted nothing: policy_delay was 1 then
+        self.updates = int(state.get("updates", 0))
+        self._policy_metrics = dict(state.get("policy_metrics", {}))
 
     def parameters_vector(self) -> Tensor:
         """All learnable values (actor, critics, targets, log alpha) as one flat float64 vector."""

@@ -218,6 +218,52 @@ def test_state_dict_round_trip_continues_identically():
     assert torch.equal(clone.act(torch.ones(3)), agent.act(torch.ones(3)))
 
 
+def _flat(module):
+    return torch.cat([p.detach().reshape(-1).clone() for p in module.parameters()])
+
+
+def test_policy_delay_steps_the_policy_and_alpha_every_dth_update_and_the_critics_always():
+    agent = SAC(3, 2, SACConfig(policy_delay=3, **_no("policy_delay")), seed=1)
+    moved = []
+    for k in range(7):
+        actor, critic, alpha = _flat(agent.actor), _flat(agent.critic), agent.alpha
+        out = agent.update(tiny_batch(seed=k))
+        assert not torch.equal(_flat(agent.critic), critic)  # the critics: every update
+        moved.append(not torch.equal(_flat(agent.actor), actor))
+        assert moved[-1] == (agent.alpha != alpha)  # alpha steps with the policy
+        if moved[-1]:
+            last = out
+        else:  # a skipped update reports the latest policy step's losses
+            for name in ("actor_loss", "alpha_loss", "entropy"):
+                assert out[name].item() == last[name].item()
+    assert moved == [True, False, False, True, False, False, True]
+    assert agent.updates == 7
+
+
+def test_policy_delay_one_is_every_update_and_the_count_survives_a_state_dict():
+    a = SAC(3, 2, TINY, seed=4)
+    b = SAC(3, 2, SACConfig(policy_delay=1, **_no("policy_delay")), seed=4)
+    for k in range(3):
+        a.update(tiny_batch(seed=k)), b.update(tiny_batch(seed=k))
+    assert torch.equal(a.parameters_vector(), b.parameters_vector())
+    cfg = SACConfig(policy_delay=2, **_no("policy_delay"))
+    agent = SAC(3, 2, cfg, seed=5)
+    agent.update(tiny_batch(seed=0))  # the policy stepped; the next update skips it
+    buf = io.BytesIO()
+    torch.save(agent.state_dict(), buf)
+    buf.seek(0)
+    clone = SAC(3, 2, cfg, seed=5)
+    clone.load_state_dict(torch.load(buf, weights_only=True))
+    assert clone.updates == 1
+    for k in (1, 2):
+        agent.update(tiny_batch(seed=k)), clone.update(tiny_batch(seed=k))
+    assert torch.equal(clone.parameters_vector(), agent.parameters_vector())
+    old = agent.state_dict()
+    del old["updates"]  # a checkpoint from before the count: it starts at 0
+    clone.load_state_dict(old)
+    assert clone.updates == 0
+
+
 def test_state_dict_of_another_shape_is_refused():
     state = SAC(3, 2, TINY).state_dict()
     with pytest.raises(RuntimeError):
@@ -249,6 +295,7 @@ def test_config_defaults_are_the_papers():
         ("alpha_lr", 0.0),
         ("reward_grad_step_db", -1.0),
         ("reward_grad_step_db", float("inf")),
+        ("policy_delay", 0),
     ],
 )
 def test_config_refuses_bad_values_naming_the_field(field, value):

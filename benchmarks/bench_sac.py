@@ -97,9 +97,10 @@ def current_sizes() -> tuple[int, int]:
 
 class OursSlot(Ours):
     """Ours with the default preset's slot-model loss (its ``reward_grad_*`` settings, read
-    from `maisac.presets`: on, a 1 dB step, 16 rows), over FILL real transitions of the default
+    from `maisac.presets`: on, a 1 dB step, 64 rows), over FILL real transitions of the default
     environment at random actions (their slot models are the slots' geometry, which the loss
-    evaluates)."""
+    evaluates). The policy steps at every update, as SB3's does (the preset's ``policy_delay``
+    of 2 is not applied: the comparison is per update of both networks)."""
 
     def __init__(self, obs_dim, act_dim):
         preset = {

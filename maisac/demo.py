@@ -172,23 +172,27 @@ def run_demo(
         )
 
 
-DEMO_SLOT_ROWS = 64
-"""Rows of each batch on which the demo's policy loss evaluates the slot's model: 64, where the
-maisac preset takes 16. The preset's 16 rows make a `quick` run's 20 000 updates cheaper at the
-same return (docs/results.md, "Sixteen rows and waves of fifty epochs"), but learn less in the
-demo's 2 000: at seed 0 its 10 epochs ended at 12955.6 against the heuristic's 12957.5 with 16
-rows, and at 13078.1 with 64."""
+DEMO_POLICY_DELAY = 1
+"""The demo's ``policy_delay``: its policy steps at every update, where the maisac preset's
+steps at every second one (2). The delay makes a `quick` run's 20 000 updates cheaper at about
+the same return (docs/results.md, "The policy's step every second update"); the demo's 2 000
+updates keep their 2 000 policy steps (with the preset's 16 rows of 2026-12-23 and every step
+its 10 epochs ended at the heuristic's level, 12955.6 against 12957.5, and at 13078.1 with 64
+rows, which the demo has)."""
 
 
 def _learner_config(epochs: int):
     """The demo's learner: SAC with the maisac preset, as `maisac train` uses it (gamma 0.9,
     the slot's reward in the policy loss, four episodes an epoch, fifty epochs' episodes at
-    once), but the slot's model on `DEMO_SLOT_ROWS` rows of each batch, for ``epochs``
-    epochs."""
+    once, the slot's model on 64 rows of a batch), but the policy's step at every update
+    (`DEMO_POLICY_DELAY`), for ``epochs`` epochs."""
     from maisac.presets import learner_config
 
     return learner_config(
-        "sac", "maisac", {"epochs": epochs}, {"reward_grad_batch": DEMO_SLOT_ROWS}
+        "sac",
+        "maisac",
+        {"epochs": epochs},
+        {"policy_delay": DEMO_POLICY_DELAY},
     )
 
 

@@ -50,9 +50,9 @@ __all__ = [
 
 EPOCH_SECONDS: dict[str, dict[str, float]] = {
     "smoke": {"sac": 0.034, "ddpg": 0.028, "ppo": 0.036, "cmaes": 0.020},
-    "quick30": {"sac": 18.1, "ddpg": 16.4, "ppo": 40.4, "cmaes": 40.3},
-    "quick": {"sac": 18.1, "ddpg": 16.4, "ppo": 40.4, "cmaes": 40.3},
-    "paper": {"sac": 18.1, "ddpg": 16.4, "ppo": 40.4, "cmaes": 40.3},
+    "quick30": {"sac": 14.2, "ddpg": 17.7, "ppo": 40.4, "cmaes": 40.3},
+    "quick": {"sac": 14.2, "ddpg": 17.7, "ppo": 40.4, "cmaes": 40.3},
+    "paper": {"sac": 14.2, "ddpg": 17.7, "ppo": 40.4, "cmaes": 40.3},
 }
 """Seconds per training epoch, one torch thread, at each profile's settings and the default
 scenario: ``python benchmarks/epoch_cost.py --profile paper`` (and ``smoke``) on the 2-core
@@ -77,13 +77,15 @@ re-measured 2026-12-22 under these readings: fig5's `quick30` runs of seeds 0-2 
 `wall_time_s` over 30 epochs), each on one core beside a SAC run on the other: DDPG 12.9-13.5 s
 an epoch of four episodes (13.0 with the further episodes apart), PPO 3.0-3.7 s, CMA-ES
 3.1-3.3 s an episode (the paper's population of 40: scaled by the old table's 0.64 / 0.69).
-Since 2026-12-23 (the default "ascent" flight; the maisac preset's ``epochs_per_wave=50`` and
-``reward_grad_batch=16`` from the same day's evening, 16 and 64 before): SAC measured, the
-`quick` run of seed 0 on the idle machine, 1835.7 s of training over 100 epochs (its two waves and
-its updates together; 2249.1 s with waves of 16 epochs and 64 rows), less 3 x `EPISODE_SECONDS`; at
-`quick30` its one wave of 120 copies costs a little more an epoch than `quick`'s two of 200 (not
-measured); DDPG derived from it, not measured: SAC's less the 1.7 s an epoch its updates cost less
-in the table before; PPO
+Since 2026-12-23 (the default "ascent" flight; the maisac preset's ``epochs_per_wave=50``,
+``reward_grad_batch=64`` and ``policy_delay=2`` from the same day's night): SAC measured, the
+`quick` run of seed 0 on the idle machine, 1439.2 s of training over 100 epochs (its two waves
+and its updates together; 1835.7 s with the policy at every update and 16 rows, 2249.1 s with
+waves of 16 epochs and 64 rows), less 3 x `EPISODE_SECONDS`; at `quick30` its one wave of 120
+copies costs a little more an epoch than `quick`'s two of 200 (not measured); DDPG derived from
+it, not measured: SAC's of the evening (18.1 s, the policy at every update and 16 rows) less
+the 1.7 s an epoch its updates cost less in the table before, plus the 1.3 s an epoch that 64
+rows add to an update's slot model (6.4 ms an update for SAC; DDPG has no ``policy_delay``); PPO
 measured, ``benchmarks/epoch_cost.py --profile quick30 --algos ppo --epochs 2`` beside the test
 suite on the other core: 40.4 s an epoch (40.2 of them collecting one episode of one
 environment); CMA-ES, whose epoch is one such episode, derived from PPO's collection, not

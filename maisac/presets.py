@@ -63,26 +63,32 @@ PRESETS: dict[str, Preset] = {
     # - SAC's and DDPG's policy loss takes the slot's reward from the environment's model of the
     #   slot, at the policy's own action, on every entry but the velocity (the critics' gradient
     #   on the power logits was at chance level), with the sensing step seen through a 1 dB
-    #   logistic, on 16 rows of each batch (the slot's model recomputes the WMMSE beams, and
-    #   at 64 rows it was more than half of an update);
+    #   logistic, on 64 rows of each batch (the slot's model recomputes the WMMSE beams);
+    # - the policy's step (24)-(25) at every second update, the critics' at every one
+    #   (``policy_delay=2``, TD3's delayed policy update): the policy's step with the slot
+    #   model's loss was 70 % of an update, and at 64 rows a delayed update costs three quarters
+    #   of an every-update one at 16 rows (docs/results.md, "The policy's step every second
+    #   update");
     # - four episodes (four random layouts) an epoch, played at once, before the same K = 200
     #   updates: with one, the policy fitted the layouts of its buffer;
     # - fifty epochs' episodes (200) played as one wave at the first epoch of every 50: the
-    #   default "ascent" flight's step of 64 copies costs 2.6 times one of 4, and the waves
-    #   (with the 16 rows above) bring a `quick` run from about 90 minutes of training to 30.6
-    #   (64 rows and waves of 16 epochs: 37.5; the residual flight's: 22.4; docs/results.md,
-    #   "Sixteen rows and waves of fifty epochs"); the other 49 epochs only update.
+    #   default "ascent" flight's step of 64 copies costs 2.6 times one of 4; the other 49
+    #   epochs only update. With the delay, a `quick` run trained in 24.0 minutes on one idle
+    #   core (every update's policy step and 16 rows: 30.6; 64 rows and waves of 16 epochs:
+    #   37.5; the residual flight's: 22.4).
     "maisac": Preset(
         settings=(
             ("gamma", 0.9),
             ("reward_grad_actor", True),
             ("reward_grad_step_db", 1.0),
-            ("reward_grad_batch", 16),
+            ("reward_grad_batch", 64),
+            ("policy_delay", 2),
             ("episodes_per_epoch", 4),
             ("epochs_per_wave", 50),
         ),
-        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (16 rows a "
-        "batch), four episodes an epoch, fifty epochs' episodes played at once",
+        summary="maisac/MAISAC-v0: gamma 0.9, the slot's reward in the policy loss (64 rows a "
+        "batch), the policy stepped every second update, four episodes an epoch, fifty epochs' "
+        "episodes played at once",
     ),
 }
 """The named presets (module docstring)."""

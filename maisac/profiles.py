@@ -91,7 +91,7 @@ PROFILES: dict[str, Profile] = {
         eval_episodes=100,
         eval_every=50,
         hyperparameters=(("popsize", 10),),
-        summary="100 epochs of the default scenario (docs/results.md's training runs): ~45 min",
+        summary="100 epochs of the default scenario (docs/results.md's training runs): ~30 min",
     ),
     # The paper: 1200 epochs (hours per run on a CPU), every other setting the defaults'.
     "paper": Profile(

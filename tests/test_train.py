@@ -230,6 +230,8 @@ def test_the_maisac_preset_sets_four_episodes_an_epoch_where_the_learner_has_the
 
     assert task_preset("maisac/MAISAC-v0") == "maisac" and task_preset("Pendulum-v1") is None
     assert learner_config("sac", "maisac").episodes_per_epoch == 4
+    assert learner_config("sac", "maisac").policy_delay == 2
+    assert learner_config("sac").policy_delay == 1  # plain SAC: the policy at every update
     assert learner_config("ddpg", "maisac").episodes_per_epoch == 4
     assert not hasattr(learner_config("ppo", "maisac"), "episodes_per_epoch")
     assert learner_config("ppo", "maisac").gamma == 0.9

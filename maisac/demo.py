@@ -174,11 +174,10 @@ def run_demo(
 
 DEMO_POLICY_DELAY = 1
 """The demo's ``policy_delay``: its policy steps at every update, where the maisac preset's
-steps at every second one (2). The delay makes a `quick` run's 20 000 updates cheaper at about
-the same return (docs/results.md, "The policy's step every second update"); the demo's 2 000
-updates keep their 2 000 policy steps (with the preset's 16 rows of 2026-12-23 and every step
-its 10 epochs ended at the heuristic's level, 12955.6 against 12957.5, and at 13078.1 with 64
-rows, which the demo has)."""
+steps at every second (docs/results.md, "The policy's step every second update"). A `quick`
+run's 20 000 updates afford the delay; the demo's 2 000 keep every policy step, so the demo
+trains as it did on 2026-12-23 (seed 0: 13078.1 against the heuristic's 12957.5). The demo
+under the delay is not measured."""
 
 
 def _learner_config(epochs: int):

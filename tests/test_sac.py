@@ -242,10 +242,11 @@ def test_policy_delay_steps_the_policy_and_alpha_every_dth_update_and_the_critic
 
 def test_policy_delay_one_is_every_update_and_the_count_survives_a_state_dict():
     a = SAC(3, 2, TINY, seed=4)
-    b = SAC(3, 2, SACConfig(policy_delay=1, **_no("policy_delay")), seed=4)
+    assert TINY.policy_delay == 1  # the paper's Algorithm 2 by default
     for k in range(3):
-        a.update(tiny_batch(seed=k)), b.update(tiny_batch(seed=k))
-    assert torch.equal(a.parameters_vector(), b.parameters_vector())
+        actor = _flat(a.actor)
+        a.update(tiny_batch(seed=k))
+        assert not torch.equal(_flat(a.actor), actor)  # the policy steps at every update
     cfg = SACConfig(policy_delay=2, **_no("policy_delay"))
     agent = SAC(3, 2, cfg, seed=5)
     agent.update(tiny_batch(seed=0))  # the policy stepped; the next update skips it

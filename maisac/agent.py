@@ -197,9 +197,11 @@ def seed_streams(seed: int, tag: int) -> tuple[int, int]:
 
 @contextlib.contextmanager
 def seeded_init(seed: int) -> Iterator[None]:
-    """Networks built inside the block get their initial weights from ``seed``; the global torch
-    RNG is as it was before the block (``torch.random.fork_rng``)."""
-    with torch.random.fork_rng(devices=[]):
+    """Networks built inside the block get their initial weights from ``seed``, drawn on the
+    CPU (whatever torch's default device), so that a seed gives the same weights on every
+    device they are then moved to; the global torch RNG is as it was before the block
+    (``torch.random.fork_rng``)."""
+    with torch.random.fork_rng(devices=[]), torch.device("cpu"):
         torch.manual_seed(seed)
         yield
 

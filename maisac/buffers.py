@@ -109,7 +109,9 @@ class ReplayBuffer:
         slot's reward model (required exactly when the buffer keeps it)."""
 
         def column(x, width: int) -> Tensor:
-            return torch.as_tensor(np.asarray(x), dtype=torch.float32).reshape(-1, width)
+            return torch.as_tensor(np.asarray(x), dtype=torch.float32, device="cpu").reshape(
+                -1, width
+            )
 
         obs = column(obs, self.obs_dim)
         n = obs.shape[0]
@@ -131,7 +133,7 @@ class ReplayBuffer:
             raise ValueError(f"add: fields hold {[p.shape[0] for p in parts]} transitions")
         rows = torch.cat(parts, dim=1)[-self.capacity :]  # a batch longer than the ring: newest
         n = rows.shape[0]
-        idx = (self.pos + torch.arange(n)) % self.capacity
+        idx = (self.pos + torch.arange(n, device="cpu")) % self.capacity
         self.rows[idx.to(self.device)] = rows.to(self.device)
         self.pos = (self.pos + n) % self.capacity
         self.size = min(self.size + n, self.capacity)

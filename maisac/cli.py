@@ -291,13 +291,19 @@ def _train_command(args: argparse.Namespace) -> int:
         check_device(args.device)
     except ValueError as exc:
         raise ValueError(f"--{exc}") from exc
+    if args.env_device is not None:
+        try:
+            check_device(args.env_device)
+        except ValueError as exc:
+            raise ValueError(f"--env-{exc}") from exc
     preset = _preset(args, saved)
     cfg = _hyperparameters(args, profile_hp, preset, saved is not None and args.profile is None)
     env_spec, label = _train_env_spec(args, saved, profile_scenario)
     out = args.out or str(Path("runs") / f"{label}-{args.algo}-{profile_name}-seed{args.seed}")
     run = _train_run_config(args, saved, profile, out)
+    env_device = args.env_device or (args.device if args.env == MAISAC_ENV_ID else "cpu")
     try:
-        env = make_env(env_spec)
+        env = make_env(env_spec, device=env_device)
         check_spaces(env)
     except ValueError as exc:
         raise ValueError(f"--env: {exc}") from exc
@@ -766,7 +772,14 @@ def _add_train_run_options(p: argparse.ArgumentParser) -> None:
         "smoke, played at once in a vector environment; 10 elsewhere; on --resume the run's "
         "own, so that the eval_* columns keep one meaning)",
     )
-    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--device", default="cpu", help="torch device of the networks (default: cpu)")
+    p.add_argument(
+        "--env-device",
+        default=None,
+        metavar="DEVICE",
+        help="torch device of maisac's simulator (default: --device's; other environments run "
+        "on the CPU); observations and actions cross between the two as numpy arrays",
+    )
     _add_quiet(p)
 
 

@@ -131,7 +131,8 @@ class Collector:
             return _OneCopy(self._env)
         if n not in self._sized:
             env = self._env
-            self._sized[n] = _Copies(MAISACVectorEnv(n, env.config, dtype=env.dtype))
+            vec = MAISACVectorEnv(n, env.config, dtype=env.dtype, device=env.device)
+            self._sized[n] = _Copies(vec)
         return self._sized[n]
 
     def collect(

@@ -132,6 +132,26 @@ def check_known_fields(cls: type, keys: Any, what: str = "config") -> None:
         raise ValueError(f"unknown {what} field(s): {sorted(unknown)}")
 
 
+def check_device(device: Any):
+    """``torch.device(device)`` if this machine can put a tensor there, else ValueError naming
+    it (a name torch does not know, or a CUDA/MPS device on a build or machine without one):
+    the check of every ``device`` argument (the simulator's, the learners')."""
+    import torch  # (here only: the configs themselves need no torch)
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError, ValueError) as exc:
+        raise ValueError(
+            f"device: {device!r} is not a torch device (e.g. cpu, cuda, cuda:1, mps)"
+        ) from exc
+    if dev.type != "cpu":
+        try:
+            torch.empty(1, device=dev)
+        except Exception as exc:  # AssertionError on a CPU-only build, RuntimeError otherwise
+            raise ValueError(f"device: {device!r} is not available here ({exc})") from exc
+    return dev
+
+
 # Fields whose value must be an int (bool is refused explicitly: it is an int subclass).
 _INT_FIELDS = {
     "n_uav",

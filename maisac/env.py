@@ -26,7 +26,7 @@ from torch import Tensor
 from maisac.antenna import array_axis, rotation_matrix
 from maisac.assoc import guidance_forces, make_associator
 from maisac.channel import distance
-from maisac.config import ScenarioConfig
+from maisac.config import ScenarioConfig, check_device
 from maisac.flight import fly
 from maisac.observation import equal_power_sinr_db, observation_parts, observe
 from maisac.readings import ActionLayout, ActionParts
@@ -72,9 +72,17 @@ class ScenarioCore:
     Python work and copy b depends only on its own generator. ``state`` is the current slot
     (`maisac.scenario.SlotState`), ``physics`` what a slot gives for an action
     (`maisac.scenario.SlotPhysics`), ``layout`` the action's readings (`ActionLayout`).
+    ``device`` is where every tensor of the state and the physics lives (the draws are made by
+    numpy, so a copy's episode is the same on every device; the clustering runs on the CPU).
     """
 
-    def __init__(self, config: ScenarioConfig, num_envs: int, dtype: torch.dtype = torch.float64):
+    def __init__(
+        self,
+        config: ScenarioConfig,
+        num_envs: int,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str = "cpu",
+    ):
         if num_envs < 1:
             raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
         if dtype not in (torch.float32, torch.float64):
@@ -82,7 +90,8 @@ class ScenarioCore:
         self.cfg = config
         self.B = num_envs
         self.dtype = dtype
-        self.physics = SlotPhysics(config, dtype)
+        self.device = device if isinstance(device, torch.device) else check_device(device)
+        self.physics = SlotPhysics(config, dtype, self.device)
         self.layout = self.physics.layout
         self.fa_r = self.physics.fa_r
         self.associator = make_associator(config)
@@ -101,7 +110,7 @@ class ScenarioCore:
         """Reset every copy (all copies share the slot counter, so a reset is always global)."""
         if len(rngs) != self.B:
             raise ValueError(f"rngs: need {self.B} generators, got {len(rngs)}")
-        self.draw = d = EpisodeDraw.draw(self.cfg, rngs, self.dtype)
+        self.draw = d = EpisodeDraw.draw(self.cfg, rngs, self.dtype, self.device)
         self.t = 0
         self._last_flown = None
         self.associator.reset()
@@ -158,7 +167,7 @@ class ScenarioCore:
                 f"config: an imagined core may change {', '.join(IMAGINED_FIELDS)} only, "
                 f"not {', '.join(changed)}"
             )
-        out = ScenarioCore(config, self.B * copies, self.dtype)
+        out = ScenarioCore(config, self.B * copies, self.dtype, self.device)
         d = self.draw if knows_draws else self._nominal_draw()
         out.draw = EpisodeDraw(
             **{
@@ -223,7 +232,7 @@ class ScenarioCore:
         """The slot's outcome for ``action`` [B, size]: (its parts, antenna positions r,
         `SlotPhysics.evaluate`'s outcome, se, sensing penalty), without gradients."""
         with torch.no_grad():
-            parts = self.layout.split(action.to(self.dtype))
+            parts = self.layout.split(action.to(self.device, self.dtype))
             r = self.slot_layout(parts.antennas)
         # the outcome is read as numbers only (reward, info): computed in inference mode
         with torch.inference_mode():
@@ -236,7 +245,7 @@ class ScenarioCore:
         plus guidance through `flight.fly`, or the fixed circle."""
         cfg = self.cfg
         if cfg.fixed_trajectory:
-            return circle(cfg, self.t + 1, self.B, self.dtype)
+            return circle(cfg, self.t + 1, self.B, self.dtype, self.device)
         return fly(
             self.state.uav_pos,
             self.layout.flight.command(vel, self.heuristic_velocity, self.ascent_velocity),
@@ -280,7 +289,7 @@ class ScenarioCore:
             nxt = img.state.geometry(
                 r=self.slot_layout(
                     self.layout.split(
-                        torch.zeros(self.B, self.layout.size, dtype=self.dtype)
+                        torch.zeros(self.B, self.layout.size, dtype=self.dtype, device=h.device)
                     ).antennas
                 )
             )
@@ -289,7 +298,8 @@ class ScenarioCore:
         if S > 1:
             here, nxt, offset = here.tile(S), nxt.tile(S), offset.repeat(S, 1, 1)
         best = torch.zeros_like(h)
-        best_val = torch.full((B,), -torch.inf, dtype=h.dtype)
+        best_val = torch.full((B,), -torch.inf, dtype=h.dtype, device=h.device)
+        rows = torch.arange(B, device=h.device)
         for rnd in range(cfg.flight_ascent_rounds):
             if rnd == 0:
                 z = self.ascent_starts(S, offset[:B] / cfg.v_max_m, h.dtype)
@@ -305,7 +315,7 @@ class ScenarioCore:
                 v, j = val.detach().view(S, B).max(0)
                 better = v > best_val
                 best_val = torch.where(better, v, best_val)
-                pick = u.detach().view(S, B, *h.shape[1:])[j, torch.arange(B)]
+                pick = u.detach().view(S, B, *h.shape[1:])[j, rows]
                 best = torch.where(better.view(-1, 1, 1), pick, best)
                 if i == steps:
                     break
@@ -319,7 +329,8 @@ class ScenarioCore:
         sequence (seed 0) of the ascent's starts, the same every call (drawn once)."""
         if count not in self._designs:
             sobol = torch.quasirandom.SobolEngine(3 * self.cfg.n_uav, scramble=True, seed=0)
-            self._designs[count] = 2 * sobol.draw(count, dtype=torch.float64) - 1
+            design = 2 * sobol.draw(count, dtype=torch.float64) - 1
+            self._designs[count] = design.to(self.device)
         return self._designs[count]
 
     def refined_starts(self, starts: int, best: Tensor, radius: float) -> Tensor:
@@ -342,7 +353,7 @@ class ScenarioCore:
         (0 before its first); then a scrambled Sobol design (seed 0, the same every slot) over
         [-0.9, 0.9]^(3N), centred on that last displacement."""
         n, B = self.cfg.n_uav, offset.shape[0]
-        z = torch.zeros(starts, B, n, 3, dtype=dtype)
+        z = torch.zeros(starts, B, n, 3, dtype=dtype, device=offset.device)
         if starts == 1:
             return z
         last = self._last_flown if self._last_flown is not None else offset
@@ -359,7 +370,7 @@ class ScenarioCore:
         each costs f_col in reward (20))."""
         n = self.cfg.n_uav
         d_uav = distance(new, new)
-        iu = torch.triu_indices(n, n, 1)
+        iu = torch.triu_indices(n, n, 1, device=new.device)
         return (d_uav[:, iu[0], iu[1]] < self.cfg.d0_m).sum(-1)
 
     def check_flight(self, new: Tensor) -> Tensor:
@@ -367,7 +378,7 @@ class ScenarioCore:
         a ValueError naming ``uav_next`` where they leave the flight box (17e-17g) or lie more
         than V from the current positions (17i)."""
         cfg, pos = self.cfg, self.state.uav_pos
-        new = torch.as_tensor(new, dtype=self.dtype)
+        new = torch.as_tensor(new, dtype=self.dtype, device=self.device)
         if new.shape != pos.shape:
             raise ValueError(
                 f"uav_next: must have shape {tuple(pos.shape)}, got {tuple(new.shape)}"
@@ -375,8 +386,9 @@ class ScenarioCore:
         if not bool(torch.isfinite(new).all()):
             raise ValueError("uav_next: must be finite")
         tol = 1e-9 * max(cfg.area_m, cfg.z_max_m, 1.0)
-        lo = torch.tensor([0.0, 0.0, cfg.z_min_m], dtype=self.dtype) - tol
-        hi = torch.tensor([cfg.area_m, cfg.area_m, cfg.z_max_m], dtype=self.dtype) + tol
+        box = {"dtype": self.dtype, "device": self.device}
+        lo = torch.tensor([0.0, 0.0, cfg.z_min_m], **box) - tol
+        hi = torch.tensor([cfg.area_m, cfg.area_m, cfg.z_max_m], **box) + tol
         if bool(((new < lo) | (new > hi)).any()):
             raise ValueError("uav_next: leaves the flight box [0, A]^2 x [z_min, z_max] (17e-17g)")
         step = torch.linalg.vector_norm(new - pos, dim=-1)
@@ -422,21 +434,23 @@ class ScenarioCore:
         offset = None
         if cfg.flight_model_weight > 0:  # the flight map's offset at this slot
             g = cfg.guidance_gain if cfg.guided else 0.0
-            off = self.layout.flight.offset(self.heuristic_velocity, self.B, self.dtype)
+            off = self.layout.flight.offset(
+                self.heuristic_velocity, self.B, self.dtype, self.device
+            )
             offset = cfg.v_max_m * (g * state.assoc.guidance + off)
         info = {
-            "sum_rate_mbps": (out.user_rate.sum(-1) / 1e6).numpy(),
-            "spectral_efficiency": se.numpy(),
-            "user_sinr": out.user_sinr.numpy(),
-            "sensing_sinr": out.sensing_sinr.numpy(),
-            "sensing_ok": (out.sensing_sinr >= cfg.gamma_thr).numpy(),
-            "sensing_penalty": sense_pen.numpy(),
-            "collisions": collisions.numpy(),
-            "serving_user": state.assoc.serving_user.numpy(),
-            "serving_target": state.assoc.serving_target.numpy(),
-            "receiver": out.receiver.numpy(),
-            "power_per_uav": out.power.sum(-1).numpy(),
-            "antenna_positions": r.numpy(),
+            "sum_rate_mbps": _np(out.user_rate.sum(-1) / 1e6),
+            "spectral_efficiency": _np(se),
+            "user_sinr": _np(out.user_sinr),
+            "sensing_sinr": _np(out.sensing_sinr),
+            "sensing_ok": _np(out.sensing_sinr >= cfg.gamma_thr),
+            "sensing_penalty": _np(sense_pen),
+            "collisions": _np(collisions),
+            "serving_user": _np(state.assoc.serving_user),
+            "serving_target": _np(state.assoc.serving_target),
+            "receiver": _np(out.receiver),
+            "power_per_uav": _np(out.power.sum(-1)),
+            "antenna_positions": _np(r),
             "slot": np.full(self.B, self.t),
         }
         truncated = self.advance(new, r)
@@ -445,11 +459,13 @@ class ScenarioCore:
         if offset is not None:  # the flight's one-step model: the next slot as it came
             heur = self.heuristic_action()
             r_next = self.slot_layout(self.layout.split(heur.to(self.dtype)).antennas)
-            live = torch.full((self.B, 1), 0.0 if truncated else 1.0, dtype=torch.float64)
+            live = torch.full(
+                (self.B, 1), 0.0 if truncated else 1.0, dtype=torch.float64, device=self.device
+            )
             nxt = self.state.geometry(r=r_next).flat()
             model = torch.cat([model, nxt, offset.reshape(self.B, -1).double(), live], dim=-1)
-        info["slot_model"] = model.double().numpy()
-        return obs, reward.numpy(), np.full(self.B, truncated), info
+        info["slot_model"] = _np(model.double())
+        return obs, _np(reward), np.full(self.B, truncated), info
 
     # ------------------------------------------------------------------ the heuristic
     def heuristic_action(self) -> Tensor:
@@ -464,8 +480,8 @@ class ScenarioCore:
         beams = lay.beams.heuristic(
             lambda: self.physics.mr_slot_beams(self.state, self.slot_layout(ant.clamp(-1, 1)))
         )
-        logits = lay.power.zero(B, self.dtype)
-        vel = lay.flight.heuristic(self.heuristic_velocity, B, self.dtype)
+        logits = lay.power.zero(B, self.dtype, self.device)
+        vel = lay.flight.heuristic(self.heuristic_velocity, B, self.dtype, self.device)
         return lay.join(vel, ant.clamp(-1, 1), beams, logits).clamp(-1, 1)
 
     def heuristic_velocity(self) -> Tensor:
@@ -491,8 +507,13 @@ class ScenarioCore:
 # ---------------------------------------------------------------------------------------------
 # Gymnasium front ends
 # ---------------------------------------------------------------------------------------------
-def _check_action(action, size: int, B: int | None) -> Tensor:
-    """Shape, NaN and inf checks; finite values outside [-1, 1] are clipped."""
+def _np(x: Tensor) -> np.ndarray:
+    """A tensor's values as a numpy array (copied to the CPU from another device)."""
+    return x.detach().cpu().numpy()
+
+
+def _check_action(action, size: int, B: int | None, device: torch.device) -> Tensor:
+    """Shape, NaN and inf checks; finite values outside [-1, 1] are clipped; on ``device``."""
     a = np.asarray(action.detach().cpu() if isinstance(action, Tensor) else action)
     if not np.issubdtype(a.dtype, np.number):
         raise ValueError(f"action: must be numeric, got dtype {a.dtype}")
@@ -502,7 +523,7 @@ def _check_action(action, size: int, B: int | None) -> Tensor:
     if not np.all(np.isfinite(a)):
         raise ValueError("action: contains NaN or infinite values")
     a = np.clip(a.astype(np.float64), -1.0, 1.0)
-    return torch.as_tensor(a if B is not None else a[None])
+    return torch.as_tensor(a if B is not None else a[None], device=device)
 
 
 def _config(config: ScenarioConfig | dict | None, overrides: dict) -> ScenarioConfig:
@@ -527,6 +548,11 @@ class _CoreFront:
         return self.core.dtype
 
     @property
+    def device(self) -> torch.device:
+        """The torch device of the physics' tensors."""
+        return self.core.device
+
+    @property
     def slot_model_size(self) -> int:
         """S, the entries of ``info['slot_model']`` per copy (`SlotPhysics.slot_model_size`)."""
         return self.core.physics.slot_model_size
@@ -534,30 +560,33 @@ class _CoreFront:
     def slot_model_reward(self, model, action, step_db: float = 0.0) -> Tensor:
         """The reward (se - sensing penalty) of the slot whose info held ``model`` [..., S] under
         ``action`` [..., A] (every entry but the velocity enters; `slot_entries`): tensors or
-        arrays, [...], differentiable in a tensor ``action``; ``step_db`` > 0 adds the gradient
+        arrays (an array is read onto the physics' `device`, a tensor stays where it is), [...],
+        differentiable in a tensor ``action``; ``step_db`` > 0 adds the gradient
         of a logistic stand-in for the sensing step at Gamma_thr (`SlotPhysics.slot_model_reward`,
         `SlotPhysics.sensing_step_surrogate`)."""
         step_db = float(step_db)
         if not (np.isfinite(step_db) and step_db >= 0):
             raise ValueError(f"step_db: must be a finite number >= 0, got {step_db}")
-        model = torch.as_tensor(model)
+        dev = self.core.device
+        model = model if isinstance(model, Tensor) else torch.as_tensor(model, device=dev)
+        action = action if isinstance(action, Tensor) else torch.as_tensor(action, device=dev)
         S = self.slot_model_size
         if model.shape[-1:] != (S,):
             raise ValueError(
                 f"model: needs {S} reals a slot (this version's info['slot_model']), got shape "
                 f"{tuple(model.shape)}"
             )
-        return self.core.physics.slot_model_reward(model, torch.as_tensor(action), step_db)
+        return self.core.physics.slot_model_reward(model, action, step_db)
 
     def slot_entries(self) -> Tensor:
         """[A] bool: the action entries on which a learner's policy loss follows
         `slot_model_reward` in place of the critics' gradient: all but the velocity
         (`ActionLayout.slot_entries`), and the velocity too where the flight's one-step model
         replaces the critics there (``flight_model_weight`` > 0, ``flight_model_mode``
-        'replace')."""
+        'replace'). On the CPU."""
         cfg = self.config
         if cfg.flight_model_weight > 0 and cfg.flight_model_mode == "replace":
-            return torch.ones(self.core.layout.size, dtype=torch.bool)
+            return torch.ones(self.core.layout.size, dtype=torch.bool, device="cpu")
         return self.core.layout.slot_entries()
 
     def power_entries(self) -> Tensor:
@@ -671,7 +700,9 @@ class MAISACEnv(_CoreFront, gym.Env):
 
     ``config``: a `ScenarioConfig` (or dict, or None for the defaults); keyword overrides of
     its fields; ``dtype``: torch.float64 (default) or torch.float32 for the physics;
-    ``render_mode``: None (rendering is `maisac.record`'s).
+    ``device``: the torch device of its tensors (default ``"cpu"``; observations, rewards and
+    infos are numpy arrays on every device); ``render_mode``: None (rendering is
+    `maisac.record`'s).
     """
 
     metadata = {"render_modes": []}
@@ -681,6 +712,7 @@ class MAISACEnv(_CoreFront, gym.Env):
         config: ScenarioConfig | dict | None = None,
         *,
         dtype: torch.dtype = torch.float64,
+        device: torch.device | str = "cpu",
         render_mode: str | None = None,
         **overrides: Any,
     ):
@@ -690,7 +722,7 @@ class MAISACEnv(_CoreFront, gym.Env):
                 f"render_mode: none supported (use maisac.record), got {render_mode!r}"
             )
         self.render_mode = None
-        self.core = ScenarioCore(self.config, 1, dtype)
+        self.core = ScenarioCore(self.config, 1, dtype, device)
         self.observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
         )
@@ -704,9 +736,9 @@ class MAISACEnv(_CoreFront, gym.Env):
     def step(self, action, uav_next=None):
         """Gymnasium's step; ``uav_next`` [N, 3] (optional, beyond the API) flies the UAVs there
         instead of the action's velocity (`ScenarioCore.step`; a planner's flight)."""
-        a = _check_action(action, self.core.layout.size, None)
+        a = _check_action(action, self.core.layout.size, None, self.core.device)
         if uav_next is not None:
-            uav_next = torch.as_tensor(uav_next, dtype=self.core.dtype)
+            uav_next = torch.as_tensor(uav_next, dtype=self.core.dtype, device=self.core.device)
             if uav_next.shape != (self.config.n_uav, 3):
                 raise ValueError(
                     f"uav_next: must have shape ({self.config.n_uav}, 3), got "
@@ -719,7 +751,7 @@ class MAISACEnv(_CoreFront, gym.Env):
 
     def heuristic_action(self) -> np.ndarray:
         """The heuristic policy's action for the current state (`ScenarioCore.heuristic_action`)."""
-        return self.core.heuristic_action()[0].numpy().astype(np.float32)
+        return _np(self.core.heuristic_action()[0]).astype(np.float32)
 
 
 class MAISACVectorEnv(_CoreFront, VectorEnv):
@@ -729,7 +761,8 @@ class MAISACVectorEnv(_CoreFront, VectorEnv):
     step after a truncation resets every copy (they share T) and returns the first observation
     with reward 0. ``reset(seed=s)`` seeds copy b with ``s + b``, so copy b equals
     ``MAISACEnv(config).reset(seed=s + b)`` step for step. Info values are arrays with a leading
-    B axis (and Gymnasium's ``_key`` masks); ``info['slot_model']`` is [B, S].
+    B axis (and Gymnasium's ``_key`` masks); ``info['slot_model']`` is [B, S]. ``dtype`` and
+    ``device`` as `MAISACEnv`'s.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -740,11 +773,12 @@ class MAISACVectorEnv(_CoreFront, VectorEnv):
         config: ScenarioConfig | dict | None = None,
         *,
         dtype: torch.dtype = torch.float64,
+        device: torch.device | str = "cpu",
         **overrides: Any,
     ):
         self.config = _config(config, overrides)
         self.num_envs = num_envs
-        self.core = ScenarioCore(self.config, num_envs, dtype)
+        self.core = ScenarioCore(self.config, num_envs, dtype, device)
         self.single_observation_space = spaces.Box(
             -1.0, 1.0, shape=(self.core.obs_size,), dtype=np.float32
         )
@@ -772,7 +806,7 @@ class MAISACVectorEnv(_CoreFront, VectorEnv):
         return self.core.observation(), {}
 
     def step(self, actions):
-        a = _check_action(actions, self.core.layout.size, self.num_envs)
+        a = _check_action(actions, self.core.layout.size, self.num_envs, self.core.device)
         B = self.num_envs
         if self._needs_reset:
             obs, _ = self.reset()
@@ -788,7 +822,7 @@ class MAISACVectorEnv(_CoreFront, VectorEnv):
 
     def heuristic_action(self) -> np.ndarray:
         """The heuristic policy's actions for the current states, [B, size]."""
-        return self.core.heuristic_action().numpy().astype(np.float32)
+        return _np(self.core.heuristic_action()).astype(np.float32)
 
 
 def _register() -> None:

@@ -125,7 +125,8 @@ def evaluate(
     if batched:
         if not isinstance(env.unwrapped, MAISACEnv):
             raise ValueError("evaluate: batched=True needs a maisac environment")
-        venv = MAISACVectorEnv(episodes, env.unwrapped.config, dtype=env.unwrapped.dtype)
+        inner = env.unwrapped
+        venv = MAISACVectorEnv(episodes, inner.config, dtype=inner.dtype, device=inner.device)
         return _evaluate_batched(venv, policy, seed)
     returns = []
     total = EpochStats()

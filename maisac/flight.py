@@ -55,6 +55,7 @@ def circle_positions(
     speed: float,
     centre: float,
     dtype: torch.dtype = torch.float64,
+    device: torch.device | str | None = None,
 ) -> Tensor:
     """The fixed circular trajectory of schemes 3 and 4 at slot t (model.md §8).
 
@@ -62,11 +63,12 @@ def circle_positions(
 
     Inputs
         t : slot index; n_uav : N; radius : R, metres; height : H, metres; speed : V, metres
-        per slot (so the UAVs fly at V along the circle); centre : c, metres (both axes)
+        per slot (so the UAVs fly at V along the circle); centre : c, metres (both axes);
+        dtype, device : the result's (default float64 on torch's default device)
     Returns
         [N, 3] metres
     """
-    n = torch.arange(n_uav, dtype=torch.float64)
+    n = torch.arange(n_uav, dtype=torch.float64, device=device)
     omega = speed / radius if radius > 0 else 0.0
     phase = 2 * math.pi * n / n_uav + omega * t
     pos = torch.stack(

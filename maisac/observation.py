@@ -55,7 +55,8 @@ def equal_power_sinr_db(
     would give each entity, a function of what the state (18) already holds (model.md §10)."""
     cfg = physics.cfg
     _, _, beams, logits = physics.layout.split(heuristic)
-    mean_rcs = torch.full((state.B, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=physics.dtype)
+    like = {"dtype": physics.dtype, "device": state.uav_pos.device}
+    mean_rcs = torch.full((state.B, cfg.k_users), cfg.clutter_rcs_mean_m2, **like)
     r = state.r if r is None else r
     out = physics.evaluate(state, r, beams, logits, clutter_rcs=mean_rcs)
     return equal_split_sinr_db(cfg, out)
@@ -71,7 +72,8 @@ def observe(physics: SlotPhysics, state: SlotState, sinr_db: Tensor | None = Non
     h = physics.user_channels(state, state.r, a_u) * (cfg.z_min_m / math.sqrt(cfg.beta0))
     F = state.assoc.guidance
     F = F / (1.0 + torch.linalg.vector_norm(F, dim=-1, keepdim=True))
-    scale = torch.tensor([A, A, cfg.z_max_m], dtype=physics.dtype)
+    like = {"dtype": physics.dtype, "device": state.uav_pos.device}
+    scale = torch.tensor([A, A, cfg.z_max_m], **like)
     B = state.B
     parts = [
         torch.view_as_real(h).movedim(-1, -4).reshape(B, -1),  # |h| <= 1
@@ -83,7 +85,7 @@ def observe(physics: SlotPhysics, state: SlotState, sinr_db: Tensor | None = Non
         state.alpha.reshape(B, -1).to(physics.dtype),
         F.reshape(B, -1),
         state.axis[..., :2].reshape(B, -1),
-        torch.full((B, 1), state.t / cfg.episode_slots, dtype=physics.dtype),
+        torch.full((B, 1), state.t / cfg.episode_slots, **like),
     ]
     if sinr_db is not None:
         parts.append(sinr_db / 20.0)
@@ -91,4 +93,4 @@ def observe(physics: SlotPhysics, state: SlotState, sinr_db: Tensor | None = Non
     if sizes != [size for _, size in observation_parts(cfg)]:  # one table, checked each call
         raise RuntimeError(f"observation: parts of sizes {sizes} differ from the table")
     # Every part lies in [-1, 1] by construction; the clamp only absorbs rounding.
-    return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).numpy()
+    return torch.cat(parts, dim=-1).clamp(-1.0, 1.0).to(torch.float32).cpu().numpy()

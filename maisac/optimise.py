@@ -110,7 +110,7 @@ def _closed_form_physics(core: ScenarioCore) -> SlotPhysics:
     its beam reading computes them ('wmmse', 'slnr'), else the default 'wmmse' reading."""
     if core.layout.beams.per_slot == 0:
         return core.physics
-    return SlotPhysics(core.cfg.replace(beam_action="wmmse"), core.dtype)
+    return SlotPhysics(core.cfg.replace(beam_action="wmmse"), core.dtype, core.device)
 
 
 def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -120,7 +120,7 @@ def _closed_form(core: ScenarioCore, b: int, r: Tensor) -> tuple[Tensor, Tensor,
     they carry."""
     physics = _closed_form_physics(core)
     state = core.state.expand(b, r.shape[0])
-    zero = physics.layout.power.zero(r.shape[0], core.dtype)  # equal power
+    zero = physics.layout.power.zero(r.shape[0], core.dtype, core.device)  # equal power
     out = physics.evaluate(state, r, None, zero)
     return _objective(physics, out), physics.slot_beams(state, out.beams), out.power
 
@@ -144,9 +144,9 @@ def _search_apertures(core: ScenarioCore, b: int, settings: OptimiserSettings) -
     """One spacing per UAV: score the grid for each UAV in turn, the others held (from -1):
     [1, N, M]."""
     cfg = core.cfg
-    N, M, dt = cfg.n_uav, cfg.n_antennas, core.dtype
-    a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt)
-    cur = torch.full((N,), -1.0, dtype=dt)
+    N, M, dt, dev = cfg.n_uav, cfg.n_antennas, core.dtype, core.device
+    a = torch.linspace(-1.0, 1.0, max(settings.grid, 2), dtype=dt, device=dev)
+    cur = torch.full((N,), -1.0, dtype=dt, device=dev)
     for _ in range(max(settings.sweeps, 1)):
         for n in range(N):
             cand = cur.expand(len(a), N).clone()
@@ -160,13 +160,16 @@ def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -
     """The per-antenna line search from the fixed layout and ``layout_starts`` random ones:
     [1 + layout_starts, N, M], sorted."""
     cfg = core.cfg
-    N, M, dt = cfg.n_uav, cfg.n_antennas, core.dtype
+    N, M, dt, dev = cfg.n_uav, cfg.n_antennas, core.dtype, core.device
     fa = core.fa_r.expand(1, N, M)
-    gen = torch.Generator().manual_seed(settings.seed + 1)
-    rand = torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt) * 2 - 1
+    gen = torch.Generator().manual_seed(settings.seed + 1)  # drawn on the CPU: every device
+    rand = (
+        torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt, device="cpu").to(dev) * 2
+        - 1
+    )
     starts = torch.cat([fa, ma_positions(rand, cfg.d_off_m, cfg.d_min_m)], dim=0)  # [S, N, M]
     S, G = starts.shape[0], settings.grid
-    grid = torch.linspace(-cfg.d_off_m, cfg.d_off_m, G, dtype=dt)
+    grid = torch.linspace(-cfg.d_off_m, cfg.d_off_m, G, dtype=dt, device=dev)
     cur = starts.clone()
     cur_obj = _closed_form(core, b, cur)[0]
     for _ in range(settings.sweeps):
@@ -182,7 +185,7 @@ def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -
                 obj = obj.reshape(S, G)
                 i = obj.argmax(-1)
                 take = obj.gather(-1, i[:, None])[:, 0] > cur_obj
-                new = cand[torch.arange(S), i]
+                new = cand[torch.arange(S, device=dev), i]
                 cur = torch.where(take[:, None, None], new, cur)
                 cur_obj = torch.where(take, obj.gather(-1, i[:, None])[:, 0], cur_obj)
     return torch.sort(cur, dim=-1).values
@@ -194,10 +197,10 @@ def _starts(
     """The starts of `_solve_at_layouts`: beams [L, N, xi, M] each (the closed-form beams,
     the heuristic's maximum-ratio beams and ``restarts`` random ones; none when the reading has
     no beams in the action) and logits [1, ...] each (zero, zero, and random ones)."""
-    L, dt = layouts.shape[0], core.dtype
+    L, dt, dev = layouts.shape[0], core.dtype, core.device
     has_beams = core.layout.beams.per_slot > 0
-    gen = torch.Generator().manual_seed(settings.seed)
-    starts_lg = [torch.zeros(1, *lg_shape, dtype=dt)]
+    gen = torch.Generator().manual_seed(settings.seed)  # drawn on the CPU: every device
+    starts_lg = [torch.zeros(1, *lg_shape, dtype=dt, device=dev)]
     starts_b: list[Tensor] = []
     if has_beams:
         _, closed, watts = _closed_form(core, b, layouts)  # [L, N, xi, M], [L, N, E]
@@ -211,11 +214,13 @@ def _starts(
             shape = closed.shape
             starts_b.append(
                 torch.complex(
-                    torch.randn(shape, generator=gen, dtype=dt),
-                    torch.randn(shape, generator=gen, dtype=dt),
-                )
+                    torch.randn(shape, generator=gen, dtype=dt, device="cpu"),
+                    torch.randn(shape, generator=gen, dtype=dt, device="cpu"),
+                ).to(dev)
             )
-        starts_lg.append(0.5 * torch.randn(1, *lg_shape, generator=gen, dtype=dt))
+        starts_lg.append(
+            0.5 * torch.randn(1, *lg_shape, generator=gen, dtype=dt, device="cpu").to(dev)
+        )
     return starts_b, starts_lg
 
 
@@ -236,7 +241,7 @@ def _solve_at_layouts(
     from the closed-form beams, the heuristic's beams and ``restarts`` random starts, all at
     once. Returns the best of each layout: objective [L], beams [L, N, xi, M] (None when the
     reading has none in the action), logits [L, ...] in [-1, 1], and the layouts."""
-    L, dt = layouts.shape[0], core.dtype
+    L, dt, dev = layouts.shape[0], core.dtype, core.device
     lg_shape = core.layout.power.shape
     has_beams = core.layout.beams.per_slot > 0
     starts_b, starts_lg = _starts(core, b, layouts, settings, lg_shape)
@@ -249,9 +254,9 @@ def _solve_at_layouts(
         br0 = torch.cat(starts_b, dim=0)
         br, bi = br0.real.clone(), br0.imag.clone()
     else:
-        br, bi = torch.zeros(C, 0, dtype=dt), torch.zeros(C, 0, dtype=dt)
+        br, bi = (torch.zeros(C, 0, dtype=dt, device=dev) for _ in range(2))
     params = [br.requires_grad_(True), bi.requires_grad_(True), lg_u.requires_grad_(True)]
-    best_obj = torch.full((C,), -math.inf, dtype=dt)
+    best_obj = torch.full((C,), -math.inf, dtype=dt, device=dev)
     best_b: Tensor | None = None
     best_lg = torch.zeros_like(lg_u)
     opt = torch.optim.Adam(params, lr=settings.lr)
@@ -275,7 +280,7 @@ def _solve_at_layouts(
     # the best start of each layout
     per = best_obj.reshape(S, L)
     k = per.argmax(0)  # [L]
-    pick = k * L + torch.arange(L)
+    pick = k * L + torch.arange(L, device=dev)
     return (
         per.gather(0, k[None])[0],
         None if best_b is None else best_b[pick],
@@ -302,7 +307,7 @@ def optimise_slot(
     lay = core.layout
     B, N, dt = core.B, core.cfg.n_uav, core.dtype
     if velocity is None:
-        velocity = torch.zeros(B, N, 3, dtype=dt)
+        velocity = torch.zeros(B, N, 3, dtype=dt, device=core.device)
     heur = lay.split(core.heuristic_action())
     own = core.physics.antenna_positions(core.state, heur.antennas)  # the reading's own layout
     acts, objs = [], []
@@ -325,7 +330,7 @@ def optimise_slot(
         ant = lay.antennas.encode(layouts[i]) if searches else heur.antennas[b]
         acts.append(
             lay.join(
-                velocity[b].to(dt),
+                velocity[b].to(core.device, dt),
                 ant.clamp(-1, 1),
                 None if beams is None else beams[i],
                 logits[i],
@@ -335,11 +340,11 @@ def optimise_slot(
     return torch.stack(acts).clamp(-1, 1), torch.stack(objs)
 
 
-def _play(config, policy, seed: int, slots: int | None):
+def _play(config, policy, seed: int, slots: int | None, device="cpu"):
     """One episode of `policy` (`upper_reference`): the actions (clipped), the UAV positions
     before each and after the last, the slot models, and the per-slot reward, sum rate and
     sensing."""
-    env = MAISACEnv(config)
+    env = MAISACEnv(config, device=device)
     obs, _ = env.reset(seed=seed)
     env.action_space.seed(seed)
     T = slots or env.config.episode_slots
@@ -375,6 +380,7 @@ def upper_reference(
     slots: int | None = None,
     search=None,
     trace: list | None = None,
+    device: torch.device | str = "cpu",
 ) -> dict[str, np.ndarray]:
     """Run `policy` for one episode, then replay its flight with optimised beams/power/antennas.
 
@@ -398,6 +404,7 @@ def upper_reference(
             example ``config.replace(antenna_action="positions", wmmse_iters=20)``
             (`full_search`), or the paper's action `paper_search`.
         trace : a list that receives `optimise_slots`' (iteration, seconds, mean objective)
+        device : the torch device of the environments and the optimiser
     Returns
         dict of per-slot arrays: ``policy_reward``, ``policy_sum_rate_mbps``,
         ``policy_sensing_ok``, ``optimised_reward``, ``optimised_sum_rate_mbps``,
@@ -421,20 +428,20 @@ def upper_reference(
             f"search: may differ from config only in {sorted(free)}, differs in "
             f"{sorted(set(differ) - free)}"
         )
-    env, actions, models, positions, pol = _play(config, policy, seed, slots)
+    env, actions, models, positions, pol = _play(config, policy, seed, slots, device)
     own_layout = env.core.layout
-    env = MAISACEnv(search)
+    env = MAISACEnv(search, device=device)
     env.reset(seed=seed)
     core, lay = env.core, env.core.layout
     T = len(actions)
-    acts = torch.as_tensor(np.stack(actions), dtype=core.dtype)
+    acts = torch.as_tensor(np.stack(actions), dtype=core.dtype, device=core.device)
     vel = own_layout.split(acts).velocity
     # the search reading's heuristic at each slot, and the policy's own entries where the
     # readings agree
     heur = []
     for t in range(T):
         if t:
-            a = lay.join(vel[t - 1 : t], *lay.split(heur[-1])[1:])[0].numpy()
+            a = lay.join(vel[t - 1 : t], *lay.split(heur[-1])[1:])[0].cpu().numpy()
             env.step(a, uav_next=positions[t][0])
         if not torch.allclose(core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
@@ -443,18 +450,18 @@ def upper_reference(
     same = own_layout == lay
     base = acts if same else lay.join(vel, *lay.split(heur)[1:])
     heur = lay.join(vel, *lay.split(heur)[1:])
-    m = torch.as_tensor(models)
+    m = torch.as_tensor(models, device=core.device)
     t0 = time.perf_counter()
     best, obj = optimise_slots(search, m, base, settings, trace=trace, extra=[heur])
     seconds = time.perf_counter() - t0
     heur_obj = core.physics.slot_model_reward(m.to(core.dtype), heur)
-    env = MAISACEnv(search)
+    env = MAISACEnv(search, device=device)
     env.reset(seed=seed)
     out = {"reward": [], "sum_rate_mbps": [], "sensing_ok": []}
     for t in range(T):
         if not torch.allclose(env.core.state.uav_pos, positions[t]):
             raise RuntimeError(f"upper_reference: the replay left the policy's flight at slot {t}")
-        _, r, _, _, info = env.step(best[t].numpy(), uav_next=positions[t + 1][0])
+        _, r, _, _, info = env.step(best[t].cpu().numpy(), uav_next=positions[t + 1][0])
         out["reward"].append(r)
         out["sum_rate_mbps"].append(info["sum_rate_mbps"])
         out["sensing_ok"].append(_ok_fraction(info))
@@ -465,8 +472,8 @@ def upper_reference(
         "optimised_reward": np.array(out["reward"]),
         "optimised_sum_rate_mbps": np.array(out["sum_rate_mbps"]),
         "optimised_sensing_ok": np.array(out["sensing_ok"]),
-        "heuristic_objective": heur_obj.numpy(),
-        "optimised_objective": obj.numpy(),
+        "heuristic_objective": heur_obj.cpu().numpy(),
+        "optimised_objective": obj.cpu().numpy(),
         "seconds": np.array(seconds),
     }
 
@@ -566,7 +573,7 @@ def ma_gain_episode(
             act, sec = env.heuristic_action(), 0.0
             if t in want and name != "heuristic":
                 t0 = time.perf_counter()
-                act = optimise_slot(env.core, settings=chosen[name])[0][0].numpy()
+                act = optimise_slot(env.core, settings=chosen[name])[0][0].cpu().numpy()
                 sec = time.perf_counter() - t0
             _, r, _, _, info = env.step(act)
             if t in want:
@@ -597,10 +604,11 @@ def _closed_form_start(physics: SlotPhysics, geom, r: Tensor) -> tuple[Tensor | 
     own beams: its equal split is its heuristic)."""
     lay = physics.layout
     T = r.shape[0]
+    dt, dev = physics.dtype, r.device
     if lay.beams.per_slot == 0:
-        return None, lay.power.zero(T, physics.dtype)
-    closed = SlotPhysics(physics.cfg.replace(beam_action="wmmse"), physics.dtype)
-    out = closed.evaluate_geometry(geom, r, None, closed.layout.power.zero(T, physics.dtype))
+        return None, lay.power.zero(T, dt, dev)
+    closed = SlotPhysics(physics.cfg.replace(beam_action="wmmse"), dt, dev)
+    out = closed.evaluate_geometry(geom, r, None, closed.layout.power.zero(T, dt, dev))
     beams = slot_beams(out.beams, geom.alpha, physics.cfg.xi)
     return beams, lay.power.encode(out.power, geom.alpha)
 
@@ -633,7 +641,9 @@ def optimise_slots(
     - ``restarts`` random starts, free.
 
     The best iterate of each slot is kept (with ``trace``, a list, it receives (iteration,
-    seconds, mean best objective) after each step: the objective against time).
+    seconds, mean best objective) after each step: the objective against time). Every tensor
+    is made on ``models``' device; the random starts are drawn on the CPU, so they are the same
+    on every device.
 
     Inputs
         config : the `ScenarioConfig` whose action is searched; ``models`` must come from the
@@ -648,7 +658,8 @@ def optimise_slots(
     from maisac.scenario import SlotGeometry
 
     t0 = time.perf_counter()
-    physics = SlotPhysics(config)
+    dev = models.device
+    physics = SlotPhysics(config, device=dev)
     lay, dt = physics.layout, physics.dtype
     S = physics.slot_model_size
     if models.ndim != 2 or models.shape[1] != S:
@@ -657,7 +668,7 @@ def optimise_slots(
         raise ValueError(
             f"actions: must be [{models.shape[0]}, {lay.size}], got {tuple(actions.shape)}"
         )
-    models, actions = models.to(dt), actions.to(dt).clamp(-1, 1)
+    models, actions = models.to(dt), actions.to(dev, dt).clamp(-1, 1)
     T = models.shape[0]
     geom = SlotGeometry.unflat(models, config)
     parts = lay.split(actions)
@@ -674,7 +685,7 @@ def optimise_slots(
     # (with the antennas in the action, the slot's own layout is that of its stored geometry,
     # whatever entries ``actions`` hold: the layout the step used)
 
-    held = start(own_ant, r_own) + [x.to(dt).clamp(-1, 1) for x in extra]
+    held = start(own_ant, r_own) + [x.to(dev, dt).clamp(-1, 1) for x in extra]
     free: list[Tensor] = []
     if searches:
         fa = physics.fa_r.expand(T, config.n_uav, -1)
@@ -682,11 +693,11 @@ def optimise_slots(
         free += start(own_ant, r_own)
     gen = torch.Generator().manual_seed(settings.seed)
     for _ in range(settings.restarts):
-        x = torch.rand(T, lay.size, generator=gen, dtype=dt) * 2 - 1
-        free.append(torch.where(lay.slot_entries(), x, actions))
+        x = torch.rand(T, lay.size, generator=gen, dtype=dt, device="cpu").to(dev) * 2 - 1
+        free.append(torch.where(lay.slot_entries().to(dev), x, actions))
     X = torch.cat(held + free, dim=0)  # [C T, A]: start c of slot t at row c T + t
     C = len(held) + len(free)
-    known = lay.slot_entries()
+    known = lay.slot_entries().to(dev)
     move = known.expand(C * T, -1).clone()
     if searches:  # the held starts keep their antenna entries
         ant_entries = lay.join(
@@ -699,7 +710,7 @@ def optimise_slots(
     reps = models.repeat(C, 1)
     u = _atanh(X).detach().requires_grad_(True)
     opt = torch.optim.Adam([u], lr=settings.lr)
-    best_obj = torch.full((C * T,), -math.inf, dtype=dt)
+    best_obj = torch.full((C * T,), -math.inf, dtype=dt, device=dev)
     best_x = X.clone()
     for it in range(settings.iters + 1):
         x = torch.where(move, torch.tanh(u), X)
@@ -716,5 +727,5 @@ def optimise_slots(
         (-obj.sum()).backward()
         opt.step()
     k = best_obj.reshape(C, T).argmax(0)  # [T]
-    pick = k * T + torch.arange(T)
+    pick = k * T + torch.arange(T, device=dev)
     return best_x[pick].clamp(-1, 1), best_obj[pick]

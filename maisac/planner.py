@@ -171,11 +171,11 @@ class FlightPlanner:
         B, P, H = commands.shape[:3]
         img = core.imagine(P, self.imagined_config(cfg), knows_draws=self.settings.knows_draws)
         dtype = core.dtype
-        u = commands.to(dtype).reshape(B * P, H, cfg.n_uav, 3)
+        u = commands.to(core.device, dtype).reshape(B * P, H, cfg.n_uav, 3)
         heur = None
         if heuristic_rows is not None:
-            heur = heuristic_rows.repeat(B).reshape(B * P, 1, 1)
-        value = torch.zeros(B * P, dtype=dtype)
+            heur = heuristic_rows.to(core.device).repeat(B).reshape(B * P, 1, 1)
+        value = torch.zeros(B * P, dtype=dtype, device=core.device)
         flown = torch.zeros_like(u)
         done = False
         for h in range(min(H, cfg.episode_slots - core.t)):
@@ -204,30 +204,34 @@ class FlightPlanner:
         s = self.settings
         if len(self._gens) != core.B:
             raise RuntimeError("reset(core, seeds) must be called before plan()")
-        cfg, dtype = core.cfg, core.dtype
+        cfg, dtype, dev = core.cfg, core.dtype, core.device
         B, P, H, N = core.B, s.population, s.horizon, cfg.n_uav
         if self._prev is None:
-            mean = torch.zeros(B, H, N, 3, dtype=dtype)
+            mean = torch.zeros(B, H, N, 3, dtype=dtype, device=dev)
         else:  # shifted by one slot, the last displacement repeated
             mean = torch.cat([self._prev[:, 1:], self._prev[:, -1:]], dim=1)
         std = torch.full_like(mean, float(s.init_std))
         K = min(s.knots, H)
-        block = torch.arange(H) * K // H  # the knot of each slot of the horizon
-        heur_rows = torch.zeros(P, dtype=torch.bool)
+        block = torch.arange(H, device=dev) * K // H  # the knot of each slot of the horizon
+        heur_rows = torch.zeros(P, dtype=torch.bool, device=dev)
         heur_rows[0] = True
-        best_val = torch.full((B,), -torch.inf, dtype=dtype)
+        best_val = torch.full((B,), -torch.inf, dtype=dtype, device=dev)
+        rows = torch.arange(B, device=dev)
         best = mean.clone()
         for _ in range(s.iterations):
-            noise = torch.stack(
-                [torch.randn((P, K, N, 3), generator=g, dtype=torch.float64) for g in self._gens]
-            ).to(dtype)[:, :, block]
+            noise = torch.stack(  # drawn on the CPU, so the same on every device
+                [
+                    torch.randn((P, K, N, 3), generator=g, dtype=torch.float64, device="cpu")
+                    for g in self._gens
+                ]
+            ).to(dev, dtype)[:, :, block]
             cand = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)
             cand[:, 1] = mean.clamp(-1, 1)
             val, flown = self.imagined_returns(core, cand, heur_rows)
             top = val.argmax(-1)
-            better = val[torch.arange(B), top] > best_val
-            best_val = torch.where(better, val[torch.arange(B), top], best_val)
-            best = torch.where(better.view(B, 1, 1, 1), flown[torch.arange(B), top], best)
+            better = val[rows, top] > best_val
+            best_val = torch.where(better, val[rows, top], best_val)
+            best = torch.where(better.view(B, 1, 1, 1), flown[rows, top], best)
             idx = val.topk(s.elites, dim=-1).indices
             elite = torch.take_along_dim(flown, idx.view(B, -1, 1, 1, 1), dim=1)
             mean = elite.mean(1)
@@ -245,6 +249,7 @@ def play_flight(
     dtype: torch.dtype = torch.float64,
     progress: Callable[[int, int], None] | None = None,
     on_slot: Callable[[Any, Tensor], None] | None = None,
+    device: torch.device | str = "cpu",
 ) -> dict[str, Any]:
     """Play ``episodes`` whole episodes at once (episode i seeded ``seed + i``, as
     `maisac.evaluation.evaluate`) with the heuristic's slot decisions and the flight
@@ -252,15 +257,16 @@ def play_flight(
     the flight box and V; `ScenarioCore.step`'s ``uav_next``).
 
     ``on_slot(core, new)`` is called before each step (a recorder's hook); ``progress(slot, T)``
-    after it. Returns `evaluate`'s record (mean_return, std_return, returns,
-    mean_sum_rate_mbps, sensing_ok_frac, sensing_all_ok_frac, steps) plus ``flight_s_per_slot``
-    (the seconds ``flight`` took for one slot of all the episodes)."""
+    after it; ``device``: the environments' torch device. Returns `evaluate`'s record
+    (mean_return, std_return, returns, mean_sum_rate_mbps, sensing_ok_frac, sensing_all_ok_frac,
+    steps) plus ``flight_s_per_slot`` (the seconds ``flight`` took for one slot of all the
+    episodes)."""
     from maisac.env import MAISACVectorEnv
     from maisac.evaluation import _evaluation_record
 
     if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
         raise ValueError(f"episodes: must be an integer >= 1, got {episodes!r}")
-    venv = MAISACVectorEnv(episodes, config, dtype=dtype)
+    venv = MAISACVectorEnv(episodes, config, dtype=dtype, device=device)
     venv.reset(seed=seed)
     core = venv.core
     returns = np.zeros(episodes)
@@ -293,6 +299,7 @@ def play_planned(
     settings: PlannerSettings | None = None,
     dtype: torch.dtype = torch.float64,
     progress: Callable[[int, int], None] | None = None,
+    device: torch.device | str = "cpu",
 ) -> dict[str, Any]:
     """`play_flight` with the planner's flight: ``episodes`` whole episodes at once (episode i
     seeded ``seed + i``), the heuristic's slot decisions. Returns `play_flight`'s record with
@@ -305,7 +312,7 @@ def play_planned(
             planner.reset(core, seeds)
         return planner.plan(core)
 
-    rec = play_flight(config, flight, episodes, seed, dtype, progress)
+    rec = play_flight(config, flight, episodes, seed, dtype, progress, device=device)
     rec["planner_s_per_slot"] = rec["flight_s_per_slot"]
     rec["settings"] = dataclasses.asdict(planner.settings)
     return rec

@@ -288,7 +288,7 @@ class PPO(OnPolicyAgent):
         cfg = self.cfg
         n = rollout.rewards.shape[0]
         ends = torch.zeros(n, device=self.device)
-        ends[torch.as_tensor(episode_ends, dtype=torch.long)] = 1.0
+        ends[torch.as_tensor(episode_ends, dtype=torch.long, device=self.device)] = 1.0
         ends[-1] = 1.0  # the rollout's last step: nothing stored follows it
         with torch.no_grad():
             # pi_old and V: the networks have not changed since they acted on this rollout

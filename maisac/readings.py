@@ -71,7 +71,7 @@ def slot_beams(entity_beams: Tensor, alpha: Tensor, xi: int) -> Tensor:
     served entity under alpha [B, N, E], zero in unoccupied slots."""
     M = entity_beams.shape[-1]
     idx = torch.where(alpha.bool(), slot_of(alpha), torch.full_like(alpha.long(), xi))
-    ext = torch.zeros(*entity_beams.shape[:-2], xi + 1, M, dtype=entity_beams.dtype)
+    ext = entity_beams.new_zeros(*entity_beams.shape[:-2], xi + 1, M)
     ext.scatter_(-2, idx.unsqueeze(-1).expand(*idx.shape, M), entity_beams)
     return ext[..., :xi, :]
 
@@ -282,9 +282,9 @@ class PowerReading(ABC):
         """Watts of every (UAV, entity) pair [..., N, E] (`split_power`, eqs. 8, 17a)."""
         return split_power(self.per_pair(logits, alpha), alpha, self.cfg.p_max_w)
 
-    def zero(self, B: int, dtype: torch.dtype) -> Tensor:
-        """The zero logits [B, *shape]: an equal split (the heuristic's)."""
-        return torch.zeros(B, *self.shape, dtype=dtype)
+    def zero(self, B: int, dtype: torch.dtype, device: torch.device | str = "cpu") -> Tensor:
+        """The zero logits [B, *shape] on ``device``: an equal split (the heuristic's)."""
+        return torch.zeros(B, *self.shape, dtype=dtype, device=device)
 
     def encode(self, watts: Tensor, alpha: Tensor) -> Tensor:
         """Logits [B, *shape], each in [-1, 1], whose split comes nearest to ``watts`` [B, N, E]
@@ -348,7 +348,7 @@ class SlotPower(PowerReading):
     def _from_pairs(self, pair_logits: Tensor, alpha: Tensor) -> Tensor:
         xi = self.cfg.xi
         idx = torch.where(alpha.bool(), slot_of(alpha), torch.full_like(alpha.long(), xi))
-        out = torch.zeros(*alpha.shape[:-1], xi + 1, dtype=pair_logits.dtype)
+        out = pair_logits.new_zeros(*alpha.shape[:-1], xi + 1)
         return out.scatter(-1, idx, pair_logits)[..., :xi]
 
 
@@ -388,7 +388,7 @@ class AntennaReading(ABC):
 
     def heuristic(self, fa_r: Tensor, B: int) -> Tensor:
         """The entries [B, N, per_uav] of the fixed half-wavelength layout fa_r [M]."""
-        return torch.zeros(B, self.cfg.n_uav, 0, dtype=fa_r.dtype)
+        return fa_r.new_zeros(B, self.cfg.n_uav, 0)
 
 
 class FixedAntennas(AntennaReading):
@@ -411,10 +411,11 @@ class CandidateAntennas(AntennaReading):
     scores below the fixed array's. Without a score (the slot's reward model, which stores the
     layout chosen at the step) the held layout stays."""
 
-    def candidates(self, dtype: torch.dtype) -> Tensor:
-        """[C, M] the uniform layouts an array chooses among (the lambda/2 array first)."""
+    def candidates(self, dtype: torch.dtype, device: torch.device | str = "cpu") -> Tensor:
+        """[C, M] the uniform layouts an array chooses among (the lambda/2 array first), on
+        ``device``."""
         cfg = self.cfg
-        a = torch.linspace(-1.0, 1.0, cfg.antenna_candidates, dtype=dtype)
+        a = torch.linspace(-1.0, 1.0, cfg.antenna_candidates, dtype=dtype, device=device)
         return aperture_positions(a, cfg.n_antennas, cfg.d_off_m, cfg.d_min_m)
 
     def _positions(self, ant, held, score):
@@ -422,9 +423,9 @@ class CandidateAntennas(AntennaReading):
             return held.clone()
         cfg = self.cfg
         B, N, M = held.shape
-        fam = self.candidates(held.dtype)  # [C, M]
+        fam = self.candidates(held.dtype, held.device)  # [C, M]
         C = fam.shape[0]
-        rows = torch.arange(B)
+        rows = torch.arange(B, device=held.device)
         common = fam[None, :, None, :].expand(B, C, N, M)  # one spacing for every array
         cur = common[rows, score(common).argmax(-1)]  # the lambda/2 array among them
         for _ in range(cfg.antenna_sweeps):
@@ -467,7 +468,7 @@ class ApertureAntennas(AntennaReading):
         return aperture_action(r, self.cfg.d_off_m, self.cfg.d_min_m)[..., None]
 
     def heuristic(self, fa_r: Tensor, B: int) -> Tensor:
-        return torch.full((B, self.cfg.n_uav, 1), -1.0, dtype=fa_r.dtype)  # the narrowest
+        return fa_r.new_full((B, self.cfg.n_uav, 1), -1.0)  # the narrowest
 
 
 # ---------------------------------------------------------------------------------------------
@@ -492,8 +493,15 @@ class FlightReading(ABC):
         (`ScenarioCore.ascent_velocity`), each called only if needed."""
 
     @abstractmethod
-    def heuristic(self, heuristic: Callable[[], Tensor], B: int, dtype: torch.dtype) -> Tensor:
-        """The entries [B, N, 3] under which the UAVs fly the heuristic's command."""
+    def heuristic(
+        self,
+        heuristic: Callable[[], Tensor],
+        B: int,
+        dtype: torch.dtype,
+        device: torch.device | str = "cpu",
+    ) -> Tensor:
+        """The entries [B, N, 3] (on ``device``) under which the UAVs fly the heuristic's
+        command."""
 
     @property
     @abstractmethod
@@ -501,8 +509,15 @@ class FlightReading(ABC):
         """s in command = offset + s a (`offset`): the command is affine in the entries."""
 
     @abstractmethod
-    def offset(self, heuristic: Callable[[], Tensor], B: int, dtype: torch.dtype) -> Tensor:
-        """[B, N, 3], the command at the zero entries: command(a) = offset + `scale` a."""
+    def offset(
+        self,
+        heuristic: Callable[[], Tensor],
+        B: int,
+        dtype: torch.dtype,
+        device: torch.device | str = "cpu",
+    ) -> Tensor:
+        """[B, N, 3] (on ``device``), the command at the zero entries: command(a) = offset +
+        `scale` a."""
 
 
 class AbsoluteFlight(FlightReading):
@@ -515,10 +530,10 @@ class AbsoluteFlight(FlightReading):
     def scale(self) -> float:
         return 1.0
 
-    def offset(self, heuristic, B, dtype):
-        return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype)
+    def offset(self, heuristic, B, dtype, device="cpu"):
+        return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype, device=device)
 
-    def heuristic(self, heuristic, B, dtype):
+    def heuristic(self, heuristic, B, dtype, device="cpu"):
         return heuristic()
 
 
@@ -534,11 +549,11 @@ class ResidualFlight(FlightReading):
     def scale(self) -> float:
         return self.cfg.flight_residual_scale
 
-    def offset(self, heuristic, B, dtype):
+    def offset(self, heuristic, B, dtype, device="cpu"):
         return heuristic().to(dtype)
 
-    def heuristic(self, heuristic, B, dtype):
-        return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype)
+    def heuristic(self, heuristic, B, dtype, device="cpu"):
+        return torch.zeros(B, self.cfg.n_uav, 3, dtype=dtype, device=device)
 
 
 class AscentFlight(ResidualFlight):
@@ -552,7 +567,7 @@ class AscentFlight(ResidualFlight):
             raise ValueError("flight_action='ascent': the command needs the ascent velocity")
         return heuristic() + ascent() + self.cfg.flight_residual_scale * vel
 
-    def offset(self, heuristic, B, dtype):
+    def offset(self, heuristic, B, dtype, device="cpu"):
         raise NotImplementedError("flight_action='ascent' has no fixed offset (its u* is searched)")
 
 
@@ -649,17 +664,17 @@ class ActionLayout:
     def slot_entries(self) -> Tensor:
         """[size] bool: every entry but the velocity (what `SlotPhysics.slot_model_reward`
         depends on: the beams, power logits and antenna entries decide only the slot's own
-        reward)."""
-        vel = torch.arange(self.per_uav) < 3
-        known = torch.ones(self.size, dtype=torch.bool)
+        reward). On the CPU, as `logit_entries`: facts of the layout."""
+        vel = torch.arange(self.per_uav, device="cpu") < 3
+        known = torch.ones(self.size, dtype=torch.bool, device="cpu")
         known[: self.n_uav * self.per_uav] = ~vel.repeat(self.n_uav)
         return known
 
     def logit_entries(self) -> Tensor:
         """[size] bool: the power-logit entries."""
-        N, xi, f64 = self.n_uav, self.xi, torch.float64
-        zero = torch.zeros(N, xi, self.beams.per_slot // 2, dtype=f64)
+        N, xi, cpu = self.n_uav, self.xi, {"dtype": torch.float64, "device": "cpu"}
+        zero = torch.zeros(N, xi, self.beams.per_slot // 2, **cpu)
         beams = self.beams.split(torch.cat([zero, zero], dim=-1))
-        ones = torch.ones(self.power.shape, dtype=f64)
-        f = torch.zeros(N, 3 + self.antennas.per_uav, dtype=f64)
+        ones = torch.ones(self.power.shape, **cpu)
+        f = torch.zeros(N, 3 + self.antennas.per_uav, **cpu)
         return self.join(f[:, :3], f[:, 3:], beams, ones) > 0

@@ -222,11 +222,18 @@ def equal_split_sinr_db(cfg: ScenarioConfig, out: SlotOutcome) -> Tensor:
 class SlotPhysics:
     """The physics of one slot under a config's action readings (`ActionLayout.of`)."""
 
-    def __init__(self, config: ScenarioConfig, dtype: torch.dtype = torch.float64):
+    def __init__(
+        self,
+        config: ScenarioConfig,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str = "cpu",
+    ):
         self.cfg = config
         self.dtype = dtype
+        self.device = torch.device(device)
+        """where the physics' own tensors are made (the states it is given must be there too)"""
         self.layout = ActionLayout.of(config)
-        self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype)
+        self.fa_r = fa_positions(config.n_antennas, config.d_min_m, dtype=dtype, device=device)
         """[M] the fixed half-wavelength layout"""
         self._closed_form: SlotPhysics | None = None  # `layout_score`'s, made when needed
 
@@ -272,7 +279,7 @@ class SlotPhysics:
         hit = (cands == r.unsqueeze(1)).flatten(2).all(-1)  # [B, C]
         if not bool(hit.any(-1).all()):
             return r, None
-        return r, sinr_db[torch.arange(r.shape[0]), hit.int().argmax(-1)]
+        return r, sinr_db[torch.arange(r.shape[0], device=r.device), hit.int().argmax(-1)]
 
     @property
     def _scores_own_beams(self) -> bool:
@@ -288,7 +295,7 @@ class SlotPhysics:
             cfg = self.cfg
             iters = cfg.wmmse_iters if cfg.antenna_score_iters is None else cfg.antenna_score_iters
             score_cfg = cfg.replace(beam_action="wmmse", wmmse_iters=iters)
-            self._closed_form = SlotPhysics(score_cfg, self.dtype)
+            self._closed_form = SlotPhysics(score_cfg, self.dtype, self.device)
         return self._closed_form
 
     def layout_score(self, state: SlotState, r: Tensor) -> Tensor:
@@ -307,8 +314,10 @@ class SlotPhysics:
         B, C = r.shape[:2]
         scorer = self if self._scores_own_beams else self._scorer()
         view = state.repeat_each(C)
-        zero = scorer.layout.power.zero(B * C, self.dtype)
-        rcs = torch.full((B * C, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=self.dtype)
+        zero = scorer.layout.power.zero(B * C, self.dtype, r.device)
+        rcs = torch.full(
+            (B * C, cfg.k_users), cfg.clutter_rcs_mean_m2, dtype=self.dtype, device=r.device
+        )
         out = scorer.evaluate(view, r.reshape(B * C, *r.shape[2:]), None, zero, clutter_rcs=rcs)
         se, pen = scorer.objective(out.user_sinr, out.sensing_sinr)
         sinr_db = equal_split_sinr_db(cfg, out)
@@ -358,7 +367,7 @@ class SlotPhysics:
         Gamma = sensing_sinr_of_gains(sig, clut, p_t, cfg.noise_w)  # eq. 16
         # every entity's beam from every UAV [B, N, E, M]; a target's row is its transmitter's
         M = w_u.shape[-1]
-        w_e = torch.zeros(*w_u.shape[:-2], Ks, M, dtype=w_u.dtype)
+        w_e = torch.zeros(*w_u.shape[:-2], Ks, M, dtype=w_u.dtype, device=w_u.device)
         w_e = w_e.scatter(1, tx[:, None, :, None].expand(-1, 1, -1, M), w_t[:, None])
         return SlotOutcome(
             user_sinr=gamma,
@@ -457,7 +466,7 @@ class SlotPhysics:
             z_max=cfg.z_max_m,
         )
         geom = nxt._replace(uav_pos=pos)
-        logits = self.layout.power.zero(pos.shape[0], pos.dtype)
+        logits = self.layout.power.zero(pos.shape[0], pos.dtype, pos.device)
         out = self.evaluate_geometry(geom, geom.r, None, logits)
         se, pen = self.objective(out.user_sinr, out.sensing_sinr)
         value = se - pen
@@ -509,8 +518,11 @@ class SlotPhysics:
 # ---------------------------------------------------------------------------------------------
 # The episode's draws and the ground mobility
 # ---------------------------------------------------------------------------------------------
-def circle(cfg: ScenarioConfig, t: int, B: int, dtype: torch.dtype) -> Tensor:
-    """The fixed circle of schemes 3 and 4 at slot t: [B, N, 3] (`circle_positions`)."""
+def circle(
+    cfg: ScenarioConfig, t: int, B: int, dtype: torch.dtype, device: torch.device | str = "cpu"
+) -> Tensor:
+    """The fixed circle of schemes 3 and 4 at slot t: [B, N, 3] (`circle_positions`), on
+    ``device``."""
     pos = circle_positions(
         t,
         cfg.n_uav,
@@ -519,6 +531,7 @@ def circle(cfg: ScenarioConfig, t: int, B: int, dtype: torch.dtype) -> Tensor:
         speed=cfg.v_max_m,
         centre=cfg.area_m / 2,
         dtype=dtype,
+        device=device,
     )
     return pos.expand(B, -1, -1).clone()
 
@@ -591,16 +604,17 @@ class EpisodeDraw:
 
     @classmethod
     def draw(
-        cls, cfg: ScenarioConfig, rngs: list[np.random.Generator], dtype: torch.dtype
+        cls,
+        cfg: ScenarioConfig,
+        rngs: list[np.random.Generator],
+        dtype: torch.dtype,
+        device: torch.device | str = "cpu",
     ) -> EpisodeDraw:
-        """One draw per generator (copy b from ``rngs[b]``), in a fixed order."""
+        """One draw per generator (copy b from ``rngs[b]``), in a fixed order, on ``device``
+        (drawn by numpy, so the same on every device)."""
         draws = [_draw_copy(cfg, rng, dtype) for rng in rngs]
-        return cls(
-            **{
-                f.name: torch.as_tensor(np.stack([d[f.name] for d in draws]), dtype=dtype)
-                for f in fields(cls)
-            }
-        )
+        stack = {f.name: np.stack([d[f.name] for d in draws]) for f in fields(cls)}
+        return cls(**{k: torch.as_tensor(v, dtype=dtype, device=device) for k, v in stack.items()})
 
 
 def ground_velocity(cfg: ScenarioConfig, draw: EpisodeDraw, t: int) -> Tensor:

@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from maisac.config import check_device
 from maisac.env import ENV_ID
 
 __all__ = [
@@ -27,11 +28,13 @@ __all__ = [
 ]
 
 
-def make_env(env_spec: dict[str, Any]) -> gym.Env:
+def make_env(env_spec: dict[str, Any], device: str = "cpu") -> gym.Env:
     """Build the environment that ``env_spec`` describes (the dict saved in run.json).
 
     ``{"id": "maisac/MAISAC-v0", "scenario": {...ScenarioConfig fields...}}`` builds
-    `maisac.env.MAISACEnv`; any other id goes to ``gymnasium.make(id, **kwargs)``.
+    `maisac.env.MAISACEnv` with its tensors on ``device`` (not part of the spec: where a run
+    simulates does not change what it simulates); any other id goes to
+    ``gymnasium.make(id, **kwargs)``, which runs on the CPU (another ``device`` is refused).
     """
     env_id = env_spec["id"]
     if env_id == ENV_ID:
@@ -39,7 +42,11 @@ def make_env(env_spec: dict[str, Any]) -> gym.Env:
         from maisac.env import MAISACEnv
 
         scenario = env_spec.get("scenario")
-        return MAISACEnv(ScenarioConfig.from_saved(scenario) if scenario is not None else None)
+        return MAISACEnv(
+            ScenarioConfig.from_saved(scenario) if scenario is not None else None, device=device
+        )
+    if check_device(device).type != "cpu":
+        raise ValueError(f"device: {env_id!r} is a gymnasium environment, which runs on the CPU")
     try:
         return gym.make(env_id, **env_spec.get("kwargs", {}))
     except gym.error.Error as exc:
@@ -52,23 +59,6 @@ def check_spaces(env: gym.Env) -> None:
     _action_bounds(env.action_space)
     if not isinstance(env.observation_space, gym.spaces.Box):
         raise ValueError(f"needs a Box observation space, got {env.observation_space}")
-
-
-def check_device(device: str) -> torch.device:
-    """``torch.device(device)`` if this machine can put a tensor there, else ValueError naming
-    it (a name torch does not know, or a CUDA/MPS device on a build or machine without one)."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError, ValueError) as exc:
-        raise ValueError(
-            f"device: {device!r} is not a torch device (e.g. cpu, cuda, cuda:1, mps)"
-        ) from exc
-    if dev.type != "cpu":
-        try:
-            torch.empty(1, device=dev)
-        except Exception as exc:  # AssertionError on a CPU-only build, RuntimeError otherwise
-            raise ValueError(f"device: {device!r} is not available here ({exc})") from exc
-    return dev
 
 
 def episode_length(env: gym.Env) -> int:

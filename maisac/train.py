@@ -565,7 +565,8 @@ class _Run:
         self.global_step += n
         if warm_up:
             shape = (self.act_dim,) if obs.ndim == 1 else (n, self.act_dim)
-            return (torch.rand(shape, generator=self.loop_generator) * 2.0 - 1.0).numpy()
+            u = torch.rand(shape, generator=self.loop_generator, device="cpu")
+            return (u * 2.0 - 1.0).numpy()
         return self.agent.act(obs).cpu().numpy()
 
     def collect(self, epoch: int) -> EpochStats:

@@ -3,7 +3,8 @@
 Layers, bottom up (the API index of the docs site lists the modules):
 
 - physics: antenna, channel, sensing, flight, and config (the scenario's settings; it also holds
-  `check_rule` and `check_known_fields`, the two checks every config makes, learners' included);
+  `check_rule` and `check_known_fields`, the two checks every config makes, learners' included,
+  and `check_device`, the check of every device argument);
 - association: assoc;
 - environment: readings (how the action is read), scenario (the slot's state and physics, the
   episode's draws), observation, env;

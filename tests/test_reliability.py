@@ -104,7 +104,7 @@ def test_a_plain_resume_continues_to_the_epochs_last_asked_for(pendulum_run, mon
     """Extend a 3-epoch run to 8, stop it in epoch 5: a plain --resume goes on to 8 (run.json
     records the target of each resume) instead of doing nothing."""
     real = cli.make_env
-    monkeypatch.setattr(cli, "make_env", lambda spec: CrashAt(real(spec), 10 + 5))
+    monkeypatch.setattr(cli, "make_env", lambda spec, **kw: CrashAt(real(spec, **kw), 10 + 5))
     rc, _, err = run_cli(["train", "--out", pendulum_run, "--resume", "--epochs", "8", "--quiet"])
     assert rc == 130 and "interrupted" in err  # stopped in epoch 5, after epoch 4's checkpoint
     monkeypatch.setattr(cli, "make_env", real)
@@ -465,6 +465,8 @@ def test_a_nan_after_a_checkpoint_names_it(tmp_path, monkeypatch):
         (["train", *PENDULUM, "--hp", "hidden=abc"], ["--hp", "hidden"]),
         (["train", *PENDULUM, "--device", "banana"], ["--device", "banana"]),
         (["train", *PENDULUM, "--device", "cuda:99"], ["--device", "not available"]),
+        (["train", "--profile", "smoke", "--env-device", "banana"], ["--env-device", "banana"]),
+        (["train", *PENDULUM, "--env-device", "cuda:99"], ["--env-device", "not available"]),
         (["train", *PENDULUM, "--epochs", "0"], ["--epochs"]),
         (["train", *PENDULUM, "--seed", "-1"], ["--seed"]),
         (["train", *PENDULUM, "--threads", "0"], ["--threads"]),

@@ -6,7 +6,11 @@ reset, outside the timed loop), and the ratio to the single environment. Target 
 batched B = 256 at least 20x the single environment, and re-clustering not dominating a step.
 
     python benchmarks/bench_env.py [--threads 1] [--steps 60] [--dtype float64]
-        [--malloc keep|default] [--set flight_action=residual ...]
+        [--malloc keep|default] [--set flight_action=residual ...] [--device cuda]
+        [--batches 1 64 256] [--recluster both|10|none]
+
+``--device`` puts the environments' tensors there (`maisac.env.MAISACVectorEnv`'s ``device``);
+a step hands back numpy arrays, so each timed step has waited for the device.
 
 ``--set KEY=VALUE`` changes a scenario field of every measurement (e.g. the heuristic's flight,
 ``flight_action=residual``, about 14 times cheaper a step than the default ``"ascent"``).
@@ -35,8 +39,8 @@ from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv, MAISACVectorEnv
 
 
-def time_single(cfg: ScenarioConfig, steps: int, dtype) -> float:
-    env = MAISACEnv(cfg, dtype=dtype)
+def time_single(cfg: ScenarioConfig, steps: int, dtype, device="cpu") -> float:
+    env = MAISACEnv(cfg, dtype=dtype, device=device)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float32)
     for _ in range(3):
@@ -47,8 +51,8 @@ def time_single(cfg: ScenarioConfig, steps: int, dtype) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def time_vector(cfg: ScenarioConfig, B: int, steps: int, dtype) -> float:
-    env = MAISACVectorEnv(B, cfg, dtype=dtype)
+def time_vector(cfg: ScenarioConfig, B: int, steps: int, dtype, device="cpu") -> float:
+    env = MAISACVectorEnv(B, cfg, dtype=dtype, device=device)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float32)
     for _ in range(3):
@@ -90,14 +94,21 @@ def product_flops(fn) -> tuple[float, float]:
     return mode.real + mode.complex, mode.complex
 
 
-def product_rate(dtype, n: int = 512, reps: int = 10) -> float:
-    """Real FLOP/s of an n x n product in ``dtype`` on this core (the best of three timings)."""
-    x, y = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+def product_rate(dtype, n: int = 512, reps: int = 10, device="cpu") -> float:
+    """Real FLOP/s of an n x n product in ``dtype`` on this core, or on ``device`` (the best of
+    three timings)."""
+    x = torch.randn(n, n, dtype=dtype, device=device)
+    y = torch.randn(n, n, dtype=dtype, device=device)
+    cuda = torch.device(device).type == "cuda"
     best = float("inf")
     for _ in range(3):
+        if cuda:
+            torch.cuda.synchronize(device)
         t0 = time.perf_counter()
         for _ in range(reps):
             x @ y
+        if cuda:
+            torch.cuda.synchronize(device)
         best = min(best, (time.perf_counter() - t0) / reps)
     return 2.0 * n**3 / best
 
@@ -115,6 +126,16 @@ def main() -> None:
         "the C library's own settings",
     )
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="a ScenarioConfig field")
+    p.add_argument("--device", default="cpu", help="torch device of the environments (cpu)")
+    p.add_argument(
+        "--batches", type=int, nargs="+", default=[1, 64, 256], help="B of the vector rows"
+    )
+    p.add_argument(
+        "--recluster",
+        choices=["both", "10", "none"],
+        default="both",
+        help="the rows with re-clustering every 10 slots, without it, or both (default)",
+    )
     args = p.parse_args()
     try:
         base = ScenarioConfig().replace(**parse_overrides(args.set, "--set"))
@@ -127,26 +148,32 @@ def main() -> None:
     print(
         f"torch {torch.__version__}, threads {args.threads}, dtype {args.dtype}, scenario "
         f"{'the default' if not args.set else ' '.join(args.set)}, malloc "
-        f"{'keeping freed memory' if kept else 'as the C library sets it'}"
+        f"{'keeping freed memory' if kept else 'as the C library sets it'}, device "
+        f"{args.device}"
     )
+    dev = args.device
     print(f"{'setting':<28}{'steps/s':>12}{'x single':>10}")
-    for label, tc in (("with re-clustering (T_c=10)", 10), ("without re-clustering", T)):
+    rows = {"with re-clustering (T_c=10)": 10, "without re-clustering": T}
+    if args.recluster != "both":
+        rows = dict([list(rows.items())[0 if args.recluster == "10" else 1]])
+    for label, tc in rows.items():
         cfg = base.replace(episode_slots=T, recluster_slots=tc)
-        single = time_single(cfg, args.steps, dtype)
+        single = time_single(cfg, args.steps, dtype, dev)
         print(f"single, {label:<20}{single:>12.0f}{1.0:>10.1f}")
-        for B in (1, 64, 256):
-            sps = time_vector(cfg, B, max(10, args.steps // 4 if B >= 64 else args.steps), dtype)
+        for B in args.batches:
+            n = max(10, args.steps // 4 if B >= 64 else args.steps)
+            sps = time_vector(cfg, B, n, dtype, dev)
             print(f"B={B:<4} {label:<20}{sps:>12.0f}{sps / single:>10.1f}")
     B = 256
-    env = MAISACVectorEnv(B, base, dtype=dtype)
+    env = MAISACVectorEnv(B, base, dtype=dtype, device=dev)
     env.reset(seed=0)
     a = np.zeros(env.action_space.shape, np.float32)
     env.step(a)
     flops, in_complex = product_flops(lambda: env.step(a))
-    rate = product_rate(dtype)
+    rate = product_rate(dtype, device=dev)
     print(
         f"floor: a B={B} step's matrix products are {flops / B / 1e3:.0f} kFLOP an env-step "
-        f"({100 * in_complex / flops:.0f} % in complex products); at this core's "
+        f"({100 * in_complex / flops:.0f} % in complex products); at {dev}'s "
         f"{rate / 1e9:.1f} GFLOP/s ({args.dtype}, 512 x 512) they alone allow at most "
         f"{rate * B / flops:.0f} env-steps/s"
     )

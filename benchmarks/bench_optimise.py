@@ -9,6 +9,10 @@ reading's own search and its full search (`full_search`: WMMSE beams x 20, logit
 positions free), with its objective against time.
 
     python benchmarks/bench_optimise.py --antennas 4 --slots 3
+    python benchmarks/bench_optimise.py --antennas 4 --slots 3 --device cuda   # on a GPU
+
+``--device`` puts the environments and the optimisers' tensors there; every timing ends with
+numbers read back (a float or an argmax), so it has waited for the device.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import torch
 from maisac.config import ScenarioConfig
 from maisac.env import MAISACEnv
 from maisac.optimise import OptimiserSettings, full_search, optimise_slot, optimise_slots
+from maisac.readings import ActionLayout
 
 
 def main() -> None:
@@ -30,10 +35,15 @@ def main() -> None:
     p.add_argument("--antennas", type=int, nargs="+", default=[4])
     p.add_argument("--slots", type=int, default=3, help="slots timed per case (every 10th)")
     p.add_argument("--seed", type=int, default=10_000)
+    p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     args = p.parse_args()
+    dev = args.device
     torch.set_num_threads(1)
     settings = OptimiserSettings()
-    print(f"{settings}\none thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(
+        f"{settings}\none thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} "
+        f"CPUs; device {dev}"
+    )
 
     def free(scheme, M):  # the paper's free beams and antenna positions
         return ScenarioConfig(scheme=scheme, n_antennas=M, antenna_action="positions").with_beams(
@@ -47,7 +57,7 @@ def main() -> None:
             "default reading (own)": ScenarioConfig(n_antennas=M),
         }
         for name, cfg in cases.items():
-            env = MAISACEnv(cfg)
+            env = MAISACEnv(cfg, device=dev)
             env.reset(seed=args.seed)
             times, objs = [], []
             for t in range(10 * (args.slots - 1) + 1):
@@ -62,7 +72,7 @@ def main() -> None:
                 f"objective {sum(objs) / len(objs):7.2f} bit/s/Hz ({len(times)} slots)"
             )
         cfg = ScenarioConfig(n_antennas=M)
-        env = MAISACEnv(cfg)
+        env = MAISACEnv(cfg, device=dev)
         env.reset(seed=args.seed)
         models, acts = [], []
         for t in range(10 * (args.slots - 1) + 1):
@@ -71,13 +81,20 @@ def main() -> None:
             if t % 10 == 0:
                 models.append(info["slot_model"])
                 acts.append(a)
-        models = torch.as_tensor(np.stack(models))
-        acts = torch.as_tensor(np.stack(acts), dtype=torch.float64)
+        models = torch.as_tensor(np.stack(models), device=dev)
+        acts = torch.as_tensor(np.stack(acts), dtype=torch.float64, device=dev)
         batch = OptimiserSettings(iters=100, lr=0.05)
+        own = ActionLayout.of(cfg).split(acts)
         for name, search in (("own", cfg), ("full", full_search(cfg))):
+            # the heuristic's actions in the search's layout: its velocity and power logits,
+            # zero antenna entries (a search that moves the antennas starts from the slot's own
+            # layout, which its slot model holds, whatever these entries say)
+            lay = ActionLayout.of(search)
+            ant = own.velocity.new_zeros(*own.velocity.shape[:-1], lay.antennas.per_uav)
+            start = lay.join(own.velocity, ant, None, own.logits)
             trace: list = []
             t0 = time.perf_counter()
-            _, obj = optimise_slots(search, models, acts, batch, trace=trace)
+            _, obj = optimise_slots(search, models, start, batch, trace=trace)
             sec = (time.perf_counter() - t0) / len(models)
             marks = (0, 10, 25, 50, 100)
             n = len(models)

@@ -14,13 +14,17 @@ Sizes: ``current`` (the default environment's own observation and action, read f
 ``MAISACEnv()`` when the benchmark runs, so the yardstick follows the defaults; ours is timed
 twice, plain and ``ours+slot``: with the default preset's slot-model loss, the slot's reward
 evaluated through the environment's model on the preset's rows of a batch (``reward_grad_batch``,
-read from `maisac.presets`: 16 since 2026-12-23, 64 before), over a buffer of real transitions),
+read from `maisac.presets`: 64), over a buffer of real transitions),
 ``default`` (obs 300, act 80, the issue's yardstick), ``maisac`` (the scenario's 385 / 183 before
 the WMMSE beams and candidate layouts), ``pendulum`` (3 / 1, on Pendulum-v1 for SB3).
 
     python benchmarks/bench_sac.py                       # everything, ~10 min on 2 busy cores
     python benchmarks/bench_sac.py --sizes pendulum --threads 1 --rounds 3
     python benchmarks/bench_sac.py --sizes current --threads 1 --rounds 5
+    python benchmarks/bench_sac.py --sizes current --device cuda --rounds 5   # on a GPU
+
+``--device`` puts both learners' networks, batches and buffers there (and the slot model's
+environment for ``ours+slot``); every timing then waits for the device (`sync`).
 
 Each row also gives the floor of the update: its matrix products' real FLOPs (forward and
 backward, `bench_env.product_flops`) over this machine's measured rate on the
@@ -77,10 +81,16 @@ def random_transitions(obs_dim, act_dim, n, seed=0):
     )
 
 
+def sync(device) -> None:
+    """Wait for the work queued on ``device`` (a CUDA device runs asynchronously)."""
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 class Ours:
-    def __init__(self, obs_dim, act_dim):
-        self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS), seed=0)
-        self.buffer = ReplayBuffer(obs_dim, act_dim, FILL)
+    def __init__(self, obs_dim, act_dim, device="cpu"):
+        self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS), seed=0, device=device)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, FILL, device=device)
         o, a, r, o2 = random_transitions(obs_dim, act_dim, FILL)
         self.buffer.add(o, a, r, o2, np.zeros(FILL))
 
@@ -102,18 +112,19 @@ class OursSlot(Ours):
     evaluates). The policy steps at every update, as SB3's does (the preset's ``policy_delay``
     of 2 is not applied: the comparison is per update of both networks)."""
 
-    def __init__(self, obs_dim, act_dim):
+    def __init__(self, obs_dim, act_dim, device="cpu", fill=FILL):
         preset = {
             k: v for k, v in preset_settings("sac", "maisac").items() if k.startswith("reward_grad")
         }
-        env = MAISACEnv()
+        env = MAISACEnv(device=device)
         slot = SlotReward(env, step_db=preset["reward_grad_step_db"])
-        self.agent = SAC(obs_dim, act_dim, SACConfig(**OURS, **preset), seed=0, slot_reward=slot)
-        self.buffer = ReplayBuffer(obs_dim, act_dim, FILL, slot_model=slot.size)
-        vec = MAISACVectorEnv(100, env.config)
+        cfg = SACConfig(**OURS, **preset)
+        self.agent = SAC(obs_dim, act_dim, cfg, seed=0, device=device, slot_reward=slot)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, fill, device=device, slot_model=slot.size)
+        vec = MAISACVectorEnv(100, env.config, device=device)
         rng = np.random.default_rng(0)
         obs, _ = vec.reset(seed=0)
-        while self.buffer.size < FILL:
+        while self.buffer.size < fill:
             a = rng.uniform(-1, 1, (100, act_dim)).astype(np.float32)
             nxt, r, term, _, info = vec.step(a)
             self.buffer.add(obs, a, r, nxt, term, info["slot_model"])
@@ -121,7 +132,7 @@ class OursSlot(Ours):
 
 
 class SB3:
-    def __init__(self, obs_dim, act_dim, size):
+    def __init__(self, obs_dim, act_dim, size, device="cpu"):
         from stable_baselines3 import SAC as SB3SAC
         from stable_baselines3.common.logger import configure
 
@@ -134,7 +145,7 @@ class SB3:
             buffer_size=FILL,
             learning_starts=0,
             policy_kwargs=dict(net_arch=[256, 256]),
-            device="cpu",
+            device=device,
             seed=0,
         )
         self.model.set_logger(configure(None, []))
@@ -158,46 +169,51 @@ def update_flops(learner) -> float:
     return product_flops(lambda: learner.run(1))[0]
 
 
-def matmul_rate(obs_dim: int, act_dim: int, reps: int = 50) -> float:
+def matmul_rate(obs_dim: int, act_dim: int, reps: int = 50, device="cpu") -> float:
     """FLOP/s of this machine at the threads set, on the update's largest product: both
     critics' first layer at once, [2, BATCH, obs + act] x [2, obs + act, 256] plus the bias (the
     best of three timings of ``reps`` products)."""
-    a = torch.randn(2, BATCH, obs_dim + act_dim)
-    w = torch.randn(2, obs_dim + act_dim, 256)
-    bias = torch.randn(2, 1, 256)
+    a = torch.randn(2, BATCH, obs_dim + act_dim, device=device)
+    w = torch.randn(2, obs_dim + act_dim, 256, device=device)
+    bias = torch.randn(2, 1, 256, device=device)
     best = float("inf")
     for _ in range(3):
+        sync(device)
         start = time.perf_counter()
         for _ in range(reps):
             torch.baddbmm(bias, a, w)
+        sync(device)
         best = min(best, (time.perf_counter() - start) / reps)
     return 2 * 2 * BATCH * (obs_dim + act_dim) * 256 / best
 
 
-def bench(sizes, threads, n_updates, rounds, with_sb3):
+def bench(sizes, threads, n_updates, rounds, with_sb3, device="cpu", fill=FILL):
     results = []
     for size in sizes:
         obs_dim, act_dim = SIZES[size] or current_sizes()
-        learners = {"ours": Ours(obs_dim, act_dim)}
+        learners = {"ours": Ours(obs_dim, act_dim, device)}
         if size == "current":
-            learners["ours+slot"] = OursSlot(obs_dim, act_dim)
+            learners["ours+slot"] = OursSlot(obs_dim, act_dim, device, fill)
         if with_sb3:
-            learners["sb3"] = SB3(obs_dim, act_dim, size)
+            learners["sb3"] = SB3(obs_dim, act_dim, size, device)
         for t in threads:
             torch.set_num_threads(t)
             rates = {name: [] for name in learners}
             for learner in learners.values():  # warm up (allocator, oneDNN kernels)
                 learner.run(5)
             flops = {name: update_flops(learner) for name, learner in learners.items()}
-            peak = matmul_rate(obs_dim, act_dim)
+            peak = matmul_rate(obs_dim, act_dim, device=device)
             for _ in range(rounds):
                 for name, learner in learners.items():
+                    sync(device)
                     start = time.perf_counter()
                     learner.run(n_updates)
+                    sync(device)
                     rates[name].append(n_updates / (time.perf_counter() - start))
             for name, r in rates.items():
                 row = {
                     "size": size,
+                    "device": str(device),
                     "obs_dim": obs_dim,
                     "act_dim": act_dim,
                     "threads": t,
@@ -250,10 +266,21 @@ def main(argv=None):
     p.add_argument("--updates", type=int, default=30, help="updates per timed round")
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
+    p.add_argument("--device", default="cpu", help="torch device of both learners (default cpu)")
+    p.add_argument(
+        "--fill",
+        type=int,
+        default=FILL,
+        help=f"real transitions in ours+slot's buffer (default {FILL}; at least {BATCH})",
+    )
     p.add_argument("--out", default="benchmarks/results/bench_sac.json")
     args = p.parse_args(argv)
+    if args.fill < BATCH:
+        p.error(f"--fill: must be at least the batch, {BATCH}, got {args.fill}")
 
-    results = bench(args.sizes, args.threads, args.updates, args.rounds, not args.no_sb3)
+    results = bench(
+        args.sizes, args.threads, args.updates, args.rounds, not args.no_sb3, args.device, args.fill
+    )
     rel = ratios(results)
     for r in rel:
         print(

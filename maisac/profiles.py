@@ -9,7 +9,7 @@ name     epochs   what it is for
 smoke    2        seconds: 5-slot episodes, 16x16 networks, the ascent's starts scored
                   without Adam steps; checks the plumbing (tests, CI)
 quick30  30       the ``reproduce`` figures of docs/results.md: minutes a SAC run on one core
-quick    100      the training runs of docs/results.md: about 38 minutes of SAC training on one core
+quick    100      the training runs of docs/results.md: about 24 minutes of SAC training on one core
 paper    1200     the paper's budget: hours a run on a CPU
 ======== ======== ============================================================================
 

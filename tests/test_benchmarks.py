@@ -242,3 +242,29 @@ def test_the_flight_probe_truncated_gradient_keeps_the_value_and_restores():
     with probe._variant(grad_iters=2):
         assert readings.wmmse_beams is not before
     assert readings.wmmse_beams is before
+
+
+def test_gpu_sh_parses_and_calls_only_flags_its_scripts_take():
+    """benchmarks/gpu.sh (run only where a GPU is lent): bash reads it, and every option it
+    passes to a benchmark script is one that script's --help lists."""
+    import re
+
+    sh = BENCHMARKS / "gpu.sh"
+    assert subprocess.run(["bash", "-n", str(sh)], check=False).returncode == 0
+    text = sh.read_text(encoding="utf-8").replace("\\\n", " ")
+    calls = re.findall(r"python (benchmarks/\w+\.py)([^\n]*)", text)
+    assert {c[0] for c in calls} >= {
+        "benchmarks/device_check.py",
+        "benchmarks/bench_env.py",
+        "benchmarks/bench_sac.py",
+        "benchmarks/bench_optimise.py",
+    }
+    for script, args in calls:
+        helptext = subprocess.run(
+            [sys.executable, str(BENCHMARKS.parent / script), "--help"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        for flag in re.findall(r"(--[a-z][a-z0-9-]*)", args):
+            assert flag in helptext, f"gpu.sh passes {flag} to {script}"

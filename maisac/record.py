@@ -212,8 +212,9 @@ def _slot_beams(base: MAISACEnv, action) -> tuple[torch.Tensor, torch.Tensor]:
     """
     core = base.core
     state, physics = core.state, core.physics
-    a = torch.as_tensor(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0))[None]
-    _, ant, beams, logits = core.layout.split(a.to(core.dtype))
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    a = torch.as_tensor(a, dtype=core.dtype, device=core.device)[None]
+    _, ant, beams, logits = core.layout.split(a)
     with torch.no_grad():
         r = physics.antenna_positions(state, ant)
         w = physics.evaluate(state, r, beams, logits).beams  # [1, N, E, M]
@@ -228,11 +229,11 @@ def _beam_gains(
     ``w`` [N, E, M] and ``serving`` [E] from `_slot_beams`, ``cos_all`` [N, E] the slot's
     steering cosines, ``r`` [N, M] the antenna positions the step used (``info``).
     """
-    r_t = torch.as_tensor(r, dtype=cos_all.dtype)
+    r_t = torch.as_tensor(r, dtype=cos_all.dtype, device=cos_all.device)
     steer = steering_vector(r_t, cos_all, wavelength)  # [N, E, M], eq. (6)
     g = (steer.conj() * w).sum(-1).abs().square()  # [N, E]: |a^H w|^2
     M = r_t.shape[-1]
-    return (g.gather(0, serving[None]).squeeze(0) / M).numpy()
+    return (g.gather(0, serving[None]).squeeze(0) / M).cpu().numpy()
 
 
 def record_episode(
@@ -318,11 +319,11 @@ def _record(env, base, act, p, tmp, T, seed, spawn, application_id, flight) -> d
         for t in range(T):
             # The state the action of slot t is taken in.
             state = core.state
-            uav = state.uav_pos[0].numpy().copy()
-            users = state.user_pos[0].numpy().copy()
-            targets = state.target_pos[0].numpy().copy()
-            axis = state.axis[0].numpy().copy()
-            centroids = state.assoc.centroid_of_uav[0].numpy().copy()
+            uav = state.uav_pos[0].cpu().numpy().copy()
+            users = state.user_pos[0].cpu().numpy().copy()
+            targets = state.target_pos[0].cpu().numpy().copy()
+            axis = state.axis[0].cpu().numpy().copy()
+            centroids = state.assoc.centroid_of_uav[0].cpu().numpy().copy()
             reclustered = bool(state.assoc.reclustered)
             ent = torch.cat([state.target_pos, state.user_pos], dim=-2)
             cos_all = cos_steering(state.axis, state.uav_pos, ent)[0]  # [N, E]
@@ -342,7 +343,7 @@ def _record(env, base, act, p, tmp, T, seed, spawn, application_id, flight) -> d
                 obs, reward, _, truncated, info = base.step(action, uav_next=flight(core)[0])
             r = info["antenna_positions"]
             gain = _beam_gains(w, serving_t, cos_all, r, cfg.wavelength_m)
-            serving = serving_t.numpy()
+            serving = serving_t.cpu().numpy()
 
             rec.set_time("slot", sequence=t)
             _log_scene(rec, cfg, uav, users, targets, axis, centroids, trail, info, gain, serving)

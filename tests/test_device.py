@@ -163,3 +163,12 @@ def test_make_env_refuses_a_device_for_a_gymnasium_environment():
     with pytest.raises(ValueError, match="device"):
         make_env({"id": "Pendulum-v1"}, device="meta")
     assert make_env({"id": "Pendulum-v1"}).observation_space.shape == (3,)
+
+
+def test_a_recording_reads_its_episode_from_the_simulators_device(meta_default, tmp_path):
+    from maisac.record import record_episode
+
+    env = MAISACEnv(ScenarioConfig(episode_slots=3), device="cpu")
+    path = tmp_path / "episode.rrd"
+    record_episode(env, "heuristic", path, seed=0)
+    assert path.stat().st_size > 0

@@ -369,7 +369,8 @@ def _evaluation_env(args: argparse.Namespace, meta: dict[str, Any], ckpt_path):
             raise ValueError("--set applies only to the maisac environment")
         env_spec["scenario"] = {**env_spec["scenario"], **overrides}
     try:
-        env = make_env(env_spec)
+        device = args.device if env_spec["id"] == MAISAC_ENV_ID else "cpu"
+        env = make_env(env_spec, device=device)
     except ValueError as exc:
         raise ValueError(f"--set: {exc}" if overrides else str(exc)) from exc
     sizes = (int(env.observation_space.shape[0]), int(env.action_space.shape[0]))
@@ -428,7 +429,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(args.threads)
-    agent, state, ckpt_path = load_agent(args.run)
+    try:
+        check_device(args.device)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from exc
+    agent, state, ckpt_path = load_agent(args.run, device=args.device)
     meta = state["meta"]
     env, env_spec = _evaluation_env(args, meta, ckpt_path)
     policies = _evaluation_policies(args, agent, env, meta["algorithm"], env_spec["id"])
@@ -440,7 +445,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         # free beams cannot fly the ascent: the maximum-ratio heuristic flies the heuristic's
         mr = ScenarioConfig.from_dict(env_spec["scenario"]).with_beams("absolute")
-        mr_env = make_env({**env_spec, "scenario": mr.to_dict()})
+        mr_env = make_env({**env_spec, "scenario": mr.to_dict()}, device=args.device)
         results["heuristic_mr"] = evaluate(
             mr_env, lambda obs, e: e.unwrapped.heuristic_action(), args.episodes, args.seed
         )
@@ -904,6 +909,11 @@ def _add_evaluate_parser(sub) -> None:
     e.add_argument("--json", metavar="FILE", help="also write the results to FILE")
     _add_set(e, "evaluate under a changed scenario field (same observation/action sizes)")
     e.add_argument("--threads", type=_positive, default=1, help="torch CPU threads (default: 1)")
+    e.add_argument(
+        "--device",
+        default="cpu",
+        help="torch device of the policy's network and of maisac's simulator (default: cpu)",
+    )
     e.set_defaults(func=_cmd_evaluate)
 
 

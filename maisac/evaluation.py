@@ -22,8 +22,9 @@ from maisac.tasks import ENV_ID, to_env_action
 __all__ = ["evaluate", "agent_policy", "load_agent"]
 
 
-def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
-    """The trained agent of a run folder (its checkpoint.pt) or of a checkpoint file.
+def load_agent(run: str | os.PathLike, device: str = "cpu") -> tuple[Any, dict[str, Any], Path]:
+    """The trained agent of a run folder (its checkpoint.pt) or of a checkpoint file, its
+    networks on ``device``.
 
     Returns (agent, checkpoint state, checkpoint path); the environment to use is
     ``make_env(state["meta"]["env"])``. A damaged checkpoint or an agent that does not load
@@ -41,7 +42,7 @@ def load_agent(run: str | os.PathLike) -> tuple[Any, dict[str, Any], Path]:
     # acting needs no slot reward: the policy's own network decides (the loss is training's)
     if issubclass(agent_cls, OffPolicyAgent) and agent_cls.slot_reward_step_db(cfg) is not None:
         cfg = dataclasses.replace(cfg, reward_grad_actor=False)
-    agent = agent_cls(meta["obs_dim"], meta["act_dim"], cfg, seed=meta["seed"])
+    agent = agent_cls(meta["obs_dim"], meta["act_dim"], cfg, seed=meta["seed"], device=device)
     try:
         agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError) as exc:

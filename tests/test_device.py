@@ -10,6 +10,8 @@ equal those of the environment built without a device.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -128,12 +130,15 @@ def test_the_optimisers_run_on_their_device(meta_default):
     assert torch.equal(act, act2) and torch.equal(obj, obj2)
 
 
-def test_a_maisac_training_run_keeps_its_learner_and_simulator_on_their_device(meta_default):
+def test_a_maisac_training_run_keeps_its_learner_and_simulator_on_their_device(
+    meta_default, tmp_path
+):
     """Two epochs of the maisac preset's SAC (the slot model's loss, a wave of two epochs'
     episodes played at once, a periodic evaluation), learner and simulator on ``"cpu"``: the
-    same metrics as with no device named."""
+    same metrics as with no device named; then its checkpoint loaded and evaluated there."""
     from helpers import SMALL
 
+    from maisac.evaluation import agent_policy, evaluate, load_agent
     from maisac.presets import learner_config
     from maisac.tasks import make_env
     from maisac.train import RunConfig, train
@@ -146,10 +151,15 @@ def test_a_maisac_training_run_keeps_its_learner_and_simulator_on_their_device(m
         {"episodes_per_epoch": 2, "learning_starts": 0, "epochs_per_wave": 2, "epochs": 2},
     )
     spec = {"id": "maisac/MAISAC-v0", "scenario": ScenarioConfig(episode_slots=4).to_dict()}
-    run = RunConfig(seed=1, device="cpu", eval_every=2, eval_episodes=2)
+    run = RunConfig(seed=1, device="cpu", eval_every=2, eval_episodes=2, out_dir=str(tmp_path))
     got = train(make_env(spec, device="cpu"), cfg, run, env_spec=spec).metrics
+    agent, _, _ = load_agent(tmp_path, device="cpu")
+    env = make_env(spec, device="cpu")
+    scores = evaluate(env, agent_policy(agent, env.action_space), episodes=2)
     torch.set_default_device("cpu")
+    run = dataclasses.replace(run, out_dir=None)
     want = train(make_env(spec), cfg, run, env_spec=spec).metrics
+    assert scores["mean_return"] == got[-1]["eval_return"]  # the run's last evaluation
     keys = ("cumulative_reward", "actor_loss", "critic_loss", "q", "eval_return")
     np.testing.assert_array_equal(  # (nan where no evaluation ran: equal too)
         [[r[k] for k in keys] for r in got], [[r[k] for k in keys] for r in want]

@@ -476,6 +476,7 @@ def test_a_nan_after_a_checkpoint_names_it(tmp_path, monkeypatch):
         (["train", "--profile", "smoke", "--set", "n_uav=2000"], ["n_uav", "100"]),
         (["train", "--profile", "smoke", "--set", "nonsense=1"], ["nonsense"]),
         (["evaluate", "{run}", "--threads", "0"], ["--threads"]),
+        (["evaluate", "{run}", "--device", "banana"], ["--device", "banana"]),
         (["evaluate", "{run}", "--seed", "-1"], ["--seed"]),
         (["evaluate", "{run}", "--episodes", "0"], ["--episodes"]),
         (["evaluate", "{run}", "--episodes", "-2"], ["--episodes"]),

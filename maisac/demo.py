@@ -172,27 +172,14 @@ def run_demo(
         )
 
 
-DEMO_POLICY_DELAY = 1
-"""The demo's ``policy_delay``: its policy steps at every update, where the maisac preset's
-steps at every second (docs/results.md, "The policy's step every second update"). A `quick`
-run's 20 000 updates afford the delay; the demo's 2 000 keep every policy step, so the demo
-trains as it did on 2026-12-23 (seed 0: 13078.1 against the heuristic's 12957.5). The demo
-under the delay is not measured."""
-
-
 def _learner_config(epochs: int):
     """The demo's learner: SAC with the maisac preset, as `maisac train` uses it (gamma 0.9,
-    the slot's reward in the policy loss, four episodes an epoch, fifty epochs' episodes at
-    once, the slot's model on 64 rows of a batch), but the policy's step at every update
-    (`DEMO_POLICY_DELAY`), for ``epochs`` epochs."""
+    the slot's reward in the policy loss on 64 rows of a batch, the policy's step at every
+    second update, four episodes an epoch, fifty epochs' episodes at once), for ``epochs``
+    epochs."""
     from maisac.presets import learner_config
 
-    return learner_config(
-        "sac",
-        "maisac",
-        {"epochs": epochs},
-        {"policy_delay": DEMO_POLICY_DELAY},
-    )
+    return learner_config("sac", "maisac", {"epochs": epochs})
 
 
 def _last_evaluation(metrics: list[dict[str, Any]], epochs: int) -> dict[str, float] | None:

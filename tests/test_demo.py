@@ -129,16 +129,12 @@ def test_the_curve_draws_the_evaluated_points_where_the_run_has_them(tmp_path):
     assert list(evaluated.get_ydata()) == [0.47, 0.46]
 
 
-def test_the_demo_learner_is_the_preset_but_for_its_policy_delay():
-    """The demo trains SAC with the maisac preset, epochs its own, and its policy stepped at
-    every update (DEMO_POLICY_DELAY; the preset's at every second)."""
-    import dataclasses
-
-    from maisac.demo import DEMO_POLICY_DELAY, _learner_config
+def test_the_demo_learner_is_the_preset():
+    """The demo trains SAC with the maisac preset (the policy at every second update, the slot
+    model on 64 rows), its epochs its own."""
+    from maisac.demo import _learner_config
     from maisac.presets import learner_config
 
     demo = _learner_config(7)
-    preset = learner_config("sac", "maisac", {"epochs": 7})
-    assert demo.policy_delay == DEMO_POLICY_DELAY == 1
-    assert preset.policy_delay == 2 and demo.reward_grad_batch == preset.reward_grad_batch == 64
-    assert dataclasses.replace(demo, policy_delay=2) == preset
+    assert demo == learner_config("sac", "maisac", {"epochs": 7})
+    assert demo.epochs == 7 and demo.policy_delay == 2 and demo.reward_grad_batch == 64

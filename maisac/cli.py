@@ -525,6 +525,8 @@ def _reproduce_figure(args, fig: str, overrides) -> dict[str, Any]:
     if fig == OPTIMUM_FIGURE:
         if args.backend == "ray":
             print(f"{OPTIMUM_FIGURE}: runs in local processes, not on Ray", file=sys.stderr)
+        if args.device != "cpu":
+            print(f"{OPTIMUM_FIGURE}: runs on the CPU, not on {args.device}", file=sys.stderr)
         return reproduce_optimum(
             args.profile, args.out, jobs=args.jobs, scenario=overrides["scenario"]
         )
@@ -536,10 +538,13 @@ def _reproduce_figure(args, fig: str, overrides) -> dict[str, Any]:
                 fig, args.profile, args.seeds, args.out, jobs=args.jobs, **overrides,
                 address=args.address, max_retries=args.max_retries,
             )  # fmt: skip
-        return reproduce(fig, args.profile, args.seeds, args.out, jobs=args.jobs, **overrides)
-    except ValueError as exc:  # name the option: reproduce()'s argument is `out`
+        return reproduce(
+            fig, args.profile, args.seeds, args.out, jobs=args.jobs, device=args.device, **overrides
+        )
+    except ValueError as exc:  # name the option: reproduce()'s arguments are `out`, `device`
         text = str(exc)
-        raise ValueError("--" + text if text.startswith("out: ") else text) from exc
+        named = text.startswith(("out: ", "device: "))
+        raise ValueError("--" + text if named else text) from exc
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -549,6 +554,12 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     trained = [f for f in figs if f != OPTIMUM_FIGURE]  # the optimum figure trains nothing
     if args.backend != "ray" and (args.address is not None or args.max_retries is not None):
         raise ValueError("--address and --max-retries apply to --backend ray only")
+    try:
+        check_device(args.device)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from exc
+    if args.backend == "ray" and args.device != "cpu":
+        raise ValueError("--device applies to the local processes only (--backend local)")
     if OPTIMUM_FIGURE in figs and args.hp:
         raise ValueError(f"--hp: {OPTIMUM_FIGURE} trains no learner")
     overrides = {
@@ -672,6 +683,12 @@ def _add_backend_options(r: argparse.ArgumentParser) -> None:
         metavar="N",
         help="with --backend ray: retries of a run whose worker or node died (default: 3); a "
         "run that fails by itself (bad configuration, divergence) is reported, never retried",
+    )
+    r.add_argument(
+        "--device",
+        default="cpu",
+        help="with --backend local: the torch device of every run's networks and simulator, "
+        "shared by the --jobs processes (default: cpu; the optimum figure runs on the CPU)",
     )
 
 

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from maisac.config import ScenarioConfig
+from maisac.config import ScenarioConfig, check_device
 from maisac.env import ENV_ID
 from maisac.figures import (
     EVAL_SEED,
@@ -169,22 +169,26 @@ def run_one(
     scenario_overrides: dict[str, Any] | None = None,
     hp_overrides: dict[str, Any] | None = None,
     callback=None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     """Train (or resume) and evaluate one run; writes ``eval.json`` last, as its done-marker.
 
     ``scenario_overrides`` and ``hp_overrides`` are the user's overrides on top of the profile (see
     `reproduce`). ``callback`` goes to `maisac.train.train` (``callback(epoch, row, agent)``).
-    Returns the evaluation record. A run whose ``eval.json`` exists is not redone.
+    ``device``: the torch device of the run's networks and simulator. Returns the evaluation
+    record. A run whose ``eval.json`` exists is not redone.
     """
     s_over, hp_over = dict(scenario_overrides or {}), dict(hp_overrides or {})
     profile = variant_profile(PROFILES[profile_name], s_over, hp_over)
     out = run_root(Path(root), profile_name, variant_name(s_over, hp_over)) / spec.name
     make_folder(out, "out")
     with run_folder_lock(out):  # one process per run folder (a second is refused)
-        return _run_one(spec, profile_name, profile, out, s_over, hp_over, callback)
+        return _run_one(spec, profile_name, profile, out, s_over, hp_over, callback, device)
 
 
-def _train_run(spec, profile_name, profile, out, env, scenario, s_over, hp_over, callback):
+def _train_run(
+    spec, profile_name, profile, out, env, scenario, s_over, hp_over, callback, device="cpu"
+):
     """Train (or resume) a run of a learner in ``out``; its policy and learner config."""
     from maisac.evaluation import agent_policy
     from maisac.train import RunConfig, train
@@ -194,7 +198,9 @@ def _train_run(spec, profile_name, profile, out, env, scenario, s_over, hp_over,
     result = train(
         env,
         hp,
-        RunConfig(seed=spec.seed, out_dir=str(out), checkpoint_every=5, threads=1),
+        RunConfig(
+            seed=spec.seed, out_dir=str(out), checkpoint_every=5, threads=1, device=str(device)
+        ),
         algorithm=spec.algo,
         preset=FIGURE_PRESET,
         env_spec={"id": ENV_ID, "scenario": scenario.to_dict()},
@@ -216,6 +222,7 @@ def _run_one(
     s_over: dict[str, Any],
     hp_over: dict[str, Any],
     callback=None,
+    device: str = "cpu",
 ) -> dict[str, Any]:
     import torch
 
@@ -230,14 +237,14 @@ def _run_one(
         return json.loads(done.read_text(encoding="utf-8"))
     torch.set_num_threads(1)
     scenario = spec.scenario(profile)
-    env = MAISACEnv(scenario)
+    env = MAISACEnv(scenario, device=device)
     t0 = time.perf_counter()
     hp = None
     if spec.algo == "heuristic":
         policy = lambda obs, e: e.unwrapped.heuristic_action()  # noqa: E731
         epochs = 0
     else:
-        train_args = (profile_name, profile, out, env, scenario, s_over, hp_over, callback)
+        train_args = (profile_name, profile, out, env, scenario, s_over, hp_over, callback, device)
         policy, hp = _train_run(spec, *train_args)
         epochs = hp.epochs
     ev = evaluate(env, policy, episodes=profile.eval_episodes, seed=EVAL_SEED)
@@ -385,6 +392,7 @@ def reproduce(
     scenario: dict[str, Any] | None = None,
     hyperparameters: dict[str, Any] | None = None,
     runner: Callable[..., None] | None = None,
+    device: str = "cpu",
 ) -> dict[str, Path]:
     """Run figure ``fig`` at ``profile`` for ``seeds`` under ``out``; write its files and PNG.
 
@@ -406,6 +414,10 @@ def reproduce(
     still to do (a list of `RunSpec`) instead of the local processes, and raises `RunsFailed` for
     runs that failed; the figure is then collected here as usual. `maisac.ray_backend.reproduce`
     passes one that runs them as Ray tasks (this module never imports Ray or its backend).
+
+    ``device``: the torch device of every local run's networks and simulator (all ``jobs``
+    processes share it); a ``runner``'s runs are its own, so another device than ``"cpu"`` is
+    refused with one.
     """
     scenario, hyperparameters = dict(scenario or {}), dict(hyperparameters or {})
     if profile not in PROFILES:
@@ -413,6 +425,9 @@ def reproduce(
     seeds = _checked_seeds(seeds)
     specs = figure_runs(fig, seeds)
     _check_arguments(fig, profile, jobs, runner, scenario, hyperparameters, specs)
+    device = str(check_device(device))
+    if runner is not None and device != "cpu":
+        raise ValueError(f"device: {device!r} is for the local processes; the runner's are its own")
     variant = variant_name(scenario, hyperparameters)
     root = Path(out)
     runs = run_root(root, profile, variant)
@@ -436,7 +451,8 @@ def reproduce(
             runner(fig, todo, profile, root, scenario, hyperparameters)
     else:
         jobs = jobs or os.cpu_count() or 1
-        _run_locally(fig, todo, profile, root, (scenario, hyperparameters), jobs, note, done)
+        extra = (scenario, hyperparameters, None, device)  # run_one's arguments after root
+        _run_locally(fig, todo, profile, root, extra, jobs, note, done)
     paths = collect(fig, specs, profile, seeds, root, variant, serving)
     plot_figure(fig, root)
     return paths

@@ -182,3 +182,21 @@ def test_a_recording_reads_its_episode_from_the_simulators_device(meta_default, 
     path = tmp_path / "episode.rrd"
     record_episode(env, "heuristic", path, seed=0)
     assert path.stat().st_size > 0
+
+
+def test_a_figures_runs_train_on_the_device_reproduce_is_given(meta_default, tmp_path):
+    """`reproduce("fig4", "smoke", device="cpu")` under the meta default device: every run
+    trains and evaluates there, and the figure is the same as without a device."""
+    import json
+
+    from maisac.experiments import reproduce
+
+    reproduce("fig4", "smoke", [0], tmp_path / "a", jobs=1, device="cpu")
+    torch.set_default_device("cpu")
+    reproduce("fig4", "smoke", [0], tmp_path / "b", jobs=1)
+    a, b = (json.loads((tmp_path / x / "fig4.json").read_text()) for x in "ab")
+    assert a["runs"] and [r["run"] for r in a["runs"]] == [r["run"] for r in b["runs"]]
+    for name in ("fig4.csv", "fig4_trajectory.csv"):  # the runs' scores, the paths flown
+        assert (tmp_path / "a" / name).read_text() == (tmp_path / "b" / name).read_text()
+    with pytest.raises(ValueError, match="device"):
+        reproduce("fig4", "smoke", [0], tmp_path / "c", device="meta", runner=lambda *a: None)

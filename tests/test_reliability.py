@@ -484,6 +484,11 @@ def test_a_nan_after_a_checkpoint_names_it(tmp_path, monkeypatch):
         (["evaluate", "{run}", "--set", "carrier_hz=1e-300"], ["--set", "carrier_hz"]),
         (["evaluate", "{file}"], ["not a maisac checkpoint"]),
         (["reproduce", "fig4", "--profile", "smoke", "--jobs", "0"], ["--jobs"]),
+        (["reproduce", "fig4", "--profile", "smoke", "--device", "banana"], ["--device", "banana"]),
+        (
+            ["reproduce", "fig4", "--profile", "smoke", "--backend", "ray", "--device", "meta"],
+            ["--device", "local"],
+        ),
         (["reproduce", "fig4", "--profile", "smoke", "--jobs", "-3"], ["--jobs"]),
         (["reproduce", "fig4", "--profile", "smoke", "--set", "p_max_dbm=1e4"], ["p_max_dbm"]),
         (["reproduce", "fig4", "--profile", "smoke", "--out", "{file}/x"], ["--out", "is a file"]),

@@ -10,6 +10,12 @@ positions free), with its objective against time.
 
     python benchmarks/bench_optimise.py --antennas 4 --slots 3
     python benchmarks/bench_optimise.py --antennas 4 --slots 3 --device cuda   # on a GPU
+    python benchmarks/bench_optimise.py --antennas 4 --slots 20 --cases own      # issue 32's bar
+
+``--cases own`` times the one-slot optimiser on the default reading's own search only (the
+search the batched ``own`` row repeats), and the last line then says when the batched one's
+mean objective first reaches the one-slot optimiser's on the same slots, and how many times
+fewer seconds a slot that took.
 
 ``--device`` puts the environments and the optimisers' tensors there; every timing ends with
 numbers read back (a float or an argmax), so it has waited for the device.
@@ -36,6 +42,16 @@ def main() -> None:
     p.add_argument("--slots", type=int, default=3, help="slots timed per case (every 10th)")
     p.add_argument("--seed", type=int, default=10_000)
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
+    p.add_argument(
+        "--cases",
+        choices=["all", "own"],
+        default="all",
+        help="the one-slot optimiser's cases: the MA and FA full searches and the default "
+        "reading's own (all, the default), or the last alone",
+    )
+    p.add_argument(
+        "--batch-iters", type=int, default=100, help="the batched optimiser's Adam steps (100)"
+    )
     args = p.parse_args()
     dev = args.device
     torch.set_num_threads(1)
@@ -56,6 +72,9 @@ def main() -> None:
             "FA (scheme2, full)": free("scheme2", M),
             "default reading (own)": ScenarioConfig(n_antennas=M),
         }
+        if args.cases == "own":
+            cases = {k: v for k, v in cases.items() if "own" in k}
+        one_slot = None  # the default reading's: (seconds a slot, mean objective)
         for name, cfg in cases.items():
             env = MAISACEnv(cfg, device=dev)
             env.reset(seed=args.seed)
@@ -71,6 +90,8 @@ def main() -> None:
                 f"M={M} {name:<22} {sum(times) / len(times):6.2f} s per slot, "
                 f"objective {sum(objs) / len(objs):7.2f} bit/s/Hz ({len(times)} slots)"
             )
+            if "own" in name:
+                one_slot = (sum(times) / len(times), sum(objs) / len(objs))
         cfg = ScenarioConfig(n_antennas=M)
         env = MAISACEnv(cfg, device=dev)
         env.reset(seed=args.seed)
@@ -83,7 +104,8 @@ def main() -> None:
                 acts.append(a)
         models = torch.as_tensor(np.stack(models), device=dev)
         acts = torch.as_tensor(np.stack(acts), dtype=torch.float64, device=dev)
-        batch = OptimiserSettings(iters=100, lr=0.05)
+        steps = args.batch_iters
+        batch = OptimiserSettings(iters=steps, lr=0.05)
         own = ActionLayout.of(cfg).split(acts)
         for name, search in (("own", cfg), ("full", full_search(cfg))):
             # the heuristic's actions in the search's layout: its velocity and power logits,
@@ -96,14 +118,28 @@ def main() -> None:
             t0 = time.perf_counter()
             _, obj = optimise_slots(search, models, start, batch, trace=trace)
             sec = (time.perf_counter() - t0) / len(models)
-            marks = (0, 10, 25, 50, 100)
+            marks = {0, 10, 25, 50, 100, steps}
             n = len(models)
             curve = ", ".join(f"{s / n:.2f} s: {o:.2f}" for i, s, o in trace if i in marks)
             print(
-                f"M={M} optimise_slots {name:<5} ({len(models)} slots at once, 100 steps) "
+                f"M={M} optimise_slots {name:<5} ({len(models)} slots at once, {steps} steps) "
                 f"{sec:6.2f} s per slot, objective {float(obj.mean()):7.2f}; per slot against "
                 f"time: {curve}"
             )
+            if name == "own" and one_slot is not None:
+                sec1, obj1 = one_slot
+                hit = next(((i, s / n) for i, s, o in trace if o >= obj1), None)
+                print(
+                    f"M={M} equal objective: the one-slot optimiser's {obj1:.2f} in {sec1:.2f} s "
+                    "a slot; "
+                    + (
+                        f"the batched one's after {hit[0]} steps, {hit[1]:.3f} s a slot "
+                        f"({sec1 / hit[1]:.1f}x fewer seconds)"
+                        if hit
+                        else f"the batched one's never within {steps} steps (it ends at "
+                        f"{trace[-1][2]:.2f})"
+                    )
+                )
 
 
 if __name__ == "__main__":

@@ -21,8 +21,10 @@
 #                          epochs' 8 episodes at once (its wave), the second updates 200 times
 #                          (metrics.csv: their seconds)
 # Each device's rows come from the same run on the same machine, so they compare. Each step
-# is cut at its own time limit. Through the device tool, whose $OUT takes back 8 files, run
-#   bash benchmarks/gpu.sh /tmp/gpu; tar czf $OUT/gpu.tgz --exclude=checkpoint.pt -C /tmp gpu
+# is cut at its own time limit; allow about 9 minutes in all (the CPU half took 3 on 2 slow
+# cores). Where the GPU machine gets a copy of the repository without its ignored files, send
+# .whl/ along; where it hands back only a few files, bundle them:
+#   bash benchmarks/gpu.sh /tmp/gpu; tar czf gpu.tgz --exclude=checkpoint.pt -C /tmp gpu
 set -uo pipefail
 cd "$(dirname "$0")/.."
 

@@ -163,10 +163,8 @@ def _search_positions(core: ScenarioCore, b: int, settings: OptimiserSettings) -
     N, M, dt, dev = cfg.n_uav, cfg.n_antennas, core.dtype, core.device
     fa = core.fa_r.expand(1, N, M)
     gen = torch.Generator().manual_seed(settings.seed + 1)  # drawn on the CPU: every device
-    rand = (
-        torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt, device="cpu").to(dev) * 2
-        - 1
-    )
+    u = torch.rand(settings.layout_starts, N, M, generator=gen, dtype=dt, device="cpu")
+    rand = u.to(dev) * 2 - 1
     starts = torch.cat([fa, ma_positions(rand, cfg.d_off_m, cfg.d_min_m)], dim=0)  # [S, N, M]
     S, G = starts.shape[0], settings.grid
     grid = torch.linspace(-cfg.d_off_m, cfg.d_off_m, G, dtype=dt, device=dev)

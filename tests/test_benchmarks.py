@@ -259,12 +259,15 @@ def test_gpu_sh_parses_and_calls_only_flags_its_scripts_take():
         "benchmarks/bench_sac.py",
         "benchmarks/bench_optimise.py",
     }
-    for script, args in calls:
-        helptext = subprocess.run(
+    helptext = {
+        script: subprocess.run(
             [sys.executable, str(BENCHMARKS.parent / script), "--help"],
             capture_output=True,
             text=True,
             check=True,
         ).stdout
+        for script in {c[0] for c in calls}
+    }
+    for script, args in calls:
         for flag in re.findall(r"(--[a-z][a-z0-9-]*)", args):
-            assert flag in helptext, f"gpu.sh passes {flag} to {script}"
+            assert flag in helptext[script], f"gpu.sh passes {flag} to {script}"

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
@@ -32,6 +33,7 @@ from maisac.observation import equal_power_sinr_db, observation_parts, observe
 from maisac.readings import ActionLayout, ActionParts
 from maisac.scenario import (
     EpisodeDraw,
+    SlotGeometry,
     SlotOutcome,
     SlotPhysics,
     SlotState,
@@ -104,6 +106,11 @@ class ScenarioCore:
         self._layout: Tensor | None = None  # `slot_layout`'s, for the current slot
         self._layout_sinr: Tensor | None = None  # its equal-split SINRs (`choose_layout`)
         self._last_flown: Tensor | None = None  # [B, N, 3] the last slot's displacement / V
+        self.flight_value: Callable[[Tensor, SlotGeometry], Tensor] | None = None
+        """A value of what follows the next slot, added to `ascent_velocity`'s objective: called
+        with the flown positions [S B, N, 3] and the next slot's `SlotGeometry` (its S copies of
+        the B rows, copy-major), it returns [S B] in units of reward (20). None (the default):
+        the one-step model alone. A research hook (`benchmarks/probes/flight_value.py`)."""
 
     # ------------------------------------------------------------------ reset and slots
     def reset(self, rngs: list[np.random.Generator]) -> None:
@@ -311,7 +318,9 @@ class ScenarioCore:
                 # the last pass only scores: in inference mode (less torch overhead)
                 with torch.enable_grad() if i < steps else torch.inference_mode():
                     u = torch.tanh(z)
-                    val = self.physics.flight_reward(here, nxt, offset, u, 1.0, scale=1.0)
+                    val = self.physics.flight_reward(
+                        here, nxt, offset, u, 1.0, scale=1.0, next_value=self.flight_value
+                    )
                 v, j = val.detach().view(S, B).max(0)
                 better = v > best_val
                 best_val = torch.where(better, v, best_val)

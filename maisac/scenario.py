@@ -16,6 +16,7 @@ Nothing here computes physics of its own: every equation comes from the modules 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields, replace
 from typing import NamedTuple
 
@@ -443,6 +444,7 @@ class SlotPhysics:
         vel: Tensor,
         step_db: float,
         scale: float | None = None,
+        next_value: Callable[[Tensor, SlotGeometry], Tensor] | None = None,
     ) -> Tensor:
         """The flight's one-step model (beyond the paper; model.md §10): the next slot's se -
         sensing penalty [B] at the heuristic's slot decisions (equal power, the beam reading's
@@ -452,7 +454,9 @@ class SlotPhysics:
         reading's `scale` and ``offset`` [B, N, 3] = V (g F + the reading's offset)). The rest
         of the next slot (the ground, its attitude and clutter, the association, each target's
         transmitter and receiver) is held as it came. Differentiable in ``vel``. ``scale``
-        replaces s (`ScenarioCore.ascent_velocity` searches v itself, at 1)."""
+        replaces s (`ScenarioCore.ascent_velocity` searches v itself, at 1). ``next_value(pos,
+        geom)`` [B], if given, is added: a learned value of what follows the next slot, at the flown
+        positions ``pos`` [B, N, 3] and the next slot's geometry (`ScenarioCore.flight_value`)."""
         cfg = self.cfg
         k = self.layout.flight.scale if scale is None else scale
         pos = fly(
@@ -473,6 +477,8 @@ class SlotPhysics:
         if step_db > 0:
             s = self.sensing_step_surrogate(out.sensing_sinr, step_db)
             value = value - (s - s.detach())
+        if next_value is not None:
+            value = value + next_value(pos, geom)
         return value
 
     def slot_model(self, state: SlotState, out: SlotOutcome, r: Tensor) -> Tensor:

@@ -1248,6 +1248,37 @@ def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flo
     torch.testing.assert_close(core.state.uav_pos, want, rtol=1e-12, atol=1e-9)
 
 
+def test_a_flight_value_is_added_to_the_ascents_objective_at_the_flown_positions():
+    """`ScenarioCore.flight_value`: called with the flown positions of every start's rows and
+    the next slot's geometry, it is added to the one-step model, so a value that pays for
+    height lifts u*'s vertical entries to the top of the box where the model alone does not;
+    None is the one-step model alone, unchanged."""
+    cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_starts=3)
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=4)
+    env.step(env.heuristic_action())
+    core = env.core
+    plain = core.ascent_velocity()
+    seen = []
+
+    def value(pos, geom):
+        seen.append((pos.shape, geom.uav_pos.shape, geom.user_pos.shape))
+        return 1e4 * pos[..., 2].sum(-1)  # 10^4 a metre of height: far above the slot's reward
+
+    core.flight_value = value
+    lifted = core.ascent_velocity()
+    assert seen and all(s == ((6, cfg.n_uav, 3), (6, cfg.n_uav, 3), (6, cfg.k_users, 3))
+                        for s in seen)  # fmt: skip
+    st, h = core.state, core.heuristic_velocity()
+    box = dict(v_max=cfg.v_max_m, guidance_gain=cfg.guidance_gain, area=cfg.area_m,
+               z_min=cfg.z_min_m, z_max=cfg.z_max_m)  # fmt: skip
+    z_plain = fly(st.uav_pos, h + plain, st.assoc.guidance, **box)[..., 2]
+    z_lifted = fly(st.uav_pos, h + lifted, st.assoc.guidance, **box)[..., 2]
+    assert bool((z_lifted >= z_plain - 1e-9).all()) and float((z_lifted - z_plain).mean()) > 1.0
+    core.flight_value = None
+    torch.testing.assert_close(core.ascent_velocity(), plain, rtol=0, atol=0)
+
+
 def test_the_ascent_starts_are_the_heuristic_the_last_displacement_and_a_fixed_design():
     """`ascent_starts`: u = 0 first, then the displacement the copy flew last slot (relative to
     the heuristic's offset; 0 before the first flight), then the same Sobol design each call,

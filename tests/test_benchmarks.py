@@ -271,3 +271,37 @@ def test_gpu_sh_parses_and_calls_only_flags_its_scripts_take():
     for script, args in calls:
         for flag in re.findall(r"(--[a-z][a-z0-9-]*)", args):
             assert flag in helptext[script], f"gpu.sh passes {flag} to {script}"
+
+
+def test_the_flight_value_probe_features_targets_and_value():
+    """probes/flight_value.py: one feature row per (UAV, entity) pair, differentiable in the
+    UAVs' positions; the discounted return that follows each slot; a value that is a sum over
+    the pairs (the same for the entities in another order)."""
+    import importlib.util
+
+    import torch
+
+    from maisac.config import ScenarioConfig
+    from maisac.env import MAISACVectorEnv
+
+    spec = importlib.util.spec_from_file_location(
+        "flight_value_probe", BENCHMARKS / "probes" / "flight_value.py"
+    )
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    cfg = ScenarioConfig()
+    env = MAISACVectorEnv(2, cfg)
+    env.reset(seed=3)
+    st = env.core.state
+    pos = st.uav_pos.clone().requires_grad_(True)
+    x = probe.next_features(cfg, pos, st.geometry(), st.ground_vel, 5)
+    E = cfg.k_targets + cfg.k_users
+    assert x.shape == (2, cfg.n_uav, E, 13) and torch.isfinite(x).all()
+    (grad,) = torch.autograd.grad(x.sum(), pos)
+    assert torch.isfinite(grad).all() and bool((grad != 0).any())
+    R = torch.tensor([[1.0], [2.0], [4.0]])
+    torch.testing.assert_close(probe.targets(R, 0.5), torch.tensor([[2.0 + 0.5 * 4], [4.0], [0.0]]))
+    w = probe.Value(x.detach(), torch.tensor([0.0, 1.0]))
+    perm = torch.randperm(E, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(w(x.detach()[:, :, perm]), w(x.detach()), rtol=1e-5, atol=1e-4)
+    assert w(x.detach()).shape == (2,)

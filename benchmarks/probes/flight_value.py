@@ -10,8 +10,9 @@ network (64 x 64, SiLU) of the pair's features (the entity's offset and distance
 its velocity and its speed toward the UAV, the association, whether it is a target the UAV
 transmits to or receives from, t / T: `next_features`), is fitted by least squares to the
 discounted return that follows a slot, sum_{j >= 1} gamma^(j-1) r_{s+j}, on
-``--train-episodes`` training episodes (seeds 0, 1, ...; ``--explore`` J jitters their flights
-by up to J metres a slot, so that the positions vary apart from the state). The ascent then
+``--train-episodes`` training episodes (seeds S, S + 1, ..., S = ``--train-seed``, 0 by
+default; ``--explore`` J jitters their flights by up to J metres a slot, so that the
+positions vary apart from the state). The ascent then
 climbs r_model(u) + weight * gamma * W(next slot at u) through `ScenarioCore.flight_value`, from
 the same starts with the same Adam steps. Each round of approximate policy iteration
 (``--rounds``) refits W on fresh episodes flown by the last round's flight (``--aggregate``: on
@@ -184,6 +185,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=10, help="evaluation episodes")
     ap.add_argument("--train-episodes", type=int, default=20)
+    ap.add_argument(
+        "--train-seed", type=int, default=0, help="round k trains on seeds S + 1000 k + i"
+    )
     ap.add_argument("--gamma", type=float, nargs="+", default=[0.9])
     ap.add_argument("--weight", type=float, nargs="+", default=[1.0])
     ap.add_argument("--rounds", type=int, default=1)
@@ -209,7 +213,7 @@ def main() -> None:
     cfg = ScenarioConfig()
     t0 = time.perf_counter()
     _line("ascent (one-step model)", evaluate_flight(cfg, args.episodes), t0)
-    X, R = collect(cfg, args.train_episodes, 0, explore=args.explore)
+    X, R = collect(cfg, args.train_episodes, args.train_seed, explore=args.explore)
     print(f"collected {X.shape[0] * X.shape[1]} slots, {time.perf_counter() - t0:.0f} s")
     for gamma in args.gamma:
         for weight in args.weight:
@@ -220,7 +224,8 @@ def main() -> None:
                 rec = evaluate_flight(cfg, args.episodes, hook)
                 _line(f"gamma {gamma} weight {weight} round {rnd} (R^2 {r2:.2f})", rec, t0)
                 if rnd + 1 < args.rounds:
-                    new = collect(cfg, args.train_episodes, 1000 * (rnd + 1), hook, args.explore)
+                    seed = args.train_seed + 1000 * (rnd + 1)
+                    new = collect(cfg, args.train_episodes, seed, hook, args.explore)
                     if args.aggregate:  # the newest episodes last: the fit holds them out
                         new = tuple(torch.cat([a, b], 1) for a, b in zip(data, new, strict=True))
                     data = new

@@ -1251,8 +1251,8 @@ def test_the_ascent_flight_is_never_below_the_heuristics_on_its_model_and_is_flo
 def test_a_flight_value_is_added_to_the_ascents_objective_at_the_flown_positions():
     """`ScenarioCore.flight_value`: called with the flown positions of every start's rows and
     the next slot's geometry, it is added to the one-step model, so a value that pays for
-    height lifts u*'s vertical entries to the top of the box where the model alone does not;
-    None is the one-step model alone, unchanged."""
+    height flies every UAV at least as high as the model alone does (a metre higher on
+    average); None is the one-step model alone, unchanged."""
     cfg = ScenarioConfig(flight_action="ascent", episode_slots=5, flight_ascent_starts=3)
     env = MAISACVectorEnv(2, cfg)
     env.reset(seed=4)

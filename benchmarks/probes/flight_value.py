@@ -18,17 +18,21 @@ the same starts with the same Adam steps. Each round of approximate policy itera
 (``--rounds``) refits W on fresh episodes flown by the last round's flight (``--aggregate``: on
 all the rounds' episodes so far). Every flight plays the heuristic's slot decisions (the
 reading's zero action) on E evaluation episodes (seeds 10000 + i, at once), beside the plain
-ascent.
+ascent. ``--policy RUN`` then plays a trained run's deterministic policy (its power split and
+SAC's correction) on the ``--final-episodes``, with the last round's W in its ascent and without.
 
     python benchmarks/probes/flight_value.py --train-episodes 20 --gamma 0.9 --weight 1 0.5
     python benchmarks/probes/flight_value.py --train-episodes 20 --gamma 0.8 --rounds 2
     python benchmarks/probes/flight_value.py --train-episodes 20 --gamma 0.8 --rounds 4 --aggregate
     python benchmarks/probes/flight_value.py --train-episodes 20 --gamma 0.8 --explore 2
+    python benchmarks/probes/flight_value.py --gamma 0.8 --weight 0.5 --rounds 2 --aggregate \
+        --final-episodes 30 --policy runs/q0
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import numpy as np
@@ -36,7 +40,8 @@ import torch
 from torch import nn
 
 from maisac.config import ScenarioConfig
-from maisac.env import MAISACVectorEnv
+from maisac.env import MAISACEnv, MAISACVectorEnv
+from maisac.evaluation import agent_policy, evaluate, load_agent
 from maisac.flight import fly
 from maisac.planner import play_flight
 from maisac.scenario import SlotGeometry
@@ -173,6 +178,22 @@ def evaluate_flight(cfg, episodes: int, hook=None) -> dict:
     return play_flight(cfg, flight, episodes, 10_000)
 
 
+def evaluate_policy(run: str, episodes: int, hook=None) -> dict:
+    """A trained run's deterministic policy on ``episodes`` evaluation episodes at once, the
+    ascent of its flight climbing ``hook``'s value too if given."""
+    agent, _, path = load_agent(run)
+    with open(path.parent / "scenario.json", encoding="utf-8") as fh:
+        cfg = ScenarioConfig(**json.load(fh))
+    env = MAISACEnv(cfg)
+    act = agent_policy(agent, env.action_space)
+
+    def policy(obs, venv):  # venv: the `MAISACVectorEnv` of the episodes
+        venv.core.flight_value = hook(venv.core) if hook is not None else None
+        return act(obs, venv)
+
+    return evaluate(env, policy, episodes, seed=10_000, batched=True)
+
+
 def _line(name: str, rec: dict, t0: float) -> None:
     print(
         f"{name:>44} | {rec['mean_return']:.1f} | {rec['mean_sum_rate_mbps']:.1f} Mbit/s | "
@@ -207,6 +228,11 @@ def main() -> None:
     ap.add_argument(
         "--aggregate", action="store_true", help="refit on every round's episodes so far"
     )
+    ap.add_argument(
+        "--policy",
+        metavar="RUN",
+        help="then play RUN's policy on the --final-episodes, with the last W and without",
+    )
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
@@ -235,6 +261,9 @@ def main() -> None:
     if args.final_episodes:
         n = args.final_episodes
         _line(f"{n} episodes: ascent", evaluate_flight(cfg, n), t0)
+        if args.policy:
+            for name, h in (("RUN's policy", None), ("RUN's policy with the last W", hook)):
+                _line(f"{n} episodes: {name}", evaluate_policy(args.policy, n, h), t0)
 
 
 if __name__ == "__main__":
